@@ -8,19 +8,20 @@ units and up axis happen only in :mod:`stride.io` readers/writers' callers at th
 Canonical joints (index: name)::
 
     0 pelvis        midpoint of the two hip (femur-head) joints, never the rig's root joint
-    1 spine         spine curve, 1/4 of the arc length from pelvis to neck
-    2 chest         spine curve, 1/2 of the arc length
-    3 upper_chest   spine curve, 3/4 of the arc length
-    4 neck          base of the neck (first neck joint of the rig)
+    1 spine         spine curve, 1/5 of the arc length from pelvis to head
+    2 chest         spine curve, 2/5 of the arc length
+    3 upper_chest   spine curve, 3/5 of the arc length
+    4 neck          spine curve, 4/5 of the arc length (about the base of the neck)
     5 head          head joint
     6 left_hip      7 left_knee    8 left_ankle    9 left_toe (ball of the foot)
    10 right_hip    11 right_knee  12 right_ankle  13 right_toe
    14 left_shoulder (gleno-humeral joint, not the clavicle)  15 left_elbow  16 left_wrist
    17 right_shoulder 18 right_elbow 19 right_wrist
 
-The pelvis and the three spine points are *derived* from the rig rather than picked
-from it: rigs disagree on where their root joint sits and on how many spine joints
-they have, but they agree on where the hips, the neck and the spine curve are.
+The pelvis and the four spine points are *derived* from the rig rather than picked
+from it: rigs disagree on where their root joint sits, on how many spine and neck joints
+they have and where (CMU's ``Neck`` sits at the top of the chest, Bandai's at the base of
+the neck), but they agree on where the hips and the head are and on the curve between.
 """
 from __future__ import annotations
 
@@ -35,7 +36,8 @@ CANONICAL_JOINTS: tuple[str, ...] = (
 
 JOINT_INDEX: dict[str, int] = {name: i for i, name in enumerate(CANONICAL_JOINTS)}
 PELVIS = 0
-SPINE_POINTS = (1, 2, 3)
+SPINE_POINTS = (1, 2, 3, 4)
+SPINE_FRACTIONS = (0.2, 0.4, 0.6, 0.8)
 NECK, HEAD = 4, 5
 LEFT_HIP, LEFT_KNEE, LEFT_ANKLE, LEFT_TOE = 6, 7, 8, 9
 RIGHT_HIP, RIGHT_KNEE, RIGHT_ANKLE, RIGHT_TOE = 10, 11, 12, 13
@@ -48,3 +50,334 @@ MIRROR: tuple[int, ...] = tuple(
     for n in CANONICAL_JOINTS
 )
 """Index permutation that swaps left and right joints (for mirroring)."""
+
+import json
+import re
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .io import Motion
+
+# Rig joints picked directly (the pelvis and spine points are derived, see module doc).
+MAPPED_JOINTS: tuple[str, ...] = (
+    "head",
+    "left_hip", "left_knee", "left_ankle", "left_toe",
+    "right_hip", "right_knee", "right_ankle", "right_toe",
+    "left_shoulder", "left_elbow", "left_wrist",
+    "right_shoulder", "right_elbow", "right_wrist",
+)
+OPTIONAL_JOINTS = ("left_toe", "right_toe")
+"""Joints a rig may lack; they are then placed on the ankle's End Site (see :class:`RigMapping`)."""
+
+TOE_ON_END_SITE = 0.75
+"""Fraction of the ankle → foot End Site segment used as the toe when a rig has no toe joint."""
+
+
+def _to_right(name: str) -> str:
+    """The right-side twin of a left-side joint name (``LeftArm`` → ``RightArm``, ``UpperArm_L`` → ``UpperArm_R``)."""
+    for pattern, repl in ((r"Left", "Right"), (r"left", "right"), (r"_L$", "_R"), (r"^L_", "R_"),
+                          (r"^l(?=[A-Z])", "r"), (r"^L(?=[A-Z])", "R")):
+        if re.search(pattern, name):
+            return re.sub(pattern, repl, name, count=1)
+    raise ValueError(f"no side marker in {name!r}")
+
+
+# Candidate names per canonical joint, most specific first.  Matching is exact after
+# normalisation (lower case, namespace prefixes such as "mixamorig:" / "Character1_" /
+# "Bip01 " removed, separators dropped).  Sources: Bandai Namco Research Motion, CMU
+# (MotionBuilder and cgspeed 3ds Max / Daz conversions), Xsens MVN, Perception Neuron /
+# Axis, Mixamo, Rokoko Studio, SMPL / AMASS.
+_CANDIDATES_LEFT: dict[str, list[str]] = {
+    "hip": ["UpperLeg_L", "LeftUpLeg", "LeftUpperLeg", "LeftThigh", "LThigh", "LeftHip",
+            "L_Hip", "left_hip", "lThigh", "LHip"],
+    "knee": ["LowerLeg_L", "LeftLeg", "LeftLowerLeg", "LeftShin", "LShin", "LeftKnee",
+             "L_Knee", "left_knee", "lShin", "LKnee"],
+    "ankle": ["Foot_L", "LeftFoot", "LFoot", "LeftAnkle", "L_Ankle", "left_ankle", "lFoot",
+              "LAnkle"],
+    "toe": ["Toes_L", "LeftToeBase", "LeftToe", "LToe", "LeftToes", "lToe", "LeftFootToe"],
+    "shoulder": ["UpperArm_L", "LeftArm", "LeftUpperArm", "LArm", "LShldr", "lShldr",
+                 "L_Shoulder", "left_shoulder", "LeftShoulderJoint"],
+    "elbow": ["LowerArm_L", "LeftForeArm", "LeftLowerArm", "LForeArm", "lForeArm", "L_Elbow",
+              "left_elbow", "LeftElbow"],
+    "wrist": ["Hand_L", "LeftHand", "LHand", "lHand", "L_Wrist", "left_wrist", "LeftWrist"],
+}
+CANDIDATES: dict[str, list[str]] = {"head": ["Head", "head"]}
+for _part, _names in _CANDIDATES_LEFT.items():
+    CANDIDATES[f"left_{_part}"] = _names
+    CANDIDATES[f"right_{_part}"] = [_to_right(n) for n in _names]
+
+# SMPL names collide with MotionBuilder names ("left_foot" is SMPL's toe, "LeftFoot" is an
+# ankle elsewhere; SMPL's "left_shoulder" is the gleno-humeral joint as ours), so SMPL rigs
+# are recognised first and mapped with their own table.
+_SMPL = {
+    "head": "head",
+    "left_hip": "left_hip", "left_knee": "left_knee", "left_ankle": "left_ankle",
+    "left_toe": "left_foot", "left_shoulder": "left_shoulder", "left_elbow": "left_elbow",
+    "left_wrist": "left_wrist",
+}
+_SMPL.update({k.replace("left", "right"): v.replace("left", "right") for k, v in list(_SMPL.items())})
+_SMPL_ALT = {k: v.replace("left_", "L_").replace("right_", "R_")
+             .replace("head", "Head").replace("_foot", "_Foot").replace("_hip", "_Hip")
+             .replace("_knee", "_Knee").replace("_ankle", "_Ankle").replace("_shoulder", "_Shoulder")
+             .replace("_elbow", "_Elbow").replace("_wrist", "_Wrist") for k, v in _SMPL.items()}
+
+_PREFIX = re.compile(r"^(.*[:|])|^(mixamorig\d*_?)|^(character\d*_)|^(bip0?\d?[ _])|^(b_)", re.I)
+
+
+def normalise_name(name: str) -> str:
+    """Lower-case a joint name and strip namespaces and separators: ``mixamorig:LeftArm`` → ``leftarm``."""
+    name = _PREFIX.sub("", name.strip())
+    return re.sub(r"[\s_.\-]", "", name).lower()
+
+
+class MappingError(ValueError):
+    """A rig could not be mapped onto the canonical skeleton."""
+
+
+@dataclass(frozen=True)
+class RigMapping:
+    """Which rig joint stands for each canonical joint.
+
+    Attributes:
+        joints: canonical name → rig joint index, for every name in :data:`MAPPED_JOINTS`.
+            A toe missing from the rig maps to ``-1`` and is placed at
+            :data:`TOE_ON_END_SITE` of the ankle → End Site segment.
+        spine_chain: rig joint indices strictly between the hips' common ancestor and the
+            head, bottom to top; with the pelvis point and the head they define the spine curve.
+        rig: a short description of what was recognised (``"auto"``, ``"smpl"``, ``"user"``).
+    """
+
+    joints: dict[str, int]
+    spine_chain: tuple[int, ...]
+    rig: str = "auto"
+
+    def describe(self, motion: "Motion") -> dict[str, str]:
+        """Canonical name → rig joint name (or a note for derived points)."""
+        names = motion.joint_names
+        out = {"pelvis": f"midpoint of {names[self.joints['left_hip']]} and {names[self.joints['right_hip']]}"}
+        chain = " → ".join(["pelvis", *(names[i] for i in self.spine_chain), names[self.joints["head"]]])
+        for n in ("spine", "chest", "upper_chest", "neck"):
+            out[n] = f"spine curve ({chain})"
+        for n in MAPPED_JOINTS:
+            i = self.joints[n]
+            out[n] = names[i] if i >= 0 else f"End Site of {names[self.joints[n.replace('toe', 'ankle')]]}"
+        return {n: out[n] for n in CANONICAL_JOINTS}
+
+
+def load_mapping_file(path: str | Path) -> dict[str, str]:
+    """Read a user mapping (TOML or JSON): ``{canonical_name: rig_joint_name}``.
+
+    TOML example::
+
+        left_hip = "Thigh.L"
+        left_knee = "Shin.L"
+        ...
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+        data = tomllib.loads(text) if path.suffix.lower() == ".toml" else json.loads(text)
+    except (OSError, ValueError) as e:
+        raise MappingError(f"{path}: cannot read joint mapping ({e}); expected a TOML or JSON "
+                           "table of canonical joint name = rig joint name") from e
+    data = data.get("joints", data)
+    unknown = sorted(set(data) - set(MAPPED_JOINTS))
+    if unknown:
+        raise MappingError(f"{path}: unknown canonical joint(s) {unknown}; valid names are "
+                           f"{list(MAPPED_JOINTS)}")
+    return {k: str(v) for k, v in data.items()}
+
+
+def map_rig(motion: "Motion", user: dict[str, str] | str | Path | None = None) -> RigMapping:
+    """Map a rig onto the canonical skeleton.
+
+    Args:
+        motion: the parsed clip (only joint names and the hierarchy are used).
+        user: optional mapping ``{canonical: rig joint name}`` or a path to a TOML/JSON
+            file holding one; it overrides the automatic guesses joint by joint.
+
+    Raises:
+        MappingError: listing the canonical joints that could not be found and the file's
+            joint names, so that the user can write a mapping file.
+    """
+    names = motion.joint_names
+    where = f"{motion.path}: " if getattr(motion, "path", None) else ""
+    if isinstance(user, (str, Path)):
+        user = load_mapping_file(user)
+    user = dict(user or {})
+    exact = {n: i for i, n in enumerate(names)}
+    norm: dict[str, int] = {}
+    for i, n in enumerate(names):
+        norm.setdefault(normalise_name(n), i)
+
+    joints: dict[str, int] = {}
+    rig = "user" if user else "auto"
+    smpl = next((t for t in (_SMPL, _SMPL_ALT) if all(normalise_name(v) in norm for v in t.values())), None)
+    for canon in MAPPED_JOINTS:
+        if canon in user:
+            name = user[canon]
+            if name in exact:
+                joints[canon] = exact[name]
+            elif name.endswith(".end") and name[:-4] in exact and canon in OPTIONAL_JOINTS:
+                joints[canon] = -1
+            else:
+                raise MappingError(f"{where}mapping says {canon} = {name!r}, but the file has no joint "
+                                   f"of that name; its joints are: {', '.join(names)}")
+            continue
+        cands = [smpl[canon]] if smpl else CANDIDATES[canon]
+        if smpl:
+            rig = "smpl"
+        hit = next((norm[normalise_name(c)] for c in cands if normalise_name(c) in norm), None)
+        if hit is not None:
+            joints[canon] = hit
+    for toe in OPTIONAL_JOINTS:
+        ankle = joints.get(toe.replace("toe", "ankle"))
+        if toe not in joints and ankle is not None and ankle in motion.end_sites:
+            joints[toe] = -1
+    missing = [c for c in MAPPED_JOINTS if c not in joints]
+    if missing:
+        raise MappingError(
+            f"{where}cannot map this rig onto stride's canonical skeleton: no joint found for "
+            f"{', '.join(missing)}. The file's joints are: {', '.join(names)}. Write a mapping "
+            "file (TOML or JSON, canonical name = rig joint name, e.g. left_knee = \"Shin_L\") "
+            "and pass it with --mapping.")
+
+    parents = np.asarray(motion.parents)
+
+    def ancestors(i: int) -> list[int]:
+        out = []
+        while i >= 0:
+            out.append(i)
+            i = int(parents[i])
+        return out
+
+    # Sanity: each limb must be a chain in the hierarchy.
+    for side in ("left", "right"):
+        for a, b in (("hip", "knee"), ("knee", "ankle"), ("shoulder", "elbow"), ("elbow", "wrist")):
+            ia, ib = joints[f"{side}_{a}"], joints[f"{side}_{b}"]
+            if ia not in ancestors(ib):
+                raise MappingError(f"{where}{side}_{a} ({names[ia]}) is not an ancestor of "
+                                   f"{side}_{b} ({names[ib]}); check the joint mapping")
+    left_up, right_up = ancestors(joints["left_hip"]), set(ancestors(joints["right_hip"]))
+    base = next(i for i in left_up if i in right_up)  # lowest common ancestor of the hips
+    head_up = ancestors(joints["head"])
+    if base not in head_up:
+        raise MappingError(f"{where}the head ({names[joints['head']]}) does not descend from the hips' "
+                           f"common ancestor ({names[base]}); check the joint mapping")
+    chain = tuple(reversed(head_up[1:head_up.index(base)]))
+    return RigMapping(joints=joints, spine_chain=chain, rig=rig)
+
+
+def _points_on_curve(curve: np.ndarray, fractions: tuple[float, ...]) -> np.ndarray:
+    """Points at given fractions of the arc length of a polyline.
+
+    Args:
+        curve: ``(frames, K, 3)`` polyline vertices per frame.
+        fractions: values in [0, 1].
+    Returns:
+        ``(frames, len(fractions), 3)``.
+    """
+    seg = np.linalg.norm(np.diff(curve, axis=1), axis=-1)  # (F, K-1)
+    cum = np.concatenate([np.zeros_like(seg[:, :1]), np.cumsum(seg, axis=1)], axis=1)  # (F, K)
+    out = []
+    rows = np.arange(len(curve))
+    for f in fractions:
+        target = f * cum[:, -1]
+        k = np.clip((cum[:, 1:-1] < target[:, None]).sum(axis=1), 0, seg.shape[1] - 1)
+        alpha = (target - cum[rows, k]) / np.maximum(seg[rows, k], 1e-12)
+        out.append(curve[rows, k] + alpha[:, None] * (curve[rows, k + 1] - curve[rows, k]))
+    return np.stack(out, axis=1)
+
+
+def canonical_joints(motion: "Motion", mapping: RigMapping,
+                     positions: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Canonical joint positions of a clip, in the file's own units and axes.
+
+    Args:
+        motion: the clip.
+        mapping: from :func:`map_rig`.
+        positions: ``(frames, joints, 3)`` global rig joint positions if already computed.
+    Returns:
+        ``(joints, lumbar)``: ``(frames, 20, 3)`` canonical joints and ``(frames, 3)`` the
+        lumbar (L5/S1) point at :data:`stride.body.LUMBAR_FRACTION` of the spine curve.
+    """
+    from .body import LUMBAR_FRACTION
+
+    g = motion.global_positions() if positions is None else positions
+    m = mapping.joints
+    out = np.empty(g.shape[:1] + (len(CANONICAL_JOINTS), 3))
+    for name in MAPPED_JOINTS:
+        i = m[name]
+        if i >= 0:
+            out[:, JOINT_INDEX[name]] = g[:, i]
+    for toe in OPTIONAL_JOINTS:
+        if m[toe] < 0:
+            ankle = m[toe.replace("toe", "ankle")]
+            out[:, JOINT_INDEX[toe]] = g[:, ankle] + TOE_ON_END_SITE * _end_site_offsets(motion, ankle)
+    out[:, PELVIS] = 0.5 * (out[:, LEFT_HIP] + out[:, RIGHT_HIP])
+    curve = np.concatenate([out[:, PELVIS:PELVIS + 1], g[:, list(mapping.spine_chain)],
+                            out[:, HEAD:HEAD + 1]], axis=1)
+    pts = _points_on_curve(curve, (*SPINE_FRACTIONS, LUMBAR_FRACTION))
+    out[:, list(SPINE_POINTS)] = pts[:, :4]
+    return out, pts[:, 4]
+
+
+def _end_site_offsets(motion: "Motion", joint: int) -> np.ndarray:
+    """``(frames, 3)`` world-space vector from a joint to its End Site."""
+    from scipy.spatial.transform import Rotation
+
+    q = motion.global_rotations()[:, joint]
+    return Rotation.from_quat(q).apply(np.asarray(motion.end_sites[joint], dtype=np.float64))
+
+
+# ----------------------------------------------------------------------------------------
+# Units and axes: conversions happen here, at the edges, and nowhere else.
+
+UNITS_CM: dict[str, float] = {"cm": 1.0, "m": 100.0, "mm": 0.1, "inch": 2.54, "cmu": 5.644}
+"""Centimetres per file unit.  ``cmu``: the CMU database's ASF length unit (≈ 5.644 cm)."""
+TYPICAL_LEG_CM = 85.0
+
+
+def detect_units(leg_file_units: float) -> str:
+    """Guess a file's length unit from its leg length (hip→knee→ankle), closest in log-scale
+    to an adult's ~85 cm.  Pass the unit explicitly when the guess is wrong (children, giants)."""
+    if not np.isfinite(leg_file_units) or leg_file_units <= 0:
+        raise ValueError("cannot detect units: the leg length is zero or undefined")
+    return min(UNITS_CM, key=lambda u: abs(np.log(leg_file_units * UNITS_CM[u] / TYPICAL_LEG_CM)))
+
+
+def detect_up_axis(joints: np.ndarray) -> str:
+    """``"y"`` or ``"z"``: the axis along which the pelvis→neck vector points on average.
+
+    Args:
+        joints: ``(frames, 20, 3)`` canonical joints in the file's axes.
+    Raises:
+        ValueError: when the body is upside down or lying along X for the whole clip.
+    """
+    v = np.nanmean(joints[:, NECK] - joints[:, PELVIS], axis=0)
+    axis = int(np.argmax(np.abs(v)))
+    if axis == 0 or v[axis] < 0:
+        raise ValueError(f"cannot detect the up axis (mean pelvis→neck vector {np.round(v, 2).tolist()}); "
+                         "pass the up axis explicitly (--up y or --up z)")
+    return "yz"[axis - 1]
+
+
+def to_canonical(points: np.ndarray, scale_cm: float, up: str) -> np.ndarray:
+    """File units and axes → canonical cm, Y up.  ``points``: ``(..., 3)``."""
+    p = np.asarray(points, dtype=np.float64) * scale_cm
+    if up == "z":
+        p = np.stack([p[..., 0], p[..., 2], -p[..., 1]], axis=-1)
+    return p
+
+
+def from_canonical(points: np.ndarray, scale_cm: float, up: str) -> np.ndarray:
+    """Canonical cm, Y up → file units and axes (inverse of :func:`to_canonical`)."""
+    p = np.asarray(points, dtype=np.float64)
+    if up == "z":
+        p = np.stack([p[..., 0], -p[..., 2], p[..., 1]], axis=-1)
+    return p / scale_cm

@@ -1,0 +1,50 @@
+"""The ``stride`` command line: a thin layer over the Python API.
+
+Each pipeline module contributes its sub-commands through a ``register_cli(subparsers)``
+function; errors a user can fix (bad files, bad options) are printed as one line naming
+the problem, never as a traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+COMMAND_MODULES = ("dataset", "inspect", "train", "export", "reconstruction", "evaluation", "bench", "live")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    parser = argparse.ArgumentParser(prog="stride", description="Global position for pose-only motion capture.")
+    parser.add_argument("--version", action="version", version=f"stride {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        try:
+            mod = importlib.import_module(f"stride.{name}")
+        except ModuleNotFoundError as e:
+            if e.name == f"stride.{name}":
+                continue  # command not built yet
+            raise
+        if hasattr(mod, "register_cli"):
+            mod.register_cli(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .io import BVHError
+    from .skeleton import MappingError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (BVHError, MappingError, FileNotFoundError, FileExistsError, ValueError) as e:
+        print(f"stride {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"stride {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,468 @@
+"""Reconstruction: the global trajectory of a clip (offline) or a pose stream (live).
+
+Offline (:func:`predict`), as in the paper's section 3.4:
+
+1. the clip is mapped to the canonical skeleton and resampled to the model's rate (100 Hz);
+2. windows of T frames start every ``step`` frames (the last window always ends on the
+   last frame); each window's per-frame predictions (forward, lateral displacement, height,
+   all in leg lengths) are rotated back to the world from the window's heading frame;
+3. every frame's predictions from all windows that contain it are averaged (the paper's
+   ensemble); their standard deviation is kept as a per-frame uncertainty;
+4. displacements are scaled by the clip's leg length and integrated from the clip's first
+   frame (or a given start); the height is used directly;
+5. the centre-of-mass (CM) trajectory becomes the pelvis and rig-root trajectory through the
+   pose's own CM-to-pelvis offset, and is resampled back to the input's frame times.
+
+Clips shorter than one window are padded by repeating their first and last pose (centred);
+the padded frames' predictions are discarded.  Frame 0 has no displacement of its own: the
+trajectory starts there.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import skeleton as sk
+from .features import WINDOW, Clip, frame_arrays, load_clip, window_inputs
+
+DEFAULT_STEP = 1
+
+
+# ----------------------------------------------------------------------------------------
+# Models: a shipped name or a checkpoint, run by ONNX Runtime when an .onnx is available.
+
+class Runner:
+    """Runs a trained network on raw windows ``(B, T, 57)`` → ``(B, T, 3)`` (leg lengths).
+
+    Uses ONNX Runtime when an ``.onnx`` export sits beside the checkpoint (the shipped models
+    have one) and PyTorch otherwise or when ``backend="torch"``.
+    """
+
+    def __init__(self, model: str | os.PathLike = "unet", backend: str = "auto", threads: int | None = None):
+        from .model import load_network, resolve_model_path
+
+        self.path = resolve_model_path(model)
+        self.network, self.config = load_network(self.path)
+        self.window = int(self.config.get("window", WINDOW))
+        self.fps = float(self.config.get("fps", 100.0))
+        self.vertical = self.config.get("vertical", "absolute")
+        self.target = self.config.get("target", "cm")
+        onnx_path = self.path.with_suffix(".onnx")
+        self.backend = "onnx" if backend in ("auto", "onnx") and onnx_path.exists() else "torch"
+        if backend == "onnx" and self.backend != "onnx":
+            raise FileNotFoundError(f"{onnx_path}: no ONNX export; run `stride export {model} -o {onnx_path}`")
+        if self.backend == "onnx":
+            import onnxruntime as ort
+
+            opts = ort.SessionOptions()
+            if threads:
+                opts.intra_op_num_threads = threads
+                opts.inter_op_num_threads = 1
+            self.session = ort.InferenceSession(str(onnx_path), opts, providers=["CPUExecutionProvider"])
+            self._input = self.session.get_inputs()[0].name
+        else:
+            import torch
+
+            if threads:
+                torch.set_num_threads(threads)
+            self.network.eval()
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        x = np.ascontiguousarray(x, dtype=np.float32)
+        if self.backend == "onnx":
+            return self.session.run(None, {self._input: x})[0]
+        import torch
+
+        with torch.inference_mode():
+            return self.network(torch.from_numpy(x)).numpy()
+
+
+def _runner(model) -> Runner:
+    return model if isinstance(model, Runner) else Runner(model)
+
+
+# ----------------------------------------------------------------------------------------
+# Offline prediction.
+
+@dataclass
+class Trajectory:
+    """A predicted global trajectory, canonical frame (cm, Y up), at ``fps``.
+
+    Attributes:
+        cm: ``(frames, 3)`` centre of mass.
+        pelvis: ``(frames, 3)`` pelvis point (midpoint of the hips).
+        uncertainty: ``(frames, 3)`` spread (std) over the ensemble of windows of the
+            forward, lateral (cm/frame) and height (cm) predictions.
+        fps: frame rate.
+        clip: the canonical clip predicted on (pose and its source conventions).
+        reference_cm / reference_pelvis: the input's own trajectory (only meaningful when the
+            input has a real global root), ``(frames, 3)``.
+    """
+
+    cm: np.ndarray
+    pelvis: np.ndarray
+    uncertainty: np.ndarray
+    fps: float
+    clip: Clip = field(repr=False)
+    reference_cm: np.ndarray | None = field(default=None, repr=False)
+    reference_pelvis: np.ndarray | None = field(default=None, repr=False)
+    method: str = "unet"
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.cm)
+
+    @property
+    def joints(self) -> np.ndarray:
+        """``(frames, 20, 3)`` canonical joints moved onto the predicted pelvis, cm."""
+        j = self.clip.joints
+        return j - j[:, :1] + self.pelvis[:, None]
+
+
+def window_starts(n_frames: int, window: int, step: int) -> np.ndarray:
+    """Starts of windows every ``step`` frames; the last window ends on the last frame."""
+    last = n_frames - window
+    starts = np.arange(0, last + 1, step)
+    return starts if starts[-1] == last else np.append(starts, last)
+
+
+def ensemble(runner: Runner, pose: np.ndarray, heading: np.ndarray, step: int = DEFAULT_STEP,
+             batch: int = 512) -> tuple[np.ndarray, np.ndarray]:
+    """Per-frame mean and std of all window predictions, rotated to the world.
+
+    Args:
+        pose, heading: per-frame arrays of :func:`stride.features.frame_arrays`
+            (``(frames, 19, 3)``, ``(frames,)``), at least one window long.
+    Returns:
+        ``(mean, std)`` each ``(frames, 3)``: world (x, z) displacement per frame and height,
+        in leg lengths; ``std`` is the spread in the heading frame (forward, lateral, height).
+    """
+    n, t = len(pose), runner.window
+    starts = window_starts(n, t, step)
+    acc = np.zeros((n, 3))  # world-frame sums (for the mean)
+    acc_h = np.zeros((n, 3))  # heading-frame sums and squares (for the spread)
+    acc2 = np.zeros((n, 3))
+    cnt = np.zeros(n)
+    for b in range(0, len(starts), batch):
+        s = starts[b:b + batch]
+        y = runner(window_inputs(pose, heading, s, t)).astype(np.float64)  # (B, T, 3)
+        th = heading[s].astype(np.float64)[:, None]
+        c, sn = np.cos(th), np.sin(th)
+        world = np.stack([y[..., 0] * sn + y[..., 1] * c, y[..., 0] * c - y[..., 1] * sn, y[..., 2]], -1)
+        for k in range(t):  # starts are unique, so fancy-index += is exact
+            acc[s + k] += world[:, k]
+            acc_h[s + k] += y[:, k]
+            acc2[s + k] += y[:, k] ** 2
+            cnt[s + k] += 1.0
+    mean = acc / cnt[:, None]
+    mean_h = acc_h / cnt[:, None]
+    std = np.sqrt(np.maximum(acc2 / cnt[:, None] - mean_h ** 2, 0.0))
+    return mean, std
+
+
+def _pad(arrays: dict[str, np.ndarray], window: int) -> tuple[dict[str, np.ndarray], int]:
+    n = len(arrays["pose"])
+    if n >= window:
+        return arrays, 0
+    before = (window - n) // 2
+    after = window - n - before
+    return {k: np.concatenate([v[:1].repeat(before, 0), v, v[-1:].repeat(after, 0)]) for k, v in arrays.items()}, before
+
+
+def predict_clip(clip: Clip, model="unet", step: int = DEFAULT_STEP, start: np.ndarray | None = None) -> Trajectory:
+    """Predict the trajectory of a canonical clip (already at the model's rate)."""
+    runner = _runner(model)
+    if abs(clip.fps - runner.fps) > 1e-6:
+        raise ValueError(f"{clip.name}: clip is at {clip.fps:g} Hz but the model expects {runner.fps:g} Hz; "
+                         "load it with load_clip(..., fps=model rate)")
+    arrays = frame_arrays(clip)
+    padded, before = _pad(arrays, runner.window)
+    mean, std = ensemble(runner, padded["pose"], padded["heading"], step)
+    mean, std = mean[before:before + clip.n_frames], std[before:before + clip.n_frames]
+    leg = clip.leg
+    track_pose = clip.cm if runner.target == "cm" else clip.joints[:, sk.PELVIS]
+    offset = track_pose - clip.joints[:, sk.PELVIS]  # pose-only: from pelvis to the tracked point
+    ref = track_pose.copy()
+    origin = ref[0] if start is None else np.asarray(start, dtype=np.float64)
+    track = np.zeros((clip.n_frames, 3))
+    d = mean[:, :2] * leg
+    d[0] = 0.0
+    track[:, [0, 2]] = origin[[0, 2]] + np.cumsum(d, axis=0)
+    if runner.vertical == "absolute":
+        track[:, 1] = mean[:, 2] * leg + clip.floor
+    else:
+        dv = mean[:, 2] * leg
+        dv[0] = 0.0
+        track[:, 1] = origin[1] + np.cumsum(dv)
+    pelvis = track - offset
+    cm = pelvis + (clip.cm - clip.joints[:, sk.PELVIS])
+    return Trajectory(cm=cm, pelvis=pelvis, uncertainty=std * leg, fps=clip.fps, clip=clip,
+                      reference_cm=clip.cm.copy(), reference_pelvis=clip.joints[:, sk.PELVIS].copy(),
+                      method=Path(str(runner.path)).stem)
+
+
+def predict(source, model="unet", step: int = DEFAULT_STEP, start=None, mapping=None,
+            units: str | None = None, up: str | None = None, floor: float = 0.0) -> Trajectory:
+    """Predict the global trajectory of a clip from its pose alone.
+
+    Args:
+        source: BVH path, :class:`~stride.io.Motion`, or :class:`~stride.features.Clip`.
+        model: shipped model name (``"unet"``, ``"cnn"``, ``"unet-rwi"``), a checkpoint path,
+            or a :class:`Runner`.
+        step: frames between window starts (1 = the paper's full ensemble).
+        start: ``(3,)`` start position in cm (canonical frame); default: the input's own CM at
+            its first frame.
+        mapping, units, up, floor: see :func:`stride.features.load_clip`.
+    Returns:
+        A :class:`Trajectory` at the model's rate (100 Hz).
+    """
+    runner = _runner(model)
+    clip = source if isinstance(source, Clip) else load_clip(source, fps=runner.fps, mapping=mapping,
+                                                              units=units, up=up, floor=floor)
+    return predict_clip(clip, runner, step=step, start=start)
+
+
+# ----------------------------------------------------------------------------------------
+# Writing the result back into the user's file.
+
+def translation_joint(motion, mapping: sk.RigMapping) -> int:
+    """The rig joint that carries the global translation.
+
+    Among the joints with position channels on the path from the root to the hips' common
+    ancestor, the one whose positions vary most over the clip (Bandai: ``Hips``, since its
+    ``joint_Root`` stays at the origin); the deepest one when none varies (pose-only input).
+    """
+    parents = motion.parents
+    i, path = mapping.joints["left_hip"], []
+    while i >= 0:
+        path.append(i)
+        i = int(parents[i])
+    right = set()
+    i = mapping.joints["right_hip"]
+    while i >= 0:
+        right.add(i)
+        i = int(parents[i])
+    base = next(j for j in path if j in right)
+    chain = [j for j in path[path.index(base):] if any(c.endswith("position") for c in motion.channels[j])]
+    if not chain:
+        raise ValueError(f"{motion.path}: no joint above the hips has position channels; cannot write a "
+                         "global trajectory into this file")
+    spread = [float(np.ptp(motion.local_positions[:, j], axis=0).max()) if motion.n_frames else 0.0 for j in chain]
+    best = int(np.argmax(spread))
+    return chain[best] if spread[best] > 1e-9 else chain[0]
+
+
+def _resample_track(track: np.ndarray, fps: float, times: np.ndarray) -> np.ndarray:
+    """Linear interpolation of ``(frames, 3)`` samples at ``k / fps`` onto ``times`` (s),
+    extrapolating linearly past the last sample (at most one 1/fps step)."""
+    t = np.arange(len(track)) / fps
+    if len(track) == 1:
+        return np.repeat(track, len(times), axis=0)
+    out = np.stack([np.interp(times, t, track[:, a]) for a in range(3)], axis=1)
+    late = times > t[-1]
+    if late.any():
+        v = (track[-1] - track[-2]) * fps
+        out[late] = track[-1] + (times[late] - t[-1])[:, None] * v
+    return out
+
+
+def apply_to_motion(traj: Trajectory, motion):
+    """The input motion with only its global translation replaced by the prediction.
+
+    The pelvis trajectory is converted to the file's units and axes, resampled to the
+    file's frame times, and written into the position channels of
+    :func:`translation_joint`; every other channel value is kept bit-identical.
+
+    Returns:
+        A new :class:`~stride.io.Motion`.
+    """
+    from scipy.spatial.transform import Rotation
+
+    clip = traj.clip
+    mapping = clip.mapping or sk.map_rig(motion)
+    g = motion.global_positions()
+    pelvis_in, _ = sk.canonical_joints(motion, mapping, g)
+    pelvis_in = pelvis_in[:, sk.PELVIS]
+    times = np.arange(motion.n_frames) * motion.frame_time
+    pelvis_new = _resample_track(sk.from_canonical(traj.pelvis, clip.scale_cm, clip.up), traj.fps, times)
+    tj = translation_joint(motion, mapping)
+    target = pelvis_new + (g[:, tj] - pelvis_in)
+    parent = int(motion.parents[tj])
+    if parent >= 0:
+        rot = Rotation.from_quat(motion.global_rotations()[:, parent].reshape(-1, 4))
+        target = rot.inv().apply(target - g[:, parent])
+    values = motion.channel_values.copy()
+    col = int(sum(len(c) for c in motion.channels[:tj]))
+    for k, name in enumerate(motion.channels[tj]):
+        if name.endswith("position"):
+            values[:, col + k] = target[:, "XYZ".index(name[0].upper())]
+    return dataclasses.replace(motion, channel_values=values)
+
+
+def _atomic_write(path: Path, write) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def trajectory_table(traj: Trajectory) -> dict[str, np.ndarray]:
+    """Columns of the trajectory files: time (s), pelvis, CM (cm, canonical Y up) and uncertainty."""
+    t = np.arange(traj.n_frames) / traj.fps
+    cols = {"time_s": t}
+    for name, arr in (("pelvis", traj.pelvis), ("cm", traj.cm)):
+        for a, axis in enumerate("xyz"):
+            cols[f"{name}_{axis}_cm"] = arr[:, a]
+    for a, axis in enumerate(("forward_cm_per_frame", "lateral_cm_per_frame", "height_cm")):
+        cols[f"uncertainty_{axis}"] = traj.uncertainty[:, a]
+    return cols
+
+
+def save_trajectory(traj: Trajectory, path: str | os.PathLike) -> Path:
+    """Write the trajectory as ``.csv``, ``.npz`` or ``.json`` (by suffix), atomically."""
+    path = Path(path)
+    cols = trajectory_table(traj)
+    suffix = path.suffix.lower()
+    if suffix == ".csv":
+        data = np.stack(list(cols.values()), axis=1)
+        _atomic_write(path, lambda tmp: np.savetxt(tmp, data, delimiter=",", header=",".join(cols),
+                                                   comments="", fmt="%.6f"))
+    elif suffix == ".npz":
+        _atomic_write(path, lambda tmp: np.savez(open(tmp, "wb"), fps=traj.fps, **cols))
+    elif suffix == ".json":
+        doc = {"fps": traj.fps, "frame": "canonical: cm, Y up", "method": traj.method,
+               **{k: np.round(v, 6).tolist() for k, v in cols.items()}}
+        _atomic_write(path, lambda tmp: Path(tmp).write_text(json.dumps(doc)))
+    else:
+        raise ValueError(f"{path}: unknown trajectory format {suffix!r}; use .csv, .npz or .json")
+    return path
+
+
+# ----------------------------------------------------------------------------------------
+# Many files: `stride predict`.
+
+FORMATS = ("bvh", "csv", "npz", "json", "png")
+_WORKER: dict = {}
+
+
+def _expand_inputs(inputs: list[str]) -> list[Path]:
+    import glob
+
+    files: list[Path] = []
+    for item in inputs:
+        p = Path(item)
+        if p.is_dir():
+            files += sorted(p.rglob("*.bvh"))
+        elif any(ch in item for ch in "*?["):
+            files += sorted(Path(f) for f in glob.glob(item, recursive=True))
+        else:
+            files.append(p)
+    if not files:
+        raise FileNotFoundError(f"no .bvh files found in {' '.join(inputs)}")
+    return files
+
+
+def predict_file(path: Path, out: Path, formats: tuple[str, ...], model="unet", step: int = DEFAULT_STEP,
+                 **load) -> list[Path]:
+    """Predict one file and write the requested outputs ``out/<stem>.<format>`` (or ``out`` itself
+    when it ends in ``.bvh`` and only one input is given)."""
+    from .io import read_bvh, write_bvh
+    from .plots import trajectory_figure
+
+    motion = read_bvh(path)
+    traj = predict(motion, model=model, step=step, **load)
+    stem_path = out if out.suffix.lower() == ".bvh" else out / path.stem
+    written = []
+    for fmt in formats:
+        target = stem_path.with_suffix(f".{fmt}")
+        if target.resolve() == Path(path).resolve():
+            raise FileExistsError(f"{target}: refusing to overwrite the input file; choose another -o")
+        if fmt == "bvh":
+            write_bvh(apply_to_motion(traj, motion), target)
+        elif fmt == "png":
+            trajectory_figure(target, traj.fps, traj.clip.heading, {traj.method: traj.cm},
+                              reference=traj.reference_cm, title=f"{path.name} — {traj.method}")
+        else:
+            save_trajectory(traj, target)
+        written.append(target)
+    return written
+
+
+def _worker_init(model, backend):
+    _WORKER["runner"] = Runner(model, backend=backend, threads=1)
+
+
+def _worker_run(job):
+    path, out, formats, step, load = job
+    try:
+        return str(path), [str(p) for p in predict_file(path, out, formats, _WORKER["runner"], step, **load)], None
+    except Exception as e:  # one bad file must not stop the others
+        return str(path), [], f"{type(e).__name__}: {e}"
+
+
+def predict_files(inputs: list[str], out: str | os.PathLike, formats=("bvh", "csv", "png"), model="unet",
+                  step: int = DEFAULT_STEP, workers: int | None = None, backend: str = "auto",
+                  progress: bool = True, **load) -> tuple[dict[str, list[str]], dict[str, str]]:
+    """Predict many files in parallel; returns ``(written, failed)`` keyed by input path."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from tqdm import tqdm
+
+    files = _expand_inputs(list(inputs))
+    out = Path(out)
+    if out.suffix.lower() == ".bvh" and len(files) > 1:
+        raise ValueError(f"-o {out}: several inputs need an output folder, not a .bvh file")
+    bad = [f for f in formats if f not in FORMATS]
+    if bad:
+        raise ValueError(f"unknown output format(s) {bad}; choose from {list(FORMATS)}")
+    Runner(model, backend=backend)  # fail fast on a bad --model, in this process
+    jobs = [(f, out, tuple(formats), step, load) for f in files]
+    workers = max(1, min(workers or os.cpu_count() or 1, len(files)))
+    written, failed = {}, {}
+    with ProcessPoolExecutor(workers, initializer=_worker_init, initargs=(model, backend)) as ex:
+        for path, paths, err in tqdm(ex.map(_worker_run, jobs), total=len(jobs), desc="predict", unit="file",
+                                     disable=not progress):
+            if err:
+                failed[path] = err
+            else:
+                written[path] = paths
+    return written, failed
+
+
+def register_cli(sub) -> None:
+    p = sub.add_parser("predict", help="predict the global trajectory of clips and write it into them")
+    p.add_argument("inputs", nargs="+", help="BVH files, folders or globs")
+    p.add_argument("-o", "--out", required=True, help="output folder (or a .bvh file for one input)")
+    p.add_argument("--model", default="unet", help="shipped model (unet, cnn, unet-rwi) or checkpoint path")
+    p.add_argument("--formats", default="bvh,csv,png", help=f"comma-separated, from {','.join(FORMATS)}")
+    p.add_argument("--step", type=int, default=DEFAULT_STEP, help="frames between window starts")
+    p.add_argument("--workers", type=int, default=None, help="parallel processes (default: all cores)")
+    p.add_argument("--backend", choices=["auto", "onnx", "torch"], default="auto")
+    p.add_argument("--mapping", help="joint mapping file (TOML/JSON) for unknown rigs")
+    p.add_argument("--units", choices=list(sk.UNITS_CM), help="override the detected length unit")
+    p.add_argument("--up", choices=["y", "z"], help="override the detected up axis")
+    p.add_argument("--floor", type=float, default=0.0, help="floor height in file units (default 0)")
+
+    def run(args) -> int:
+        written, failed = predict_files(args.inputs, args.out, tuple(args.formats.split(",")), args.model,
+                                        args.step, args.workers, args.backend, mapping=args.mapping,
+                                        units=args.units, up=args.up, floor=args.floor)
+        for path, paths in written.items():
+            print(f"{path} -> {', '.join(paths)}")
+        for path, err in failed.items():
+            print(f"FAILED {path}: {err}")
+        print(f"{len(written)} done, {len(failed)} failed")
+        return 1 if failed else 0
+
+    p.set_defaults(func=run)
