@@ -56,3 +56,45 @@ def trajectory_figure(path, fps: float, heading: np.ndarray, tracks: dict[str, n
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def error_density_figure(path, per_frame: dict[str, list[dict]]) -> Path:
+    """Probability densities of per-frame errors per axis and method (paper Figure 6).
+
+    Args:
+        per_frame: method → list of :func:`stride.metrics.per_frame_errors` dicts (one per clip).
+    """
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    for ax, key, unit, lim in zip(axes, ("forward", "lateral", "vertical"), ("cm/frame", "cm/frame", "cm"),
+                                  (1.0, 1.0, 20.0)):
+        bins = np.linspace(-lim, lim, 161)
+        for method, clips in per_frame.items():
+            if clips:
+                e = np.concatenate([c[key] for c in clips])
+                ax.hist(e, bins=bins, density=True, histtype="step", lw=1.3, label=method)
+        ax.set_xlabel(f"{key} error ({unit})")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("density")
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def cumulative_error_figure(path, clip_means: dict[str, dict]) -> Path:
+    """Cumulative error (cm) vs travelled distance (m) for each method (TransPose protocol)."""
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for method, c in clip_means.items():
+        d = [k for k in range(1, 8) if f"cum_err_{k}m" in c]
+        ax.plot(d, [c[f"cum_err_{k}m"] for k in d], marker="o", label=method)
+    ax.set_xlabel("travelled distance (m)")
+    ax.set_ylabel("cumulative error (cm)")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,224 @@
+"""``stride evaluate``: every method on the same clips with the metrics of peers.md.
+
+Methods: ``unet`` (the shipped u-net, or ``--model``), ``cnn`` (the paper's CNN baseline),
+``unet-rwi`` (u-net trained on run/walk/idle only) and ``foot-locking`` (what IMU suits do
+live).  Inputs are BVH clips that carry a real global root (the reference); every method
+sees only their pose.  Metric definitions: :mod:`stride.metrics`.
+"""
+from __future__ import annotations
+
+import json
+import os
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from . import metrics as M
+from . import skeleton as sk
+from .dataset import labels_from_name
+from .features import DEFAULT_FPS, load_clip
+
+LEARNED = {"unet": "unet", "cnn": "cnn", "unet-rwi": "unet-rwi"}
+METHODS = (*LEARNED, "foot-locking")
+_RUNNERS: dict = {}
+
+
+def method_trajectory(clip, method: str, model=None, step: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Predicted ``(joints (F, 20, 3), cm (F, 3))`` of a canonical clip by one method, in cm.
+
+    The prediction starts where the reference starts (peers.md: aligned at the first frame).
+    """
+    from .footlock import foot_locking
+    from .reconstruction import Runner, predict_clip
+
+    rel = clip.joints - clip.joints[:, :1]
+    cm_offset = clip.cm - clip.joints[:, sk.PELVIS]
+    if method == "foot-locking":
+        pelvis = foot_locking(rel, clip.fps, floor=clip.floor, start=clip.joints[0, sk.PELVIS])
+    elif method in LEARNED:
+        key = model or LEARNED[method]
+        if key not in _RUNNERS:
+            _RUNNERS[key] = Runner(key, threads=1)
+        pelvis = predict_clip(clip, _RUNNERS[key], step=step).pelvis
+    else:
+        raise ValueError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+    return rel + pelvis[:, None], pelvis + cm_offset
+
+
+def _evaluate_file(job) -> dict:
+    path, methods, models, step = job
+    try:
+        clip = load_clip(path, fps=DEFAULT_FPS)
+    except Exception as e:
+        return {"file": str(path), "error": f"{type(e).__name__}: {e}"}
+    ref_j, ref_cm = clip.joints, clip.cm
+    out = {"file": Path(path).name, "content": labels_from_name(Path(path).name)[0],
+           "path_cm": float(M.path_length(ref_cm)[-1]), "frames": clip.n_frames, "methods": {},
+           "reference_cm": ref_cm, "heading": clip.heading}
+    for method in methods:
+        try:
+            pj, pc = method_trajectory(clip, method, models.get(method), step)
+        except Exception as e:
+            out["methods"][method] = {"error": f"{type(e).__name__}: {e}"}
+            continue
+        r = M.evaluate_clip(pj, ref_j, pc, ref_cm, fps=clip.fps)
+        pred = M.align_start(pc, ref_cm)
+        r["max_excursion_cm"] = float(np.linalg.norm((pred - pred[:1])[:, [0, 2]], axis=1).max())
+        r["cm"] = pred
+        out["methods"][method] = r
+    return out
+
+
+def evaluate_files(inputs: list[str], methods=("unet", "cnn", "foot-locking"), models: dict | None = None,
+                   step: int = 1, workers: int | None = None, split: tuple[str, str] | None = None,
+                   progress: bool = True) -> list[dict]:
+    """Evaluate methods on BVH clips; returns one record per clip (see :func:`_evaluate_file`).
+
+    ``split``: ``(manifest.json, "test")`` keeps only the files the manifest puts in that split.
+    """
+    from tqdm import tqdm
+
+    from .reconstruction import _expand_inputs
+
+    files = _expand_inputs(list(inputs))
+    if split:
+        manifest = json.loads(Path(split[0]).read_text())
+        keep = {c["name"] for c in manifest["clips"] if c["split"] == split[1]}
+        files = [f for f in files if f.name in keep]
+        if not files:
+            raise FileNotFoundError(f"none of the inputs is in the {split[1]!r} split of {split[0]}")
+    bad = [m for m in methods if m not in METHODS]
+    if bad:
+        raise ValueError(f"unknown method(s) {bad}; choose from {', '.join(METHODS)}")
+    jobs = [(f, tuple(methods), dict(models or {}), step) for f in files]
+    workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
+    with ProcessPoolExecutor(workers) as ex:
+        return list(tqdm(ex.map(_evaluate_file, jobs, chunksize=4), total=len(jobs), desc="evaluate",
+                         unit="clip", disable=not progress))
+
+
+STATIONARY = {"bow", "bye", "byebye", "respond", "call", "guide", "wave-both-hands", "wave-left-hand",
+              "wave-right-hand", "raise-up-both-hands", "raise-up-left-hand", "raise-up-right-hand"}
+
+
+def summarise_records(records: list[dict], methods) -> dict:
+    """Per method: metrics.summarise overall and per content label, plus per-clip rows."""
+    good = [r for r in records if "error" not in r]
+    out = {"clips": len(good), "failed": [r for r in records if "error" in r], "methods": {}}
+    for m in methods:
+        rows = [(r, r["methods"][m]) for r in good if "error" not in r["methods"].get(m, {"error": 1})]
+        s = M.summarise([x for _, x in rows], [r["content"] for r, _ in rows])
+        idle = [x["max_excursion_cm"] for r, x in rows if r["content"] in STATIONARY]
+        s["stationary_max_excursion_cm"] = float(np.mean(idle)) if idle else None
+        s["per_clip"] = [{"file": r["file"], "content": r["content"], "path_cm": round(r["path_cm"], 1),
+                          "end_drift_cm": round(x["end_drift_cm"], 2), "end_drift_pct": round(x["end_drift_pct"], 2),
+                          "cum_err_5m": x.get("cum_err_5m"), "max_excursion_cm": round(x["max_excursion_cm"], 2)}
+                         for r, x in rows]
+        out["methods"][m] = s
+    return out
+
+
+def _fmt(v, nd=2) -> str:
+    return "–" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.{nd}f}"
+
+
+def write_report(records: list[dict], methods, report: str | os.PathLike, title: str = "stride evaluation",
+                 command: str = "", figure_clips: int = 4) -> dict:
+    """Write ``report.md``, ``metrics.json`` and figures into ``report``; returns the summary."""
+    from .plots import cumulative_error_figure, error_density_figure, trajectory_figure
+
+    report = Path(report)
+    report.mkdir(parents=True, exist_ok=True)
+    summary = summarise_records(records, methods)
+    summary["command"] = command
+    (report / "metrics.json").write_text(json.dumps(summary, indent=1, default=float))
+    good = [r for r in records if "error" not in r]
+    lines = [f"# {title}", "", f"{summary['clips']} clips; regenerate with:", "", "```", command, "```", ""]
+    lines += ["## Table 1 (per-frame errors, frames pooled over clips; 100 Hz)", "",
+              "| method | μ_f | μ_l | μ_v | σ_f | σ_l | σ_v |", "|---|---|---|---|---|---|---|"]
+    for m in methods:
+        t = summary["methods"][m]["overall"]["table1_pooled_frames"]
+        lines.append(f"| {m} | " + " | ".join(_fmt(t.get(k), 3) for k in
+                                               ("mu_f", "mu_l", "mu_v", "sigma_f", "sigma_l", "sigma_v")) + " |")
+    lines += ["", "forward/lateral in cm/frame, vertical (absolute height) in cm.", "",
+              "## Drift (per-clip means)", "",
+              "| method | cum. err 1 m | 2 m | 5 m | 7 m | err 2 s | 5 s | 10 s | end drift cm | end drift % | "
+              "foot sliding | jitter m/s³ | idle excursion cm |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for m in methods:
+        s = summary["methods"][m]
+        c = s["overall"]["clip_mean"]
+        lines.append(f"| {m} | " + " | ".join(_fmt(c.get(k), 1) for k in (
+            "cum_err_1m", "cum_err_2m", "cum_err_5m", "cum_err_7m", "disp_err_2s", "disp_err_5s", "disp_err_10s",
+            "end_drift_cm", "end_drift_pct")) + f" | {_fmt(c.get('foot_sliding'), 3)} | {_fmt(c.get('jitter'), 0)}"
+            f" | {_fmt(s['stationary_max_excursion_cm'], 1)} |")
+    lines += ["", "Cumulative error in cm after travelling d (TransPose protocol); error after t s in cm (3D, TIP "
+              "protocol); foot sliding in cm per 1/100 s on reference-planted frames; idle excursion: mean over "
+              "stationary clips of the largest horizontal distance of the predicted CM from its start.", "",
+              "## By motion class (per-clip means)", "", "| class | clips | " + " | ".join(
+                  f"{m} 5 m | {m} drift %" for m in methods) + " |", "|---|---|" + "---|---|" * len(methods)]
+    classes = sorted({r["content"] for r in good})
+    for cls in classes:
+        row = [cls, str(sum(r["content"] == cls for r in good))]
+        for m in methods:
+            c = summary["methods"][m]["by_class"].get(cls, {}).get("clip_mean", {})
+            row += [_fmt(c.get("cum_err_5m"), 1), _fmt(c.get("end_drift_pct"), 1)]
+        lines.append("| " + " | ".join(row) + " |")
+    lines += ["", "## Per clip: end-of-clip drift (% of path)", "",
+              "| clip | path m | " + " | ".join(methods) + " |", "|---|---|" + "---|" * len(methods)]
+    for r in good:
+        lines.append(f"| {r['file']} | {r['path_cm'] / 100:.2f} | " + " | ".join(
+            _fmt(r["methods"][m].get("end_drift_pct"), 1) for m in methods) + " |")
+    if summary["failed"]:
+        lines += ["", "## Failed clips", ""] + [f"- {r['file']}: {r['error']}" for r in summary["failed"]]
+    # figures
+    error_density_figure(report / "error_density.png",
+                         {m: [r["methods"][m]["per_frame"] for r in good if r["methods"][m].get("per_frame")]
+                          for m in methods})
+    cumulative_error_figure(report / "cumulative_error.png", {m: summary["methods"][m]["overall"]["clip_mean"]
+                                                              for m in methods})
+    lines += ["", "## Figures", "", "![error densities](error_density.png)", "",
+              "![cumulative error](cumulative_error.png)", ""]
+    chosen = sorted(good, key=lambda r: -r["path_cm"])[: figure_clips // 2]
+    chosen += [r for r in good if r["content"] in STATIONARY][:1]
+    chosen += [r for r in good if r["content"] in ("run", "dash")][:1]
+    for r in dict.fromkeys(id(r) for r in chosen):
+        rec = next(x for x in chosen if id(x) == r)
+        name = Path(rec["file"]).stem + ".png"
+        trajectory_figure(report / name, DEFAULT_FPS, rec["heading"],
+                          {m: rec["methods"][m]["cm"] for m in methods if "cm" in rec["methods"][m]},
+                          reference=rec["reference_cm"], title=rec["file"])
+        lines += [f"![{rec['file']}]({name})", ""]
+    (report / "report.md").write_text("\n".join(lines) + "\n")
+    return summary
+
+
+def register_cli(sub) -> None:
+    p = sub.add_parser("evaluate", help="compare methods on clips that have a real global root")
+    p.add_argument("inputs", nargs="+", help="BVH files, folders or globs (with a real global root)")
+    p.add_argument("--methods", default="unet,cnn,foot-locking", help=f"comma-separated, from {','.join(METHODS)}")
+    p.add_argument("--model", help="checkpoint for the 'unet' method (default: the shipped u-net)")
+    p.add_argument("--report", required=True, help="folder for report.md, metrics.json and figures")
+    p.add_argument("--manifest", help="cache manifest.json: evaluate only the clips of --split")
+    p.add_argument("--split", default="test", choices=["train", "val", "test"])
+    p.add_argument("--step", type=int, default=1, help="window step for the learned methods")
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--title", default="stride evaluation")
+    p.add_argument("--json", action="store_true", help="also print metrics.json to stdout")
+
+    def run(args) -> int:
+        import shlex
+        import sys
+
+        methods = tuple(args.methods.split(","))
+        records = evaluate_files(args.inputs, methods, {"unet": args.model} if args.model else {}, args.step,
+                                 args.workers, (args.manifest, args.split) if args.manifest else None)
+        command = "stride " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else ""
+        s = write_report(records, methods, args.report, args.title, command)
+        if args.json:
+            print(json.dumps(s, default=float))
+        print((Path(args.report) / "report.md").read_text())
+        return 0
+
+    p.set_defaults(func=run)
