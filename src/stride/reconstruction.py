@@ -383,6 +383,7 @@ def predict_file(path: Path, out: Path, formats: tuple[str, ...], model="unet", 
     motion = read_bvh(path)
     traj = predict(motion, model=model, step=step, **load)
     stem_path = out if out.suffix.lower() == ".bvh" else out / path.stem
+    stem_path.parent.mkdir(parents=True, exist_ok=True)
     written = []
     for fmt in formats:
         target = stem_path.with_suffix(f".{fmt}")

@@ -1,0 +1,154 @@
+"""Reconstruction mechanics (windows, ensemble, integration, writing back, streaming).
+
+These tests use a small deterministic network, so that they check the pipeline itself
+whatever the shipped weights; the shipped models are tested in test_model.py.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from stride import skeleton as sk
+from stride.features import load_clip
+from stride.io import read_bvh, write_bvh
+from stride.model import Network, save_checkpoint
+from stride.reconstruction import (Runner, apply_to_motion, predict, predict_files, save_trajectory,
+                                   translation_joint, window_starts)
+from stride.streaming import StreamingPredictor
+
+
+@pytest.fixture(scope="module")
+def tiny_model(tmp_path_factory):
+    torch.manual_seed(0)
+    net = Network("unet", {"width": 8, "kernel": 5, "window": 64, "fps": 100.0, "target": "cm",
+                           "vertical": "absolute"})
+    # plausible output scale: ~1 cm/frame forward at leg 80 cm, height ~1.1 leg
+    net.set_normalisation(np.zeros(57), np.full(57, 0.3), [0.012, 0.0, 1.1], [0.004, 0.002, 0.02])
+    return save_checkpoint(tmp_path_factory.mktemp("model") / "tiny.pt", net)
+
+
+def test_window_starts_cover_every_frame():
+    s = window_starts(200, 64, 10)
+    assert s[0] == 0 and s[-1] == 136 and np.all(np.diff(s) > 0)
+    assert window_starts(64, 64, 1).tolist() == [0]
+
+
+def test_offline_ensemble_and_integration(samples, tiny_model):
+    traj = predict(samples["bandai_walk"], model=tiny_model)
+    clip = traj.clip
+    assert traj.cm.shape == (clip.n_frames, 3) and traj.fps == 100.0
+    # starts at the input's own CM, integrates displacements, height used directly
+    np.testing.assert_allclose(traj.cm[0, [0, 2]], clip.cm[0, [0, 2]], atol=1e-9)
+    # the CM-to-pelvis offset comes from the pose
+    np.testing.assert_allclose(traj.cm - traj.pelvis, clip.cm - clip.joints[:, sk.PELVIS], atol=1e-9)
+    assert np.all(traj.uncertainty >= 0) and traj.uncertainty[clip.n_frames // 2].max() > 0
+    # first frame is covered by one window only: no spread
+    assert np.allclose(traj.uncertainty[0], 0.0)
+    # a given start moves the whole path
+    moved = predict(samples["bandai_walk"], model=tiny_model, start=np.array([100.0, 0.0, -50.0]))
+    np.testing.assert_allclose(moved.cm[:, [0, 2]] - traj.cm[:, [0, 2]],
+                               np.broadcast_to([100.0 - clip.cm[0, 0], -50.0 - clip.cm[0, 2]], (clip.n_frames, 2)),
+                               atol=1e-9)
+
+
+def test_short_clip_is_padded_not_dropped(samples, tiny_model):
+    m = read_bvh(samples["bandai_wave"]).crop(0, 12)  # 12 frames at 30 fps -> 37 at 100 Hz
+    traj = predict(m, model=tiny_model)
+    assert traj.n_frames == load_clip(m).n_frames == 37
+    assert np.all(np.isfinite(traj.cm))
+
+
+def test_streaming_equals_offline_at_full_delay(samples, tiny_model):
+    runner = Runner(tiny_model)
+    offline = predict(samples["bandai_walk"], model=runner)
+    clip = offline.clip
+    for delay in (64, 63):
+        sp = StreamingPredictor(runner, delay=delay)
+        est = []
+        for i in range(clip.n_frames):
+            est += sp.push(clip.joints[i], clip.lumbar[i])
+        est += sp.flush()
+        assert [e.frame for e in est] == list(range(clip.n_frames))
+        np.testing.assert_allclose(np.array([e.cm for e in est]), offline.cm, atol=1e-6)
+        np.testing.assert_allclose(np.array([e.uncertainty for e in est]), offline.uncertainty, atol=1e-6)
+
+
+def test_streaming_low_latency_schedule(samples, tiny_model):
+    clip = load_clip(samples["bandai_walk"])
+    sp = StreamingPredictor(tiny_model, delay=0)
+    counts = [len(sp.push(clip.joints[i], clip.lumbar[i])) for i in range(100)]
+    assert counts[:63] == [0] * 63 and counts[63] == 64 and counts[64:] == [1] * 36
+    with pytest.raises(ValueError, match="delay"):
+        StreamingPredictor(tiny_model, delay=65)
+
+
+def test_written_bvh_has_predicted_root_and_original_pose(samples, tiny_model, tmp_path):
+    import bvhio
+
+    m = read_bvh(samples["bandai_walk"])
+    traj = predict(m, model=tiny_model)
+    out = apply_to_motion(traj, m)
+    path = tmp_path / "walk_pred.bvh"
+    write_bvh(out, path)
+    back = read_bvh(path)
+    tj = translation_joint(m, sk.map_rig(m))
+    assert m.joint_names[tj] == "Hips"
+    # only the translation joint's position channels changed
+    col = sum(len(c) for c in m.channels[:tj])
+    changed = np.flatnonzero(np.any(back.channel_values != m.channel_values, axis=0))
+    assert set(changed) <= {col, col + 1, col + 2} and len(changed) == 3
+    assert back.joint_names == m.joint_names and back.frame_time == m.frame_time
+    # the re-read root follows the prediction (pelvis resampled to the input's 30 fps)
+    clip_back = load_clip(back)
+    np.testing.assert_allclose(clip_back.joints[:, sk.PELVIS], traj.pelvis, atol=0.05)
+    # pose relative to the translation joint unchanged (its descendants follow in file order)
+    g0, g1 = m.global_positions(), back.global_positions()
+    np.testing.assert_allclose(g1[:, tj:] - g1[:, tj:tj + 1], g0[:, tj:] - g0[:, tj:tj + 1], atol=1e-6)
+    # an independent reader agrees
+    root = bvhio.readAsHierarchy(str(path))
+    hips = root.filter("Hips")[0]
+    for f in (0, len(g1) // 2, len(g1) - 1):
+        root.loadPose(f)
+        np.testing.assert_allclose(np.array(hips.PositionWorld), g1[f, tj], atol=1e-3)
+
+
+def test_reference_trajectory_round_trips(samples, tiny_model):
+    """Writing back the input's own trajectory reproduces its channels (through 100 Hz and back:
+    linear interpolation of the 100 Hz track at the 30 fps frame times costs < 0.2 cm on a run)."""
+    m = read_bvh(samples["bandai_run"])
+    traj = predict(m, model=tiny_model)
+    ref = dataclasses.replace(traj, pelvis=traj.reference_pelvis)
+    out = apply_to_motion(ref, m)
+    np.testing.assert_allclose(out.channel_values, m.channel_values, atol=0.2)
+
+
+def test_trajectory_files(samples, tiny_model, tmp_path):
+    traj = predict(samples["bandai_wave"], model=tiny_model)
+    for suffix in (".csv", ".npz", ".json"):
+        save_trajectory(traj, tmp_path / f"t{suffix}")
+    csv = np.loadtxt(tmp_path / "t.csv", delimiter=",", skiprows=1)
+    assert csv.shape == (traj.n_frames, 10)
+    np.testing.assert_allclose(csv[:, 1:4], traj.pelvis, atol=1e-5)
+    assert np.load(tmp_path / "t.npz")["cm_y_cm"].shape == (traj.n_frames,)
+
+
+def test_many_files_one_bad(samples, tiny_model, tmp_path):
+    src = tmp_path / "in"
+    src.mkdir()
+    for name in ("bandai_walk", "bandai_wave"):
+        (src / f"{name}.bvh").write_bytes(samples[name].read_bytes())
+    (src / "broken.bvh").write_text("HIERARCHY\nROOT Hips\n{\n")
+    before = {p.name: p.read_bytes() for p in src.iterdir()}
+    written, failed = predict_files([str(src)], tmp_path / "out", ("bvh", "json", "png"), tiny_model,
+                                    workers=2, progress=False)
+    assert sorted(map(lambda p: p.split("/")[-1], written)) == ["bandai_walk.bvh", "bandai_wave.bvh"]
+    assert list(failed) == [str(src / "broken.bvh")] and "broken.bvh" in failed[str(src / "broken.bvh")]
+    assert (tmp_path / "out" / "bandai_walk.png").stat().st_size > 10_000
+    assert {p.name: p.read_bytes() for p in src.iterdir()} == before  # inputs untouched
+    with pytest.raises(FileExistsError):
+        from stride.reconstruction import predict_file
+
+        predict_file(src / "bandai_walk.bvh", src / "bandai_walk.bvh", ("bvh",), tiny_model)
