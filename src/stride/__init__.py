@@ -1,2 +1,20 @@
-"""stride: global position for pose-only motion capture."""
+"""stride: global position for pose-only motion capture.
+
+>>> import stride
+>>> motion = stride.read_bvh("clip.bvh")                  # any rig, units, up axis, rate
+>>> traj = stride.predict(motion, model="unet")          # Trajectory: cm, Y up, 100 Hz
+>>> stride.write_bvh(stride.apply_to_motion(traj, motion), "clip_global.bvh")
+
+Live: ``stride.StreamingPredictor(model="unet", delay=32).push(joints)`` per frame.
+"""
 __version__ = "0.1.0"
+
+from .features import Clip, load_clip  # noqa: E402
+from .io import BVHError, Motion, read_bvh, write_bvh  # noqa: E402
+from .reconstruction import Runner, Trajectory, apply_to_motion, predict, predict_files  # noqa: E402
+from .skeleton import CANONICAL_JOINTS, MappingError, map_rig  # noqa: E402
+from .streaming import StreamingPredictor  # noqa: E402
+
+__all__ = ["BVHError", "CANONICAL_JOINTS", "Clip", "MappingError", "Motion", "Runner", "StreamingPredictor",
+           "Trajectory", "apply_to_motion", "load_clip", "map_rig", "predict", "predict_files", "read_bvh",
+           "write_bvh"]
