@@ -1,0 +1,285 @@
+"""Networks, training (learning, resume, DDP), ONNX export and the shipped models.
+
+Everything trains on a tiny cache of the three bundled sample clips (one train, one
+validation, one test clip), with small widths and a few dozen steps, to stay fast on 2 cores.
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from stride import skeleton as sk
+from stride.dataset import prepare
+from stride.features import frame_arrays, load_clip, window_inputs
+from stride.model import (CNN, MODELS_DIR, SHIPPED, Network, UNet, conv_macs, count_parameters, load_checkpoint,
+                          load_network, resolve_model_path)
+from stride.train import PARENTS, augment_pose, train
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "src" / "stride" / "data"
+REFERENCE = ROOT / "tests" / "data" / "reference_predictions.npz"
+FAST = dict(batch_size=16, windows_per_epoch=64, val_windows=64, width=8, progress=False)
+
+
+@pytest.fixture(scope="session")
+def cache(tmp_path_factory):
+    clips = sorted(DATA.glob("*.bvh"))
+    assert len(clips) == 3, f"expected the 3 bundled sample clips in {DATA}"
+    out = tmp_path_factory.mktemp("cache")
+    prepare(DATA, out, workers=1, progress=False)
+    return out
+
+
+@pytest.fixture(scope="session")
+def tiny_run(cache, tmp_path_factory):
+    """A u-net trained for 2 short epochs: ``(out_dir, best checkpoint)``."""
+    out = tmp_path_factory.mktemp("tiny_run")
+    return out, train(cache, out, epochs=2, **FAST)
+
+
+def real_windows(count: int = 8) -> np.ndarray:
+    a = frame_arrays(load_clip(DATA / "bandai_walk.bvh"))
+    starts = np.linspace(1, len(a["pose"]) - 64, count).astype(np.int64)
+    return window_inputs(a["pose"], a["heading"], starts)
+
+
+# ----------------------------------------------------------------------------------------
+# Architectures.
+
+@pytest.mark.parametrize("arch", ["unet", "cnn"])
+def test_shapes(arch):
+    net = Network(arch, {"width": 8}).eval()
+    assert net(torch.randn(3, 64, 57)).shape == (3, 64, 3)
+    assert net(torch.from_numpy(real_windows(2))).shape == (2, 64, 3)
+
+
+def test_unet_kernel_and_depth():
+    assert UNet(width=8, kernel=3)(torch.randn(2, 64, 57)).shape == (2, 64, 3)
+    assert UNet(width=8, depth=2)(torch.randn(2, 32, 57)).shape == (2, 32, 3)
+    with pytest.raises(ValueError, match="odd"):
+        UNet(kernel=4)
+
+
+def test_unet_rejects_bad_window_and_features():
+    with pytest.raises(ValueError, match=r"multiple of 2\*\*depth = 8.*T = 60"):
+        UNet(width=8)(torch.randn(1, 60, 57))
+    with pytest.raises(ValueError, match=r"\(batch, T, 57\)"):
+        UNet(width=8)(torch.randn(1, 64, 50))
+    with pytest.raises(ValueError, match=r"\(batch, T, 57\)"):
+        CNN()(torch.randn(64, 57))
+
+
+def test_conv_macs_match_traced_convolutions():
+    """The analytic count equals C_in·C_out·k·T_out summed over the convolutions actually run."""
+    for net in (UNet(width=8), UNet(width=16, kernel=3), CNN()):
+        seen = []
+        hooks = [m.register_forward_hook(lambda m, i, o: seen.append(
+            m.in_channels * m.out_channels * m.kernel_size[0] * o.shape[-1]))
+            for m in net.modules() if isinstance(m, torch.nn.Conv1d)]
+        net.eval()(torch.randn(1, 64, 57))
+        for h in hooks:
+            h.remove()
+        assert conv_macs(net, 64) == sum(seen)
+    assert count_parameters(CNN()) == 57 * 40 * 5 + 40 + 40 * 20 * 5 + 20 + 20 * 10 * 5 + 10 + 10 * 3 * 5 + 3 + 2 * (40 + 20 + 10)
+
+
+def test_network_normalisation_round_trip():
+    net = Network("cnn").eval()
+    net.set_normalisation(np.full(57, 0.5), np.full(57, 2.0), [1.0, 2.0, 3.0], [0.1, 0.2, 0.3])
+    x = torch.randn(2, 64, 57)
+    y = net(x)
+    assert torch.allclose(y, net.net((x - 0.5) / 2.0) * torch.tensor([0.1, 0.2, 0.3]) + torch.tensor([1.0, 2.0, 3.0]))
+
+
+# ----------------------------------------------------------------------------------------
+# Augmentation.
+
+def _joints(x):
+    B, T = x.shape[:2]
+    j = np.zeros((B, T, 20, 3))
+    j[:, :, 1:] = x.reshape(B, T, 19, 3)
+    return j
+
+
+def _leg(j):
+    seg = lambda a, b: np.linalg.norm(j[..., a, :] - j[..., b, :], axis=-1)  # noqa: E731
+    return 0.5 * (seg(sk.LEFT_HIP, sk.LEFT_KNEE) + seg(sk.LEFT_KNEE, sk.LEFT_ANKLE)
+                  + seg(sk.RIGHT_HIP, sk.RIGHT_KNEE) + seg(sk.RIGHT_KNEE, sk.RIGHT_ANKLE))
+
+
+def test_augment_pose():
+    x = real_windows(4)
+    rng = np.random.default_rng(0)
+    assert augment_pose(x, rng) is x
+    j0 = _joints(x)
+    bone_len = lambda j: np.linalg.norm(j[:, :, 1:] - j[:, :, list(PARENTS[1:])], axis=-1)  # noqa: E731
+
+    jp = _joints(augment_pose(x, rng, proportions=0.15))
+    np.testing.assert_allclose(_leg(jp), _leg(j0), rtol=1e-5)  # legs stay the unit
+    ratio = bone_len(jp) / bone_len(j0)  # (B, T, 19): constant in time, varies by body part
+    np.testing.assert_allclose(ratio, np.broadcast_to(ratio[:, :1], ratio.shape), rtol=1e-4)
+    arm = ratio[:, 0, sk.LEFT_ELBOW - 1]
+    assert np.all((arm > 0.85 / 1.15 - 1e-6) & (arm < 1.15 / 0.85 + 1e-6)) and np.ptp(arm) > 0.01
+    np.testing.assert_allclose(ratio[:, 0, sk.LEFT_ELBOW - 1], ratio[:, 0, sk.RIGHT_WRIST - 1], rtol=1e-4)
+
+    jr = _joints(augment_pose(x, rng, rotation_noise_deg=5.0))
+    np.testing.assert_allclose(bone_len(jr), bone_len(j0), rtol=1e-4, atol=1e-6)  # rotations keep lengths
+    np.testing.assert_allclose(jr[:, :, [sk.LEFT_HIP, sk.RIGHT_HIP]], j0[:, :, [sk.LEFT_HIP, sk.RIGHT_HIP]], atol=1e-6)
+    moved = np.linalg.norm(jr[:, :, sk.HEAD] - j0[:, :, sk.HEAD], axis=-1)
+    assert 0.005 < moved.mean() < 0.3
+
+
+# ----------------------------------------------------------------------------------------
+# Training.
+
+@pytest.mark.parametrize("arch", ["unet", "cnn"])
+def test_training_loss_falls(cache, tmp_path, arch):
+    # 12 epochs x 4 batches of 16 = 48 steps; compare the first and last 8 steps.
+    best = train(cache, tmp_path, arch=arch, epochs=12, **{**FAST, "width": 16, "lr": 2e-3})
+    losses = [h["train_loss"] for h in json.loads((tmp_path / "history.json").read_text())]
+    assert len(losses) == 12
+    assert np.mean(losses[-2:]) < 0.7 * np.mean(losses[:2]), losses
+    assert best == tmp_path / "best.pt" and (tmp_path / "loss.png").stat().st_size > 1000
+    net, config = load_network(best)
+    assert net.arch == arch and config["window"] == 64 and config["target"] == "cm"
+    assert config["vertical"] == "absolute" and config["subset"] == "ALL" and config["fps"] == 100.0
+
+
+def test_resume_continues(cache, tiny_run, tmp_path):
+    out, _ = tiny_run
+    full = json.loads((out / "history.json").read_text())
+    train(cache, tmp_path, epochs=1, **FAST)  # "killed" after one epoch
+    first = load_checkpoint(tmp_path / "last.pt")
+    assert first["epoch"] == 1 and len(first["history"]) == 1 and "optimizer" in first
+    train(cache, tmp_path, epochs=2, **FAST)
+    last = load_checkpoint(tmp_path / "last.pt")
+    assert last["epoch"] == 2 and [h["epoch"] for h in last["history"]] == [1, 2]
+    assert last["history"][0] == first["history"][0]
+    # Same windows, augmentation and optimizer state as the uninterrupted run.
+    for a, b in zip(last["history"], full):
+        assert a["train_loss"] == pytest.approx(b["train_loss"], rel=1e-4)
+        assert a["val_loss"] == pytest.approx(b["val_loss"], rel=1e-4)
+    want = load_checkpoint(out / "last.pt")["state_dict"]
+    for k, v in last["state_dict"].items():
+        torch.testing.assert_close(v, want[k], rtol=1e-4, atol=1e-5)
+
+
+def test_time_limit_saves_mid_epoch_and_resumes(cache, tmp_path):
+    train(cache, tmp_path, epochs=1, time_limit_s=0.0, **FAST)  # stops after the first batch
+    ckpt = load_checkpoint(tmp_path / "last.pt")
+    assert ckpt["epoch"] == 0 and ckpt["step"] == 1 and ckpt["partial"]["steps"] == 1
+    assert not (tmp_path / "best.pt").exists()
+    best = train(cache, tmp_path, epochs=1, **FAST)
+    ckpt = load_checkpoint(tmp_path / "last.pt")
+    assert ckpt["epoch"] == 1 and ckpt["step"] == 0 and best.exists()
+
+
+def test_resume_refuses_other_settings(cache, tiny_run):
+    out, _ = tiny_run
+    with pytest.raises(ValueError, match="other settings"):
+        train(cache, out, epochs=3, **{**FAST, "width": 16})
+
+
+def test_optimizer_restart_is_recorded(cache, tmp_path):
+    train(cache, tmp_path, epochs=3, restart_optimizer_every=2, **FAST)
+    history = json.loads((tmp_path / "history.json").read_text())
+    assert [h["optimizer_restart"] for h in history] == [False, False, True]  # after every 2 epochs
+
+
+def test_ddp_two_cpu_processes(cache, tmp_path):
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "STRIDE_THREADS": "1"}
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2",
+           "-m", "stride.train", "--cache", str(cache), "--out", str(tmp_path), "--epochs", "1",
+           "--batch-size", "16", "--windows-per-epoch", "64", "--val-windows", "64", "--width", "8",
+           "--device", "cpu", "--no-progress"]
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=240)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    ckpt = load_checkpoint(tmp_path / "best.pt")
+    assert ckpt["epoch"] == 1 and ckpt["config"]["train"]["world_size"] == 2
+    assert ckpt["history"][0]["windows"] == 64
+    net, _ = load_network(tmp_path / "best.pt")
+    assert torch.isfinite(net(torch.from_numpy(real_windows(2)))).all()
+
+
+# ----------------------------------------------------------------------------------------
+# Export and loading.
+
+def test_onnx_export_matches_pytorch(tiny_run, tmp_path):
+    import onnxruntime as ort
+
+    from stride.export import export_onnx
+
+    _, best = tiny_run
+    path = export_onnx(best, tmp_path / "unet.onnx")
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    assert [i.name for i in session.get_inputs()] == ["pose"] and [o.name for o in session.get_outputs()] == ["track"]
+    net, config = load_network(best)
+    for count in (1, 5):  # dynamic batch
+        x = real_windows(count)
+        got = session.run(None, {"pose": x})[0]
+        assert got.shape == (count, 64, 3)
+        np.testing.assert_allclose(got, net(torch.from_numpy(x)).detach().numpy(), atol=1e-4, rtol=0)
+    meta = json.loads(session.get_modelmeta().custom_metadata_map["stride_config"])
+    assert meta["arch"] == "unet" and meta["window"] == config["window"]
+
+
+def test_load_network_errors(tmp_path):
+    with pytest.raises(FileNotFoundError, match="unet, cnn, unet-rwi"):
+        load_network("no-such-model")
+    with pytest.raises(FileNotFoundError, match="unet, cnn, unet-rwi"):
+        resolve_model_path(tmp_path / "missing.pt")
+
+
+def test_cli_registers_train_and_export():
+    from stride.cli import build_parser
+
+    p = build_parser()
+    args = p.parse_args(["train", "--cache", "c", "--out", "o", "--arch", "cnn", "--no-mirror", "--time-limit", "5"])
+    assert args.arch == "cnn" and args.mirror is False and args.time_limit == 5.0 and callable(args.func)
+    args = p.parse_args(["export", "unet", "-o", "x.onnx"])
+    assert args.model == "unet" and args.out == "x.onnx" and callable(args.func)
+
+
+# ----------------------------------------------------------------------------------------
+# Shipped models against stored reference predictions.
+
+def _reference_script():
+    spec = importlib.util.spec_from_file_location("make_reference_predictions",
+                                                  ROOT / "benchmarks" / "make_reference_predictions.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_model_matches_reference(name):
+    path = MODELS_DIR / f"{name}.pt"
+    if not path.exists():
+        pytest.skip(f"shipped model {path.name} is not in {MODELS_DIR} yet (trained later by the lead)")
+    if not REFERENCE.exists():
+        pytest.skip(f"{REFERENCE} missing: run `python benchmarks/make_reference_predictions.py`")
+    ref = np.load(REFERENCE)
+    if name not in ref:
+        pytest.skip(f"{REFERENCE.name} has no predictions for {name}: run "
+                    "`python benchmarks/make_reference_predictions.py`")
+    sha = hashlib.sha256(path.read_bytes()).hexdigest()
+    assert str(ref[f"{name}__sha256"]) == sha, (
+        f"{path.name} changed since {REFERENCE.name} was made; if it was retrained on purpose, rerun "
+        "`python benchmarks/make_reference_predictions.py`")
+    net, config = load_network(name)
+    assert config["window"] == ref["x"].shape[1]
+    with torch.inference_mode():
+        got = net(torch.from_numpy(ref["x"])).numpy()
+    np.testing.assert_allclose(got, ref[name], atol=1e-4, rtol=0)
+    # The feature pipeline must still produce the windows the model was checked on.
+    x, _, _ = _reference_script().reference_windows(config["window"])
+    np.testing.assert_allclose(x, ref["x"], atol=1e-5, rtol=0)
