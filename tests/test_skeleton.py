@@ -47,6 +47,9 @@ XSENS = {"Hips": "Pelvis", "Spine": "L5", "Chest": "T8", "Neck": "Neck", "Head":
          "Foot_L": "LeftFoot", "Toes_L": "LeftToe"}
 ROKOKO = {"UpperLeg_L": "LeftThigh", "LowerLeg_L": "LeftShin", "Foot_L": "LeftFoot", "Toes_L": "LeftToe",
           "Shoulder_L": "LeftShoulder", "UpperArm_L": "LeftArm", "LowerArm_L": "LeftForeArm", "Hand_L": "LeftHand"}
+MAX_BIPED = {"Spine": "Chest", "Chest": "Chest2", "Shoulder_L": "LeftCollar", "UpperArm_L": "LeftShoulder",
+             "LowerArm_L": "LeftElbow", "Hand_L": "LeftWrist", "UpperLeg_L": "LeftHip", "LowerLeg_L": "LeftKnee",
+             "Foot_L": "LeftAnkle", "Toes_L": "LeftToe"}
 SMPL = {"Hips": "pelvis", "Spine": "spine1", "Chest": "spine3", "Neck": "neck", "Head": "head",
         "Shoulder_L": "left_collar", "UpperArm_L": "left_shoulder", "LowerArm_L": "left_elbow",
         "Hand_L": "left_wrist", "UpperLeg_L": "left_hip", "LowerLeg_L": "left_knee",
@@ -61,7 +64,8 @@ def _both_sides(left: dict[str, str]) -> dict[str, str]:
     return out
 
 
-@pytest.mark.parametrize("vendor,names", [("xsens", XSENS), ("rokoko", ROKOKO), ("smpl", SMPL)])
+@pytest.mark.parametrize("vendor,names", [("xsens", XSENS), ("rokoko", ROKOKO), ("smpl", SMPL),
+                                          ("3dsmax-biped", MAX_BIPED)])
 def test_vendor_names_map_to_same_joints(samples, vendor, names):
     m = read_bvh(samples["bandai_walk"])
     ref = sk.map_rig(m).joints

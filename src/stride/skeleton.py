@@ -87,7 +87,8 @@ def _to_right(name: str) -> str:
     raise ValueError(f"no side marker in {name!r}")
 
 
-# Candidate names per canonical joint, most specific first.  Matching is exact after
+# Candidate names per canonical joint, most specific first (MotionBuilder's "LeftShoulder" is a
+# clavicle, 3ds Max Biped's is the upper arm: a shoulder not found by name is the elbow's parent).  Matching is exact after
 # normalisation (lower case, namespace prefixes such as "mixamorig:" / "Character1_" /
 # "Bip01 " removed, separators dropped).  Sources: Bandai Namco Research Motion, CMU
 # (MotionBuilder and cgspeed 3ds Max / Daz conversions), Xsens MVN, Perception Neuron /
@@ -95,14 +96,14 @@ def _to_right(name: str) -> str:
 _CANDIDATES_LEFT: dict[str, list[str]] = {
     "hip": ["UpperLeg_L", "LeftUpLeg", "LeftUpperLeg", "LeftThigh", "LThigh", "LeftHip",
             "L_Hip", "left_hip", "lThigh", "LHip"],
-    "knee": ["LowerLeg_L", "LeftLeg", "LeftLowerLeg", "LeftShin", "LShin", "LeftKnee",
+    "knee": ["LowerLeg_L", "LeftLeg", "LeftLowerLeg", "LeftLowLeg", "LeftShin", "LShin", "LeftKnee",
              "L_Knee", "left_knee", "lShin", "LKnee"],
     "ankle": ["Foot_L", "LeftFoot", "LFoot", "LeftAnkle", "L_Ankle", "left_ankle", "lFoot",
               "LAnkle"],
     "toe": ["Toes_L", "LeftToeBase", "LeftToe", "LToe", "LeftToes", "lToe", "LeftFootToe"],
-    "shoulder": ["UpperArm_L", "LeftArm", "LeftUpperArm", "LArm", "LShldr", "lShldr",
+    "shoulder": ["UpperArm_L", "LeftArm", "LeftUpperArm", "LeftUpArm", "LArm", "LShldr", "lShldr",
                  "L_Shoulder", "left_shoulder", "LeftShoulderJoint"],
-    "elbow": ["LowerArm_L", "LeftForeArm", "LeftLowerArm", "LForeArm", "lForeArm", "L_Elbow",
+    "elbow": ["LowerArm_L", "LeftForeArm", "LeftLowerArm", "LeftLowArm", "LForeArm", "lForeArm", "L_Elbow",
               "left_elbow", "LeftElbow"],
     "wrist": ["Hand_L", "LeftHand", "LHand", "lHand", "L_Wrist", "left_wrist", "LeftWrist"],
 }
@@ -235,6 +236,10 @@ def map_rig(motion: "Motion", user: dict[str, str] | str | Path | None = None) -
         hit = next((norm[normalise_name(c)] for c in cands if normalise_name(c) in norm), None)
         if hit is not None:
             joints[canon] = hit
+    for side in ("left", "right"):  # 3ds Max Biped naming: LeftCollar → LeftShoulder (upper arm) → LeftElbow
+        shoulder, elbow = f"{side}_shoulder", joints.get(f"{side}_elbow")
+        if shoulder not in joints and elbow is not None and motion.parents[elbow] >= 0:
+            joints[shoulder] = int(motion.parents[elbow])
     for toe in OPTIONAL_JOINTS:
         ankle = joints.get(toe.replace("toe", "ankle"))
         if toe not in joints and ankle is not None and ankle in motion.end_sites:
