@@ -55,7 +55,7 @@ def _evaluate_file(job) -> dict:
     ref_j, ref_cm = clip.joints, clip.cm
     out = {"file": Path(path).name, "content": labels_from_name(Path(path).name)[0],
            "path_cm": float(M.path_length(ref_cm)[-1]), "frames": clip.n_frames, "methods": {},
-           "reference_cm": ref_cm, "heading": clip.heading}
+           "reference_cm": ref_cm, "heading": clip.heading, "pred_cm": {}}
     for method in methods:
         try:
             pj, pc = method_trajectory(clip, method, models.get(method), step)
@@ -65,7 +65,7 @@ def _evaluate_file(job) -> dict:
         r = M.evaluate_clip(pj, ref_j, pc, ref_cm, fps=clip.fps)
         pred = M.align_start(pc, ref_cm)
         r["max_excursion_cm"] = float(np.linalg.norm((pred - pred[:1])[:, [0, 2]], axis=1).max())
-        r["cm"] = pred
+        out["pred_cm"][method] = pred
         out["methods"][method] = r
     return out
 
@@ -187,7 +187,7 @@ def write_report(records: list[dict], methods, report: str | os.PathLike, title:
         rec = next(x for x in chosen if id(x) == r)
         name = Path(rec["file"]).stem + ".png"
         trajectory_figure(report / name, DEFAULT_FPS, rec["heading"],
-                          {m: rec["methods"][m]["cm"] for m in methods if "cm" in rec["methods"][m]},
+                          rec["pred_cm"],
                           reference=rec["reference_cm"], title=rec["file"])
         lines += [f"![{rec['file']}]({name})", ""]
     (report / "report.md").write_text("\n".join(lines) + "\n")
