@@ -1,0 +1,483 @@
+"""stride relay / replay over the VMC protocol, on loopback only (127.0.0.1).
+
+A small deterministic network (as in test_reconstruction.py, exported to ONNX beside its
+checkpoint like the shipped models) so that the tests check the live pipeline whatever the
+shipped weights.  Streams are sent faster than real time: the relay works on the senders' time
+tags (/VMC/Ext/T), not on arrival times.
+"""
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import io
+import os
+import socket
+import threading
+import time
+import warnings
+
+import numpy as np
+import pytest
+import torch
+from pythonosc import dispatcher, osc_server
+from pythonosc.osc_bundle import OscBundle
+from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder
+from scipy.spatial.transform import Rotation
+
+from stride import live
+from stride import skeleton as sk
+from stride.io import sample_path
+from stride.model import Network, save_checkpoint
+from stride.reconstruction import Runner, predict
+from stride.streaming import StreamingPredictor
+
+WALK = sample_path("bandai_walk")
+
+
+@pytest.fixture(scope="module")
+def runner(tmp_path_factory):
+    torch.manual_seed(0)
+    net = Network("unet", {"width": 8, "kernel": 5, "window": 64, "fps": 100.0, "target": "cm",
+                           "vertical": "absolute"})
+    net.set_normalisation(np.zeros(57), np.full(57, 0.3), [0.012, 0.0, 1.1], [0.004, 0.002, 0.02])
+    path = save_checkpoint(tmp_path_factory.mktemp("model") / "tiny.pt", net)
+    try:  # like the shipped models: an ONNX export beside the checkpoint (Runner then uses ONNX Runtime)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            torch.onnx.export(net.eval(), (torch.zeros(1, 64, 57),), str(path.with_suffix(".onnx")), dynamo=False,
+                              opset_version=17, input_names=["pose"], output_names=["track"],
+                              dynamic_axes={"pose": {0: "batch"}, "track": {0: "batch"}})
+    except Exception:  # pragma: no cover - PyTorch backend then
+        path.with_suffix(".onnx").unlink(missing_ok=True)
+    return Runner(path, threads=1)
+
+
+class Receiver:
+    """A python-osc server standing in for the receiving app (VSeeFace, Warudo, ...)."""
+
+    def __init__(self):
+        self.frames: list[dict] = []
+        self.other: list[tuple] = []
+        self._cur: dict = {}
+        d = dispatcher.Dispatcher()
+        d.map(live.ROOT_ADDRESS, self._root)
+        d.map(live.BONE_ADDRESS, self._bone)
+        d.map(live.TIME_ADDRESS, self._time)
+        d.map(live.OK_ADDRESS, lambda *a: None)
+        d.set_default_handler(self._other)
+        self.server = osc_server.BlockingOSCUDPServer(("127.0.0.1", 0), d)
+        self.server.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
+        self.address = self.server.server_address
+        self.thread = threading.Thread(target=self.server.serve_forever, kwargs={"poll_interval": 0.02}, daemon=True)
+        self.thread.start()
+
+    def _root(self, address, *args):
+        self._cur = {"root": args, "bones": [], "extra": []}
+
+    def _bone(self, address, *args):
+        self._cur.setdefault("bones", []).append(args)
+
+    def _time(self, address, t):
+        self._cur["t"] = t
+        self.frames.append(self._cur)
+        self._cur = {}
+
+    def _other(self, address, *args):
+        (self._cur["extra"] if self._cur else self.other).append((address, args))
+
+    def wait(self, n: int, timeout: float = 10.0) -> None:
+        end = time.monotonic() + timeout
+        while len(self.frames) < n and time.monotonic() < end:
+            time.sleep(0.01)
+
+    def roots_cm(self) -> np.ndarray:
+        """Received root positions, canonical cm."""
+        return live.unity_to_canonical(np.array([f["root"][1:4] for f in self.frames]))
+
+    def close(self):
+        self.server.shutdown()
+        self.server.server_close()
+
+
+@contextlib.contextmanager
+def running(relay: live.VMCRelay):
+    th = threading.Thread(target=relay.serve_forever, daemon=True)
+    th.start()
+    try:
+        yield relay
+    finally:
+        relay.stop()
+        th.join(5)
+        assert not th.is_alive()
+
+
+@pytest.fixture
+def receiver():
+    r = Receiver()
+    yield r
+    r.close()
+
+
+def send_paced(sock_send, packets, hz=400.0):
+    start = time.perf_counter()
+    for i, data in enumerate(packets):
+        wait = start + i / hz - time.perf_counter()
+        if wait > 0:
+            time.sleep(wait)
+        sock_send(data)
+
+
+def offline(runner, joints, lumbar, delay):
+    sp = StreamingPredictor(runner, delay=delay)
+    est = []
+    for j, lum in zip(joints, lumbar):
+        est += sp.push(j, lum)
+    est += sp.flush()
+    assert [e.frame for e in est] == list(range(len(joints)))
+    return np.array([e.pelvis for e in est])
+
+
+# ----------------------------------------------------------------------------------------
+# Conventions and forward kinematics.
+
+def test_unity_conventions():
+    # a Unity body facing +Z has its right at +X: in stride's frame its left is at +X
+    left_hand_unity = np.array([-0.7, 1.4, 0.0])
+    assert live.unity_to_canonical(left_hand_unity)[0] == pytest.approx(70.0)
+    p = np.random.default_rng(0).normal(size=(5, 3))
+    np.testing.assert_allclose(live.canonical_to_unity(live.unity_to_canonical(p)), p)
+    # mirroring X maps R to M R M; the quaternion map (qx, -qy, -qz, qw) does exactly that
+    q = Rotation.random(20, random_state=1).as_quat()
+    m = np.diag([-1.0, 1.0, 1.0])
+    np.testing.assert_allclose(m @ Rotation.from_quat(q).as_matrix() @ m,
+                               Rotation.from_quat(live.unity_to_canonical_quat(q)).as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(live.quat_matrices(q), Rotation.from_quat(q).as_matrix(), atol=1e-12)
+    assert len(live.HUMANOID_BONES) == 55 and len(live.BODY_BONES) == 22
+
+
+def _bones_of(data: bytes):
+    bones, root = {}, None
+    for m in OscBundle(data):
+        p = m.params
+        if m.address == live.BONE_ADDRESS:
+            bones[p[0]] = (p[1:4], p[4:8])
+        elif m.address == live.ROOT_ADDRESS:
+            root = (p[1:4], p[4:8])
+    return bones, root
+
+
+def test_replayed_stream_reconstructs_the_canonical_joints():
+    """Position-only stream (identity rotations): FK gives back the clip's canonical joints, spine
+    points and lumbar point included (float32 OSC values: ~1e-5 cm)."""
+    rep = live.VMCReplayer(WALK, strip_root=True)
+    joints, lumbar = rep.canonical_frames()
+    for i in (0, 150, rep.n_frames - 1):
+        bones, (rp, rq) = _bones_of(rep.bundle(i))
+        assert rp == [0.0, 0.0, 0.0] and all(q == [0.0, 0.0, 0.0, 1.0] for _, q in bones.values())
+        j, lum, root = live.vmc_to_canonical(bones, rp, rq)
+        np.testing.assert_allclose(j, joints[i], atol=1e-4)
+        np.testing.assert_allclose(lum, lumbar[i], atol=1e-4)
+    # stripping the root only moves the pelvis horizontally onto the origin
+    np.testing.assert_allclose(joints[:, 0, [0, 2]], 0.0, atol=1e-9)
+    np.testing.assert_allclose(joints - joints[:, :1], rep.clip.joints - rep.clip.joints[:, :1], atol=1e-9)
+
+
+def test_forward_kinematics_with_rotations():
+    """The same body sent with arbitrary local rotations (and a rotated, moved root): FK over the
+    rotations reproduces it, i.e. the quaternions are converted consistently with the positions."""
+    rep = live.VMCReplayer(WALK)
+    bones, (rp, rq) = _bones_of(rep.bundle(200))
+    present = set(bones)
+    # world positions of the position-only stream (Unity space)
+    world = {}
+    for b in live.BODY_BONES:
+        if b in bones:
+            par = live._nearest_present(present, b)
+            world[b] = (np.array(rp) if par is None else world[par]) + np.array(bones[b][0])
+    rng = np.random.default_rng(3)
+    r0 = Rotation.from_rotvec([0.0, 1.2, 0.0]) * Rotation.from_rotvec(rng.normal(size=3) * 0.1)
+    p0 = np.array([0.5, 0.02, -1.5])
+    moved = {b: p0 + r0.apply(w - np.array(rp)) for b, w in world.items()}
+    rot_world, sent = {}, {}
+    for b in live.BODY_BONES:
+        if b not in bones:
+            continue
+        par = live._nearest_present(present, b)
+        parent_rot, parent_pos = (r0, p0) if par is None else (rot_world[par], moved[par])
+        local = Rotation.from_rotvec(rng.normal(size=3))
+        rot_world[b] = parent_rot * local
+        sent[b] = (parent_rot.inv().apply(moved[b] - parent_pos), local.as_quat())
+    j, _, root = live.vmc_to_canonical(sent, p0, r0.as_quat())
+    j_plain, _, _ = live.vmc_to_canonical(bones, rp, rq)
+    ref = live.unity_to_canonical(p0 + r0.apply(live.canonical_to_unity(j_plain) - np.array(rp)))
+    np.testing.assert_allclose(j, ref, atol=1e-4)
+    np.testing.assert_allclose(root, live.unity_to_canonical(p0))
+
+
+def test_missing_optional_bones():
+    """No Chest/UpperChest/Neck/Shoulder/Toes: parents fall back to the nearest present ancestor,
+    toes are placed ahead of the ankles; missing legs make the frame incomplete."""
+    rep = live.VMCReplayer(WALK)
+    bones, (rp, rq) = _bones_of(rep.bundle(100))
+    full, _, _ = live.vmc_to_canonical(bones, rp, rq)
+    # re-express the bones relative to the remaining parents (positions are world offsets here)
+    keep = {b: v for b, v in bones.items() if b not in ("Chest", "Neck", "LeftShoulder", "RightShoulder",
+                                                         "LeftToes", "RightToes")}
+    world, present = {}, set(bones)
+    for b in live.BODY_BONES:
+        if b in bones:
+            par = live._nearest_present(present, b)
+            world[b] = (np.array(rp) if par is None else world[par]) + np.array(bones[b][0])
+    reduced = {}
+    for b in keep:
+        par = live._nearest_present(set(keep), b)
+        reduced[b] = (world[b] - (np.array(rp) if par is None else world[par]), [0, 0, 0, 1])
+    j, _, _ = live.vmc_to_canonical(reduced, rp, rq)
+    direct = [i for i in range(20) if i not in (1, 2, 3, 4, sk.LEFT_TOE, sk.RIGHT_TOE)]
+    np.testing.assert_allclose(j[direct], full[direct], atol=1e-4)
+    for toe, ankle in ((sk.LEFT_TOE, sk.LEFT_ANKLE), (sk.RIGHT_TOE, sk.RIGHT_ANKLE)):
+        assert 5.0 < np.linalg.norm(j[toe] - j[ankle]) < 25.0 and j[toe, 1] < j[ankle, 1]
+    with pytest.raises(live.IncompleteFrame, match="LeftFoot"):
+        live.vmc_to_canonical({b: v for b, v in bones.items() if b != "LeftFoot"}, rp, rq)
+
+
+# ----------------------------------------------------------------------------------------
+# End to end.
+
+@pytest.mark.parametrize("delay", [64, 8])
+def test_end_to_end_matches_offline(runner, receiver, delay):
+    """Replay the walk with its root stripped through the relay: every frame arrives, with the
+    root of offline streaming prediction (= `stride predict` at D = T) to 1e-3 cm."""
+    rep = live.VMCReplayer(WALK, strip_root=True)
+    joints, lumbar = rep.canonical_frames()
+    packets = [rep.bundle(i) for i in range(rep.n_frames)]
+    relay = live.VMCRelay("127.0.0.1:0", receiver.address, runner, delay, status_every=None)
+    rep.to = relay.listen_address
+    with running(relay):
+        send_paced(rep.send, packets)
+        receiver.wait(rep.n_frames)
+    assert len(receiver.frames) == rep.n_frames == relay.stats["frames_out"]
+    assert [f["t"] for f in receiver.frames] == [np.float32(i / 100) for i in range(rep.n_frames)]
+    assert relay.stats["errors"] == 0 and relay.stats["sessions"] == 1
+    # the pose is passed through unchanged, the root replaced: pelvis on the estimate
+    assert receiver.frames[10]["bones"] == [tuple(m.params) for m in OscBundle(packets[10])
+                                            if m.address == live.BONE_ADDRESS]
+    got = receiver.roots_cm()
+    want = offline(runner, joints, lumbar, delay) - joints[:, sk.PELVIS]  # relay sends pelvis - its offset from root
+    err = np.abs(got - want).max()
+    if delay == runner.window:  # equals offline `predict` (full ensemble) on the clip as sent
+        traj = predict(dataclasses.replace(rep.clip, joints=joints, lumbar=lumbar), model=runner)
+        np.testing.assert_allclose(traj.pelvis - joints[:, sk.PELVIS], want, atol=1e-6)
+    lat = relay.latency_summary()
+    print(f"\nD={delay}: max |root - offline| = {err:.2e} cm; added latency (receive -> forward): steady p50 "
+          f"{lat['latency_steady_p50_ms']:.2f} ms p99 {lat['latency_steady_p99_ms']:.2f} ms max "
+          f"{lat['latency_steady_max_ms']:.2f} ms; all frames incl. first-window batch p99 "
+          f"{lat['latency_p99_ms']:.2f} ms max {lat['latency_max_ms']:.2f} ms; hold p50 {lat['hold_p50_ms']:.0f} ms")
+    assert err < 1e-3
+    # p99 < 5 ms is the target; on a machine whose cores are all taken by other jobs (load average
+    # above the core count) the scheduler's time slices dominate the tail, so only a loose bound
+    busy = os.getloadavg()[0] > (os.cpu_count() or 1)
+    limit = 25.0 if busy else 5.0
+    if busy:
+        print(f"  (machine oversubscribed: load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; "
+              f"asserting p99 < {limit:g} ms instead of 5 ms)")
+    assert lat["latency_steady_p99_ms"] < limit
+
+
+def test_resamples_a_60_hz_stream(runner, receiver):
+    """A 60 Hz sender: the pose is linearly resampled to 100 Hz by the time tags, and each frame
+    gets the estimate interpolated at its own time."""
+    rep = live.VMCReplayer(WALK, rate=60.0, strip_root=True)
+    joints, lumbar = rep.canonical_frames()
+    n = rep.n_frames
+    relay = live.VMCRelay("127.0.0.1:0", receiver.address, runner, 16, status_every=None)
+    rep.to = relay.listen_address
+    with running(relay):
+        send_paced(rep.send, [rep.bundle(i) for i in range(n)])
+        receiver.wait(n)
+    assert len(receiver.frames) == n and relay.stats["errors"] == 0
+    # reference: the same resampling offline
+    t_in = np.array([np.float32(i / 60.0) for i in range(n)], dtype=np.float64)
+    k = np.arange(int(np.floor(t_in[-1] * 100 + live.SNAP)) + 1)
+    jk = np.stack([np.stack([np.interp(k / 100, t_in, joints[:, a, c]) for c in range(3)], -1) for a in range(20)], 1)
+    lk = np.stack([np.interp(k / 100, t_in, lumbar[:, c]) for c in range(3)], -1)
+    assert relay.stats["model_frames"] == len(k)
+    est = offline(runner, jk, lk, 16)
+    x = t_in * 100
+    k0 = np.minimum(np.floor(x).astype(int), len(k) - 1)
+    k1 = np.minimum(k0 + 1, len(k) - 1)
+    w = (x - k0)[:, None]
+    pel = est[k0] + w * (est[k1] - est[k0])
+    last = x > k[-1]  # past the last model frame: extrapolated by the last step
+    pel[last] = est[-1] + (x[last] - k[-1])[:, None] * (est[-1] - est[-2])
+    want = pel - joints[:, sk.PELVIS]
+    err = np.abs(receiver.roots_cm() - want).max()
+    print(f"\n60 Hz: {n} frames -> {len(k)} model frames, max |root - offline| = {err:.2e} cm")
+    assert err < 1e-3
+
+
+# ----------------------------------------------------------------------------------------
+# Faults.
+
+def _nan_frame(data: bytes) -> bytes:
+    b = OscBundleBuilder(IMMEDIATELY)
+    for m in OscBundle(data):
+        if m.address == live.BONE_ADDRESS and m.params[0] == "LeftLowerLeg":
+            p = m.params
+            m = live.build_message(live.BONE_ADDRESS, [p[0], p[1], float("nan"), *p[3:]])
+        b.add_content(m)
+    return b.build().dgram
+
+
+def _with_extra_bone(data: bytes) -> bytes:
+    b = OscBundleBuilder(IMMEDIATELY)
+    for m in OscBundle(data):
+        b.add_content(m)
+        if m.address == live.ROOT_ADDRESS:
+            b.add_content(live.build_message(live.BONE_ADDRESS, ["TailBone", 0.0, 0.1, 0.0, 0.0, 0.0, 0.0, 1.0]))
+    return b.build().dgram
+
+
+def _without(data: bytes, bone: str) -> bytes:
+    b = OscBundleBuilder(IMMEDIATELY)
+    for m in OscBundle(data):
+        if not (m.address == live.BONE_ADDRESS and m.params[0] == bone):
+            b.add_content(m)
+    return b.build().dgram
+
+
+def test_faults_are_counted_and_well_formed_frames_forwarded(runner, receiver):
+    rep = live.VMCReplayer(WALK, strip_root=True)
+    status = io.StringIO()
+    relay = live.VMCRelay("127.0.0.1:0", receiver.address, runner, 4, max_gap=25, idle_flush=2.0,
+                          status_every=0.05, status_stream=status)
+    rep.to = relay.listen_address
+    frame = lambda i, t=None: rep.bundle(i, i / 100 if t is None else t)  # noqa: E731
+    sent, expected = [], []
+
+    def good(i, t=None):
+        sent.append(frame(i, t))
+        expected.append(np.float32(i / 100 if t is None else t))
+
+    for i in range(100):
+        good(i)
+    sent.append(b"\x00garbage, not OSC at all\x01\x02\x03")               # malformed bytes
+    sent.append(frame(100)[:-7])                                           # truncated bundle
+    sent.append(_nan_frame(frame(100)))                                    # NaN in a bone
+    good(100)
+    sent.append(_with_extra_bone(frame(101)))                              # unknown bone: still a frame
+    expected.append(np.float32(1.01))
+    sent.append(sent[-1])                                                  # duplicate
+    good(103)
+    sent.append(frame(102))                                                # out of order (late)
+    sent.append(live.build_message("/stride/test/hello", [1]).dgram)       # a non-VMC message
+    for i in range(104, 150):
+        good(i)
+    sent.append(_without(frame(150), "LeftFoot"))                          # incomplete frame
+    for i in range(200, 300):                                              # a gap of 50 frames
+        good(i)
+    for i in range(0, 100):                                                # sender restart: time from 0
+        good(300 + i, i / 100)
+    with running(relay):
+        send_paced(rep.send, sent, hz=500.0)
+        deadline = time.monotonic() + 10
+        while relay.stats["packets"] < len(sent) and time.monotonic() < deadline:
+            time.sleep(0.01)
+    receiver.wait(len(expected))
+    s = relay.stats
+    print("\nrelay stats:", {k: v for k, v in s.items() if v})
+    assert s["errors"] == 0 and s["send_errors"] == 0
+    assert s["malformed"] == 2 and s["nan"] == 1 and s["duplicates"] == 1
+    assert s["unknown_bones"] == 2  # the TailBone message, in the frame and in its duplicate
+    assert s["late"] == 1 and s["incomplete"] == 1 and s["gaps"] == 1 and s["restarts"] == 1
+    assert s["sessions"] == 3 and s["passthrough"] == 1 and s["held"] == 0
+    # every well-formed frame forwarded, in order, once
+    assert [f["t"] for f in receiver.frames] == expected
+    assert s["frames_out"] == len(expected)
+    assert receiver.other == [("/stride/test/hello", (1,))]
+    assert any(b[0] == "TailBone" for b in receiver.frames[101]["bones"])  # passed through unchanged
+    roots = receiver.roots_cm()
+    assert np.all(np.isfinite(roots))
+    # after the gap and after the restart the trajectory continues from where it was
+    i_gap, i_restart = expected.index(np.float32(2.0)), len(expected) - 100
+    for i in (i_gap, i_restart):
+        jump = np.linalg.norm((roots[i] - roots[i - 1])[[0, 2]])
+        assert jump < 5.0, (i, jump)
+    lines = status.getvalue().splitlines()
+    assert lines and all(line.startswith("stride relay: in ") for line in lines) and "latency" in lines[-1]
+
+
+def test_reorder_buffer_puts_swapped_frames_back(runner, receiver):
+    rep = live.VMCReplayer(WALK, strip_root=True)
+    relay = live.VMCRelay("127.0.0.1:0", receiver.address, runner, 4, reorder=1, status_every=None)
+    rep.to = relay.listen_address
+    order = list(range(80))
+    order[40], order[41] = 41, 40
+    with running(relay):
+        send_paced(rep.send, [rep.bundle(i) for i in order], hz=500.0)
+        receiver.wait(80)
+    assert [f["t"] for f in receiver.frames] == [np.float32(i / 100) for i in range(80)]
+    assert relay.stats["reordered"] == 1 and relay.stats["late"] == 0
+
+
+def test_stream_without_time_tags_uses_arrival_times(runner, receiver):
+    rep = live.VMCReplayer(WALK, strip_root=True)
+    relay = live.VMCRelay("127.0.0.1:0", receiver.address, runner, 4, status_every=None)
+    rep.to = relay.listen_address
+
+    def untimed(i):
+        b = OscBundleBuilder(IMMEDIATELY)
+        for m in OscBundle(rep.bundle(i)):
+            if m.address == live.TIME_ADDRESS:  # keep a tag for the receiver, under another name
+                m = live.build_message("/stride/test/frame", [i], "i")
+            b.add_content(m)
+        return b.build().dgram
+
+    packets = [untimed(i) for i in range(70)]
+    with running(relay):
+        send_paced(rep.send, packets + [packets[-1]], hz=100.0)
+        end = time.monotonic() + 5
+        while relay.stats["frames_out"] < 70 and time.monotonic() < end:
+            time.sleep(0.01)
+    assert relay.stats["frames_out"] == 70 and relay.stats["duplicates"] == 1
+    assert relay.stats["errors"] == 0
+
+
+# ----------------------------------------------------------------------------------------
+# Replayer and command line.
+
+def test_replayer_runs_in_real_time(receiver):
+    rep = live.VMCReplayer(WALK, to=receiver.address, rate=200.0, strip_root=True)
+    t = time.perf_counter()
+    assert rep.run(frames=40) == 40
+    elapsed = time.perf_counter() - t
+    receiver.wait(40)
+    assert 0.18 <= elapsed < 1.0 and len(receiver.frames) == 40
+    f = receiver.frames[5]
+    assert f["root"] == ("root", 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+    assert {b[0] for b in f["bones"]} >= set(live.REQUIRED_BONES)
+    assert all(b[4:] == (0.0, 0.0, 0.0, 1.0) for b in f["bones"])
+    rep.close()
+
+
+def test_relay_refuses_non_loopback_listen(runner, capsys):
+    with pytest.raises(ValueError, match="--allow-remote"):
+        live.VMCRelay("192.0.2.1:39540", "127.0.0.1:39539", runner)
+    from stride.cli import main
+
+    assert main(["relay", "--listen", "192.0.2.1:39540", "--model", str(runner.path)]) == 2
+    assert "loopback" in capsys.readouterr().err
+    assert live.parse_address("127.0.0.1:39540") == ("127.0.0.1", 39540)
+    assert live.parse_address(":5") == ("127.0.0.1", 5)
+    with pytest.raises(ValueError):
+        live.parse_address("localhost:notaport")
+
+
+def test_cli_has_relay_and_replay():
+    from stride.cli import build_parser
+
+    p = build_parser()
+    a = p.parse_args(["relay", "--delay", "8", "--forward", "127.0.0.1:1234"])
+    assert a.delay == 8 and a.listen == live.DEFAULT_LISTEN and a.forward == "127.0.0.1:1234"
+    b = p.parse_args(["replay", "clip.bvh", "--rate", "60", "--strip-root", "--loop"])
+    assert b.rate == 60 and b.strip_root and b.loop and b.to == live.DEFAULT_LISTEN
