@@ -93,7 +93,9 @@ def evaluate_files(inputs: list[str], methods=("unet", "cnn", "foot-locking"), m
         raise ValueError(f"unknown method(s) {bad}; choose from {', '.join(METHODS)}")
     jobs = [(f, tuple(methods), dict(models or {}), step) for f in files]
     workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
-    with ProcessPoolExecutor(workers) as ex:
+    import multiprocessing
+
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as ex:  # torch-safe
         return list(tqdm(ex.map(_evaluate_file, jobs, chunksize=4), total=len(jobs), desc="evaluate",
                          unit="clip", disable=not progress))
 

@@ -374,9 +374,10 @@ def _expand_inputs(inputs: list[str]) -> list[Path]:
 
 
 def predict_file(path: Path, out: Path, formats: tuple[str, ...], model="unet", step: int = DEFAULT_STEP,
-                 **load) -> list[Path]:
+                 clean_feet: bool = False, **load) -> list[Path]:
     """Predict one file and write the requested outputs ``out/<stem>.<format>`` (or ``out`` itself
-    when it ends in ``.bvh`` and only one input is given)."""
+    when it ends in ``.bvh`` and only one input is given).  ``clean_feet``: plant the feet of the
+    output BVH with :func:`stride.cleanup.clean_feet` (leg rotations only)."""
     from .io import read_bvh, write_bvh
     from .plots import trajectory_figure
 
@@ -390,7 +391,13 @@ def predict_file(path: Path, out: Path, formats: tuple[str, ...], model="unet", 
         if target.resolve() == Path(path).resolve():
             raise FileExistsError(f"{target}: refusing to overwrite the input file; choose another -o")
         if fmt == "bvh":
-            write_bvh(apply_to_motion(traj, motion), target)
+            result = apply_to_motion(traj, motion)
+            if clean_feet:
+                from .cleanup import clean_feet as plant
+
+                result = plant(result, floor=load.get("floor", 0.0), mapping=load.get("mapping"),
+                               units=load.get("units"), up=load.get("up"))
+            write_bvh(result, target)
         elif fmt == "png":
             trajectory_figure(target, traj.fps, traj.clip.heading, {traj.method: traj.cm},
                               reference=traj.reference_cm, title=f"{path.name} — {traj.method}")
@@ -405,17 +412,19 @@ def _worker_init(model, backend):
 
 
 def _worker_run(job):
-    path, out, formats, step, load = job
+    path, out, formats, step, clean, load = job
     try:
-        return str(path), [str(p) for p in predict_file(path, out, formats, _WORKER["runner"], step, **load)], None
+        return str(path), [str(p) for p in predict_file(path, out, formats, _WORKER["runner"], step, clean,
+                                                        **load)], None
     except Exception as e:  # one bad file must not stop the others
         return str(path), [], f"{type(e).__name__}: {e}"
 
 
 def predict_files(inputs: list[str], out: str | os.PathLike, formats=("bvh", "csv", "png"), model="unet",
                   step: int = DEFAULT_STEP, workers: int | None = None, backend: str = "auto",
-                  progress: bool = True, **load) -> tuple[dict[str, list[str]], dict[str, str]]:
+                  progress: bool = True, clean_feet: bool = False, **load) -> tuple[dict[str, list[str]], dict[str, str]]:
     """Predict many files in parallel; returns ``(written, failed)`` keyed by input path."""
+    import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
     from tqdm import tqdm
@@ -428,16 +437,23 @@ def predict_files(inputs: list[str], out: str | os.PathLike, formats=("bvh", "cs
     if bad:
         raise ValueError(f"unknown output format(s) {bad}; choose from {list(FORMATS)}")
     Runner(model, backend=backend)  # fail fast on a bad --model, in this process
-    jobs = [(f, out, tuple(formats), step, load) for f in files]
+    jobs = [(f, out, tuple(formats), step, clean_feet, load) for f in files]
     workers = max(1, min(workers or os.cpu_count() or 1, len(files)))
     written, failed = {}, {}
-    with ProcessPoolExecutor(workers, initializer=_worker_init, initargs=(model, backend)) as ex:
-        for path, paths, err in tqdm(ex.map(_worker_run, jobs), total=len(jobs), desc="predict", unit="file",
-                                     disable=not progress):
-            if err:
-                failed[path] = err
-            else:
-                written[path] = paths
+    if workers == 1:  # in this process
+        _worker_init(model, backend)
+        results = map(_worker_run, jobs)
+    else:  # spawn, not fork: a forked child of a process that has used torch can deadlock in OpenMP
+        ex = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=_worker_init, initargs=(model, backend))
+        results = ex.map(_worker_run, jobs)
+    for path, paths, err in tqdm(results, total=len(jobs), desc="predict", unit="file", disable=not progress):
+        if err:
+            failed[path] = err
+        else:
+            written[path] = paths
+    if workers > 1:
+        ex.shutdown()
     return written, failed
 
 
@@ -454,10 +470,12 @@ def register_cli(sub) -> None:
     p.add_argument("--units", choices=list(sk.UNITS_CM), help="override the detected length unit")
     p.add_argument("--up", choices=["y", "z"], help="override the detected up axis")
     p.add_argument("--floor", type=float, default=0.0, help="floor height in file units (default 0)")
+    p.add_argument("--clean-feet", action="store_true", help="plant the feet in the output BVH (leg IK)")
 
     def run(args) -> int:
         written, failed = predict_files(args.inputs, args.out, tuple(args.formats.split(",")), args.model,
-                                        args.step, args.workers, args.backend, mapping=args.mapping,
+                                        args.step, args.workers, args.backend, clean_feet=args.clean_feet,
+                                        mapping=args.mapping,
                                         units=args.units, up=args.up, floor=args.floor)
         for path, paths in written.items():
             print(f"{path} -> {', '.join(paths)}")
