@@ -1,0 +1,47 @@
+"""Write src/stride/models/README.md (model cards) from the shipped checkpoints and a report.
+
+    python scripts/model_cards.py docs/results/bandai-test/metrics.json
+"""
+import json
+import sys
+from pathlib import Path
+
+import torch
+
+root = Path(__file__).resolve().parents[1]
+models = root / "src" / "stride" / "models"
+metrics = json.loads(Path(sys.argv[1]).read_text()) if len(sys.argv) > 1 else {"methods": {}}
+manifest_note = ("Bandai Namco Research Motion datasets 1 and 2 (3,076 clips, 30 fps resampled to 100 Hz), "
+                 "split by clip, stratified by content, 80/10/10 by a hash of the file name "
+                 "(`stride prepare`; 2,456 train / 310 validation / 310 test clips).")
+lines = ["# Shipped models", "", "Each model is a `.pt` checkpoint (architecture, normalisation, training history) "
+         "and its verified ONNX export (`stride export`, max |ONNX − PyTorch| ≤ 1e-4 on real windows).", "",
+         f"Data: {manifest_note} Licence of the weights: CC BY-NC 4.0 (derived from the data).", ""]
+for name in ("unet", "cnn", "unet-rwi"):
+    p = models / f"{name}.pt"
+    if not p.exists():
+        continue
+    ck = torch.load(p, map_location="cpu", weights_only=False)
+    cfg, h = ck["config"], ck.get("history", [])
+    best = min(h, key=lambda r: r["val_loss"]) if h else {}
+    train = cfg.get("train", {})
+    lines += [f"## `{name}`", "",
+              f"- architecture: {ck['arch']} ({', '.join(f'{k}={cfg[k]}' for k in ('width', 'kernel', 'depth') if k in cfg)}), "
+              f"window {cfg.get('window')}, target {cfg.get('target')}, vertical {cfg.get('vertical')}, subset {cfg.get('subset')}",
+              f"- size: {p.stat().st_size / 1e6:.1f} MB (.pt), {(models / f'{name}.onnx').stat().st_size / 1e6:.1f} MB (.onnx)",
+              f"- training: {len(h)} epochs of {h[0].get('windows') if h else '?'} windows, "
+              f"{sum(r.get('windows', 0) for r in h):,} windows in all, {sum(r.get('seconds', 0) for r in h) / 60:.0f} min "
+              f"wall time on 1 CPU core (2-core machine shared with other jobs), no GPU",
+              f"- hyper-parameters: {json.dumps({k: v for k, v in train.items()})}",
+              f"- best validation loss (MSE, normalised targets): {best.get('val_loss', float('nan')):.4f} at epoch "
+              f"{best.get('epoch')}; last: {h[-1]['val_loss']:.4f}" if h else "- no history",
+              f"- loss per epoch (validation): {', '.join(f'{r['val_loss']:.4f}' for r in h)}", ""]
+    m = metrics.get("methods", {}).get(name)
+    if m:
+        t, c = m["overall"]["table1_pooled_frames"], m["overall"]["clip_mean"]
+        lines += [f"- test split ({m['overall']['n_clips']} clips): μ_f {t['mu_f']:.3f}, μ_l {t['mu_l']:.3f}, "
+                  f"μ_v {t['mu_v']:.2f}, σ_f {t['sigma_f']:.3f}, σ_l {t['sigma_l']:.3f}, σ_v {t['sigma_v']:.2f}; "
+                  f"cumulative error at 5 m {c.get('cum_err_5m', float('nan')):.1f} cm; end drift "
+                  f"{c.get('end_drift_cm', float('nan')):.1f} cm ({c.get('end_drift_pct', float('nan')):.1f} % of path, per-clip mean)", ""]
+(models / "README.md").write_text("\n".join(lines) + "\n")
+print((models / "README.md").read_text())
