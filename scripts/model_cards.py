@@ -35,7 +35,7 @@ for name in ("unet", "cnn", "unet-rwi"):
               f"- hyper-parameters: {json.dumps({k: v for k, v in train.items()})}",
               f"- best validation loss (MSE, normalised targets): {best.get('val_loss', float('nan')):.4f} at epoch "
               f"{best.get('epoch')}; last: {h[-1]['val_loss']:.4f}" if h else "- no history",
-              f"- loss per epoch (validation): {', '.join(f'{r['val_loss']:.4f}' for r in h)}", ""]
+              "- loss per epoch (validation): " + ", ".join(format(r["val_loss"], ".4f") for r in h), ""]
     m = metrics.get("methods", {}).get(name)
     if m:
         t, c = m["overall"]["table1_pooled_frames"], m["overall"]["clip_mean"]

@@ -28,3 +28,29 @@ def other_rigs() -> Path:
 def samples() -> dict[str, Path]:
     """Bundled sample clips: name (e.g. ``"bandai_walk"``) -> path."""
     return {name: sample_path(name) for name in sample_names()}
+
+
+def scaled_motion(m, s: float):
+    """The same clip with every length (offsets, End Sites, position channels) multiplied by ``s``."""
+    import dataclasses
+
+    v = m.channel_values.copy()
+    cols = [k for k, c in enumerate(c for chans in m.channels for c in chans) if c.endswith("position")]
+    v[:, cols] *= s
+    return dataclasses.replace(m, channel_values=v, offsets=m.offsets * s,
+                               end_sites={k: e * s for k, e in m.end_sites.items()})
+
+
+def tiny_network_checkpoint(path):
+    """A small deterministic u-net checkpoint with plausible output scales (pipeline tests)."""
+    import numpy as np
+    import torch
+
+    from stride.model import Network, save_checkpoint
+
+    torch.manual_seed(0)
+    net = Network("unet", {"width": 8, "kernel": 5, "window": 64, "fps": 100.0, "target": "cm",
+                           "vertical": "absolute"})
+    # ~1 cm/frame forward at leg 80 cm, height ~1.1 leg
+    net.set_normalisation(np.zeros(57), np.full(57, 0.3), [0.012, 0.0, 1.1], [0.004, 0.002, 0.02])
+    return save_checkpoint(path, net)

@@ -13,6 +13,8 @@ from stride.features import frame_arrays, load_clip, window_batch, window_inputs
 from stride.io import read_bvh
 from stride.reconstruction import window_starts
 
+from conftest import scaled_motion
+
 CMU = "cmu-rig_xia_neutral_01_000.bvh"
 
 
@@ -80,18 +82,6 @@ def _move_root_inside_pelvis(m, delta):
     return dataclasses.replace(m, channel_values=v, offsets=offsets)
 
 
-def _scale(m, s):
-    v = m.channel_values.copy()
-    col = 0
-    for chans in m.channels:
-        for c in chans:
-            if c.endswith("position"):
-                v[:, col] *= s
-            col += 1
-    return dataclasses.replace(m, channel_values=v, offsets=m.offsets * s,
-                               end_sites={k: e * s for k, e in m.end_sites.items()})
-
-
 @pytest.mark.parametrize("which", ["cmu", "neuron"])
 def test_features_invariant_to_root_placement_and_scale(other_rigs, which):
     name = CMU if which == "cmu" else "perception-neuron_down.bvh"
@@ -101,7 +91,7 @@ def test_features_invariant_to_root_placement_and_scale(other_rigs, which):
     moved = features(load_clip(_move_root_inside_pelvis(m, np.array([0.3, -1.2, 0.5]) * (1 if which == "cmu" else 5.6))))
     assert np.abs(moved - ref).max() < 0.01 * scale
     for s in (0.8, 1.25):
-        scaled = load_clip(_scale(m, s), units=load_clip(m).units)
+        scaled = load_clip(scaled_motion(m, s), units=load_clip(m).units)
         assert np.abs(features(scaled) - ref).max() < 0.01 * scale
         assert scaled.leg == pytest.approx(load_clip(m).leg * s, rel=1e-9)
 

@@ -14,11 +14,9 @@ import os
 import socket
 import threading
 import time
-import warnings
 
 import numpy as np
 import pytest
-import torch
 from pythonosc import dispatcher, osc_server
 from pythonosc.osc_bundle import OscBundle
 from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder
@@ -27,28 +25,20 @@ from scipy.spatial.transform import Rotation
 from stride import live
 from stride import skeleton as sk
 from stride.io import sample_path
-from stride.model import Network, save_checkpoint
+from stride.export import export_onnx
 from stride.reconstruction import Runner, predict
 from stride.streaming import StreamingPredictor
+
+from conftest import tiny_network_checkpoint
 
 WALK = sample_path("bandai_walk")
 
 
 @pytest.fixture(scope="module")
 def runner(tmp_path_factory):
-    torch.manual_seed(0)
-    net = Network("unet", {"width": 8, "kernel": 5, "window": 64, "fps": 100.0, "target": "cm",
-                           "vertical": "absolute"})
-    net.set_normalisation(np.zeros(57), np.full(57, 0.3), [0.012, 0.0, 1.1], [0.004, 0.002, 0.02])
-    path = save_checkpoint(tmp_path_factory.mktemp("model") / "tiny.pt", net)
-    try:  # like the shipped models: an ONNX export beside the checkpoint (Runner then uses ONNX Runtime)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            torch.onnx.export(net.eval(), (torch.zeros(1, 64, 57),), str(path.with_suffix(".onnx")), dynamo=False,
-                              opset_version=17, input_names=["pose"], output_names=["track"],
-                              dynamic_axes={"pose": {0: "batch"}, "track": {0: "batch"}})
-    except Exception:  # pragma: no cover - PyTorch backend then
-        path.with_suffix(".onnx").unlink(missing_ok=True)
+    path = tiny_network_checkpoint(tmp_path_factory.mktemp("model") / "tiny.pt")
+    # like the shipped models: a verified ONNX export beside the checkpoint (Runner then uses ONNX Runtime)
+    export_onnx(path, path.with_suffix(".onnx"))
     return Runner(path, threads=1)
 
 

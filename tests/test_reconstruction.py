@@ -9,25 +9,20 @@ import dataclasses
 
 import numpy as np
 import pytest
-import torch
 
 from stride import skeleton as sk
 from stride.features import load_clip
 from stride.io import read_bvh, write_bvh
-from stride.model import Network, save_checkpoint
 from stride.reconstruction import (Runner, apply_to_motion, predict, predict_files, save_trajectory,
                                    translation_joint, window_starts)
 from stride.streaming import StreamingPredictor
 
+from conftest import tiny_network_checkpoint
+
 
 @pytest.fixture(scope="module")
 def tiny_model(tmp_path_factory):
-    torch.manual_seed(0)
-    net = Network("unet", {"width": 8, "kernel": 5, "window": 64, "fps": 100.0, "target": "cm",
-                           "vertical": "absolute"})
-    # plausible output scale: ~1 cm/frame forward at leg 80 cm, height ~1.1 leg
-    net.set_normalisation(np.zeros(57), np.full(57, 0.3), [0.012, 0.0, 1.1], [0.004, 0.002, 0.02])
-    return save_checkpoint(tmp_path_factory.mktemp("model") / "tiny.pt", net)
+    return tiny_network_checkpoint(tmp_path_factory.mktemp("model") / "tiny.pt")
 
 
 def test_window_starts_cover_every_frame():

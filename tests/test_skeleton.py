@@ -11,6 +11,8 @@ from stride import skeleton as sk
 from stride.features import load_clip
 from stride.io import read_bvh
 
+from conftest import scaled_motion
+
 CMU = "cmu-rig_xia_neutral_01_000.bvh"
 NEURON = "perception-neuron_down.bvh"
 
@@ -107,8 +109,7 @@ def test_units_detected_and_converted(samples, other_rigs):
     ref = load_clip(samples["bandai_walk"], fps=None)
     assert (ref.units, ref.up) == ("cm", "y")
     m = read_bvh(samples["bandai_walk"])
-    metres = dataclasses.replace(m, offsets=m.offsets / 100, channel_values=_scale_positions(m, 0.01),
-                                 end_sites={k: v / 100 for k, v in m.end_sites.items()})
+    metres = scaled_motion(m, 0.01)
     clip_m = load_clip(metres, fps=None)
     assert clip_m.units == "m"
     np.testing.assert_allclose(clip_m.joints, ref.joints, atol=1e-6)
@@ -116,15 +117,6 @@ def test_units_detected_and_converted(samples, other_rigs):
     assert cmu.units == "cmu" and 75 < cmu.leg < 95  # CMU length unit ≈ 5.644 cm
 
 
-def _scale_positions(m, s):
-    v = m.channel_values.copy()
-    col = 0
-    for chans in m.channels:
-        for c in chans:
-            if c.endswith("position"):
-                v[:, col] *= s
-            col += 1
-    return v
 
 
 def test_z_up_file_detected(samples):
