@@ -32,7 +32,7 @@ def test_window_starts_cover_every_frame():
 
 
 def test_offline_ensemble_and_integration(samples, tiny_model):
-    traj = predict(samples["bandai_walk"], model=tiny_model)
+    traj = predict(samples["bandai_walk"], model=tiny_model, method="unet")
     clip = traj.clip
     assert traj.cm.shape == (clip.n_frames, 3) and traj.fps == 100.0
     # starts at the input's own CM, integrates displacements, height used directly
@@ -43,7 +43,7 @@ def test_offline_ensemble_and_integration(samples, tiny_model):
     # first frame is covered by one window only: no spread
     assert np.allclose(traj.uncertainty[0], 0.0)
     # a given start moves the whole path
-    moved = predict(samples["bandai_walk"], model=tiny_model, start=np.array([100.0, 0.0, -50.0]))
+    moved = predict(samples["bandai_walk"], model=tiny_model, method="unet", start=np.array([100.0, 0.0, -50.0]))
     np.testing.assert_allclose(moved.cm[:, [0, 2]] - traj.cm[:, [0, 2]],
                                np.broadcast_to([100.0 - clip.cm[0, 0], -50.0 - clip.cm[0, 2]], (clip.n_frames, 2)),
                                atol=1e-9)
@@ -51,14 +51,14 @@ def test_offline_ensemble_and_integration(samples, tiny_model):
 
 def test_short_clip_is_padded_not_dropped(samples, tiny_model):
     m = read_bvh(samples["bandai_wave"]).crop(0, 12)  # 12 frames at 30 fps -> 37 at 100 Hz
-    traj = predict(m, model=tiny_model)
+    traj = predict(m, model=tiny_model, method="unet")
     assert traj.n_frames == load_clip(m).n_frames == 37
     assert np.all(np.isfinite(traj.cm))
 
 
 def test_streaming_equals_offline_at_full_delay(samples, tiny_model):
     runner = Runner(tiny_model)
-    offline = predict(samples["bandai_walk"], model=runner)
+    offline = predict(samples["bandai_walk"], model=runner, method="unet")
     clip = offline.clip
     for delay in (64, 63):
         sp = StreamingPredictor(runner, delay=delay)
@@ -84,7 +84,7 @@ def test_written_bvh_has_predicted_root_and_original_pose(samples, tiny_model, t
     import bvhio
 
     m = read_bvh(samples["bandai_walk"])
-    traj = predict(m, model=tiny_model)
+    traj = predict(m, model=tiny_model, method="unet")
     out = apply_to_motion(traj, m)
     path = tmp_path / "walk_pred.bvh"
     write_bvh(out, path)
@@ -114,14 +114,14 @@ def test_reference_trajectory_round_trips(samples, tiny_model):
     """Writing back the input's own trajectory reproduces its channels (through 100 Hz and back:
     linear interpolation of the 100 Hz track at the 30 fps frame times costs < 0.2 cm on a run)."""
     m = read_bvh(samples["bandai_run"])
-    traj = predict(m, model=tiny_model)
+    traj = predict(m, model=tiny_model, method="unet")
     ref = dataclasses.replace(traj, pelvis=traj.reference_pelvis)
     out = apply_to_motion(ref, m)
     np.testing.assert_allclose(out.channel_values, m.channel_values, atol=0.2)
 
 
 def test_trajectory_files(samples, tiny_model, tmp_path):
-    traj = predict(samples["bandai_wave"], model=tiny_model)
+    traj = predict(samples["bandai_wave"], model=tiny_model, method="unet")
     for suffix in (".csv", ".npz", ".json"):
         save_trajectory(traj, tmp_path / f"t{suffix}")
     csv = np.loadtxt(tmp_path / "t.csv", delimiter=",", skiprows=1)
@@ -147,3 +147,24 @@ def test_many_files_one_bad(samples, tiny_model, tmp_path):
         from stride.reconstruction import predict_file
 
         predict_file(src / "bandai_walk.bvh", src / "bandai_walk.bvh", ("bvh",), tiny_model)
+
+
+def test_fusion_holds_a_standing_body_still(samples, tiny_model):
+    """The tiny network says 'walk forward ~1 cm/frame' whatever the pose; on a standing clip
+    the fusion's standing lock must keep the body in place, the network alone must not."""
+    raw = predict(samples["bandai_wave"], model=tiny_model, method="unet")
+    fused = predict(samples["bandai_wave"], model=tiny_model, method="fusion")
+    excursion = lambda t: np.linalg.norm((t.cm - t.cm[:1])[:, [0, 2]], axis=1).max()  # noqa: E731
+    ref = excursion(dataclasses.replace(raw, cm=raw.reference_cm))
+    assert excursion(raw) > 100.0
+    assert excursion(fused) < ref + 5.0
+    np.testing.assert_allclose(fused.cm[:, 1], np.maximum(raw.cm[:, 1], fused.cm[:, 1]), atol=1e-9)
+
+
+def test_foot_locking_method_needs_no_model(samples):
+    traj = predict(samples["bandai_walk"], method="foot-locking")
+    drift = np.linalg.norm((traj.pelvis[-1] - traj.reference_pelvis[-1])[[0, 2]])
+    path = np.linalg.norm(np.diff(traj.reference_pelvis[:, [0, 2]], axis=0), axis=1).sum()
+    assert drift < 0.15 * path
+    with pytest.raises(ValueError, match="unknown method"):
+        predict(samples["bandai_walk"], method="magic")

@@ -1,8 +1,8 @@
 """``stride evaluate``: every method on the same clips with the metrics of peers.md.
 
 Methods: ``unet`` (the shipped u-net, or ``--model``), ``cnn`` (the paper's CNN baseline),
-``unet-rwi`` (u-net trained on run/walk/idle only) and ``foot-locking`` (what IMU suits do
-live).  Inputs are BVH clips that carry a real global root (the reference); every method
+``unet-rwi`` (u-net trained on run/walk/idle only), ``foot-locking`` (what IMU suits do
+live) and ``fusion`` (u-net velocity blended with foot locking, :mod:`stride.fusion`).  Inputs are BVH clips that carry a real global root (the reference); every method
 sees only their pose.  Metric definitions: :mod:`stride.metrics`.
 """
 from __future__ import annotations
@@ -15,12 +15,11 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics as M
-from . import skeleton as sk
 from .dataset import labels_from_name
 from .features import DEFAULT_FPS, load_clip
 
-LEARNED = {"unet": "unet", "cnn": "cnn", "unet-rwi": "unet-rwi"}
-METHODS = (*LEARNED, "foot-locking")
+from .reconstruction import METHODS
+
 _RUNNERS: dict = {}
 
 
@@ -29,21 +28,16 @@ def method_trajectory(clip, method: str, model=None, step: int = 1) -> tuple[np.
 
     The prediction starts where the reference starts (peers.md: aligned at the first frame).
     """
-    from .footlock import foot_locking
-    from .reconstruction import Runner, predict_clip
+    from .reconstruction import Runner, predict_method
 
-    rel = clip.joints - clip.joints[:, :1]
-    cm_offset = clip.cm - clip.joints[:, sk.PELVIS]
-    if method == "foot-locking":
-        pelvis = foot_locking(rel, clip.fps, floor=clip.floor, start=clip.joints[0, sk.PELVIS])
-    elif method in LEARNED:
-        key = model or LEARNED[method]
+    runner = None
+    if method != "foot-locking":
+        key = model or ("unet" if method == "fusion" else method)
         if key not in _RUNNERS:
             _RUNNERS[key] = Runner(key, threads=1)
-        pelvis = predict_clip(clip, _RUNNERS[key], step=step).pelvis
-    else:
-        raise ValueError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
-    return rel + pelvis[:, None], pelvis + cm_offset
+        runner = _RUNNERS[key]
+    traj = predict_method(clip, method, runner, step=step)
+    return traj.joints, traj.cm
 
 
 def _evaluate_file(job) -> dict:
@@ -70,7 +64,7 @@ def _evaluate_file(job) -> dict:
     return out
 
 
-def evaluate_files(inputs: list[str], methods=("unet", "cnn", "foot-locking"), models: dict | None = None,
+def evaluate_files(inputs: list[str], methods=("fusion", "unet", "cnn", "foot-locking"), models: dict | None = None,
                    step: int = 1, workers: int | None = None, split: tuple[str, str] | None = None,
                    progress: bool = True) -> list[dict]:
     """Evaluate methods on BVH clips; returns one record per clip (see :func:`_evaluate_file`).
@@ -199,8 +193,8 @@ def write_report(records: list[dict], methods, report: str | os.PathLike, title:
 def register_cli(sub) -> None:
     p = sub.add_parser("evaluate", help="compare methods on clips that have a real global root")
     p.add_argument("inputs", nargs="+", help="BVH files, folders or globs (with a real global root)")
-    p.add_argument("--methods", default="unet,cnn,foot-locking", help=f"comma-separated, from {','.join(METHODS)}")
-    p.add_argument("--model", help="checkpoint for the 'unet' method (default: the shipped u-net)")
+    p.add_argument("--methods", default="fusion,unet,cnn,foot-locking", help=f"comma-separated, from {','.join(METHODS)}")
+    p.add_argument("--model", help="checkpoint for the 'unet' and 'fusion' methods (default: the shipped u-net)")
     p.add_argument("--report", required=True, help="folder for report.md, metrics.json and figures")
     p.add_argument("--manifest", help="cache manifest.json: evaluate only the clips of --split")
     p.add_argument("--split", default="test", choices=["train", "val", "test"])
@@ -214,7 +208,8 @@ def register_cli(sub) -> None:
         import sys
 
         methods = tuple(args.methods.split(","))
-        records = evaluate_files(args.inputs, methods, {"unet": args.model} if args.model else {}, args.step,
+        records = evaluate_files(args.inputs, methods, {"unet": args.model, "fusion": args.model} if args.model else {},
+                                 args.step,
                                  args.workers, (args.manifest, args.split) if args.manifest else None)
         command = "stride " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else ""
         s = write_report(records, methods, args.report, args.title, command)

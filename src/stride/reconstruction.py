@@ -207,25 +207,63 @@ def predict_clip(clip: Clip, model="unet", step: int = DEFAULT_STEP, start: np.n
                       method=Path(str(runner.path)).stem)
 
 
-def predict(source, model="unet", step: int = DEFAULT_STEP, start=None, mapping=None,
-            units: str | None = None, up: str | None = None, floor: float = 0.0) -> Trajectory:
+METHODS = ("fusion", "unet", "cnn", "unet-rwi", "foot-locking")
+DEFAULT_METHOD = "fusion"
+"""The default: the u-net's velocity, locked to the feet while the body stands (stride.fusion)."""
+
+
+def predict_method(clip: Clip, method: str = DEFAULT_METHOD, model=None, step: int = DEFAULT_STEP,
+                   start: np.ndarray | None = None) -> Trajectory:
+    """Trajectory of a canonical clip (at 100 Hz) by one method.
+
+    Methods: ``unet``, ``cnn``, ``unet-rwi`` (a network alone; ``model`` overrides which
+    checkpoint), ``fusion`` (the network — ``model``, default the u-net — blended with the feet,
+    :func:`stride.fusion.fuse`) and ``foot-locking`` (no network, :mod:`stride.footlock`).
+    """
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+    if method == "foot-locking":
+        from .footlock import foot_locking
+
+        origin = clip.joints[0, sk.PELVIS] if start is None else np.asarray(start, dtype=np.float64)
+        pelvis = foot_locking(clip.joints - clip.joints[:, :1], clip.fps, floor=clip.floor, start=origin)
+        return Trajectory(cm=pelvis + clip.cm - clip.joints[:, sk.PELVIS], pelvis=pelvis,
+                          uncertainty=np.zeros((clip.n_frames, 3)), fps=clip.fps, clip=clip,
+                          reference_cm=clip.cm.copy(), reference_pelvis=clip.joints[:, sk.PELVIS].copy(),
+                          method=method)
+    traj = predict_clip(clip, model or ("unet" if method == "fusion" else method), step=step, start=start)
+    if method == "fusion":
+        from .fusion import fuse
+
+        return fuse(traj)
+    return traj
+
+
+def predict(source, model=None, method: str = DEFAULT_METHOD, step: int = DEFAULT_STEP, start=None,
+            mapping=None, units: str | None = None, up: str | None = None, floor: float = 0.0) -> Trajectory:
     """Predict the global trajectory of a clip from its pose alone.
 
     Args:
-        source: BVH path, :class:`~stride.io.Motion`, or :class:`~stride.features.Clip`.
+        source: BVH path, :class:`~stride.io.Motion`, or :class:`~stride.features.Clip`
+            (at 100 Hz).
         model: shipped model name (``"unet"``, ``"cnn"``, ``"unet-rwi"``), a checkpoint path,
-            or a :class:`Runner`.
+            or a :class:`Runner`; default: the one the method names (the u-net for fusion).
+        method: see :func:`predict_method`; default ``"fusion"``.
         step: frames between window starts (1 = the paper's full ensemble).
         start: ``(3,)`` start position in cm (canonical frame); default: the input's own CM at
             its first frame.
         mapping, units, up, floor: see :func:`stride.features.load_clip`.
     Returns:
-        A :class:`Trajectory` at the model's rate (100 Hz).
+        A :class:`Trajectory` at 100 Hz.
     """
-    runner = _runner(model)
-    clip = source if isinstance(source, Clip) else load_clip(source, fps=runner.fps, mapping=mapping,
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+    if method != "foot-locking":
+        model = _runner(model or ("unet" if method == "fusion" else method))
+    fps = model.fps if isinstance(model, Runner) else 100.0
+    clip = source if isinstance(source, Clip) else load_clip(source, fps=fps, mapping=mapping,
                                                               units=units, up=up, floor=floor)
-    return predict_clip(clip, runner, step=step, start=start)
+    return predict_method(clip, method, model, step=step, start=start)
 
 
 # ----------------------------------------------------------------------------------------
@@ -373,8 +411,8 @@ def _expand_inputs(inputs: list[str]) -> list[Path]:
     return files
 
 
-def predict_file(path: Path, out: Path, formats: tuple[str, ...], model="unet", step: int = DEFAULT_STEP,
-                 clean_feet: bool = False, **load) -> list[Path]:
+def predict_file(path: Path, out: Path, formats: tuple[str, ...], model=None, step: int = DEFAULT_STEP,
+                 clean_feet: bool = False, method: str = DEFAULT_METHOD, **load) -> list[Path]:
     """Predict one file and write the requested outputs ``out/<stem>.<format>`` (or ``out`` itself
     when it ends in ``.bvh`` and only one input is given).  ``clean_feet``: plant the feet of the
     output BVH with :func:`stride.cleanup.clean_feet` (leg rotations only)."""
@@ -382,7 +420,7 @@ def predict_file(path: Path, out: Path, formats: tuple[str, ...], model="unet", 
     from .plots import trajectory_figure
 
     motion = read_bvh(path)
-    traj = predict(motion, model=model, step=step, **load)
+    traj = predict(motion, model=model, method=method, step=step, **load)
     stem_path = out if out.suffix.lower() == ".bvh" else out / path.stem
     stem_path.parent.mkdir(parents=True, exist_ok=True)
     written = []
@@ -408,21 +446,21 @@ def predict_file(path: Path, out: Path, formats: tuple[str, ...], model="unet", 
 
 
 def _worker_init(model, backend):
-    _WORKER["runner"] = Runner(model, backend=backend, threads=1)
+    _WORKER["runner"] = Runner(model, backend=backend, threads=1) if model else None
 
 
 def _worker_run(job):
-    path, out, formats, step, clean, load = job
+    path, out, formats, step, clean, method, load = job
     try:
         return str(path), [str(p) for p in predict_file(path, out, formats, _WORKER["runner"], step, clean,
-                                                        **load)], None
+                                                        method, **load)], None
     except Exception as e:  # one bad file must not stop the others
         return str(path), [], f"{type(e).__name__}: {e}"
 
 
-def predict_files(inputs: list[str], out: str | os.PathLike, formats=("bvh", "csv", "png"), model="unet",
+def predict_files(inputs: list[str], out: str | os.PathLike, formats=("bvh", "csv", "png"), model=None,
                   step: int = DEFAULT_STEP, workers: int | None = None, backend: str = "auto",
-                  progress: bool = True, clean_feet: bool = False, **load) -> tuple[dict[str, list[str]], dict[str, str]]:
+                  progress: bool = True, clean_feet: bool = False, method: str = DEFAULT_METHOD, **load) -> tuple[dict[str, list[str]], dict[str, str]]:
     """Predict many files in parallel; returns ``(written, failed)`` keyed by input path."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
@@ -436,8 +474,14 @@ def predict_files(inputs: list[str], out: str | os.PathLike, formats=("bvh", "cs
     bad = [f for f in formats if f not in FORMATS]
     if bad:
         raise ValueError(f"unknown output format(s) {bad}; choose from {list(FORMATS)}")
-    Runner(model, backend=backend)  # fail fast on a bad --model, in this process
-    jobs = [(f, out, tuple(formats), step, clean_feet, load) for f in files]
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+    if method != "foot-locking":
+        model = model or ("unet" if method == "fusion" else method)
+        Runner(model, backend=backend)  # fail fast on a bad --model, in this process
+    else:
+        model = None
+    jobs = [(f, out, tuple(formats), step, clean_feet, method, load) for f in files]
     workers = max(1, min(workers or os.cpu_count() or 1, len(files)))
     written, failed = {}, {}
     if workers == 1:  # in this process
@@ -461,7 +505,9 @@ def register_cli(sub) -> None:
     p = sub.add_parser("predict", help="predict the global trajectory of clips and write it into them")
     p.add_argument("inputs", nargs="+", help="BVH files, folders or globs")
     p.add_argument("-o", "--out", required=True, help="output folder (or a .bvh file for one input)")
-    p.add_argument("--model", default="unet", help="shipped model (unet, cnn, unet-rwi) or checkpoint path")
+    p.add_argument("--method", default=DEFAULT_METHOD, choices=METHODS,
+                   help="fusion (default: u-net + feet), unet, cnn, unet-rwi, foot-locking")
+    p.add_argument("--model", default=None, help="checkpoint (or shipped name) for the learned method")
     p.add_argument("--formats", default="bvh,csv,png", help=f"comma-separated, from {','.join(FORMATS)}")
     p.add_argument("--step", type=int, default=DEFAULT_STEP, help="frames between window starts")
     p.add_argument("--workers", type=int, default=None, help="parallel processes (default: all cores)")
@@ -475,6 +521,7 @@ def register_cli(sub) -> None:
     def run(args) -> int:
         written, failed = predict_files(args.inputs, args.out, tuple(args.formats.split(",")), args.model,
                                         args.step, args.workers, args.backend, clean_feet=args.clean_feet,
+                                        method=args.method,
                                         mapping=args.mapping,
                                         units=args.units, up=args.up, floor=args.floor)
         for path, paths in written.items():
