@@ -256,7 +256,7 @@ def test_end_to_end_matches_offline(runner, receiver, delay):
     want = offline(runner, joints, lumbar, delay) - joints[:, sk.PELVIS]  # relay sends pelvis - its offset from root
     err = np.abs(got - want).max()
     if delay == runner.window:  # equals offline `predict` (full ensemble) on the clip as sent
-        traj = predict(dataclasses.replace(rep.clip, joints=joints, lumbar=lumbar), model=runner, method="unet")
+        traj = predict(dataclasses.replace(rep.clip, joints=joints, lumbar=lumbar), model=runner, method="unet", step=1)
         np.testing.assert_allclose(traj.pelvis - joints[:, sk.PELVIS], want, atol=1e-6)
     lat = relay.latency_summary()
     print(f"\nD={delay}: max |root - offline| = {err:.2e} cm; added latency (receive -> forward): steady p50 "

@@ -58,7 +58,7 @@ def test_short_clip_is_padded_not_dropped(samples, tiny_model):
 
 def test_streaming_equals_offline_at_full_delay(samples, tiny_model):
     runner = Runner(tiny_model)
-    offline = predict(samples["bandai_walk"], model=runner, method="unet")
+    offline = predict(samples["bandai_walk"], model=runner, method="unet", step=1)
     clip = offline.clip
     for delay in (64, 63):
         sp = StreamingPredictor(runner, delay=delay)

@@ -5,7 +5,7 @@
 >>> traj = stride.predict(motion, model="unet")          # Trajectory: cm, Y up, 100 Hz
 >>> stride.write_bvh(stride.apply_to_motion(traj, motion), "clip_global.bvh")
 
-Live: ``stride.StreamingPredictor(model="unet", delay=32).push(joints)`` per frame.
+Live: ``stride.StreamingPredictor(model="unet", delay=16).push(joints)`` per frame.
 """
 __version__ = "0.1.0"
 

@@ -4,11 +4,15 @@ The network's velocity is reliable when the body is in distribution and during f
 planted foot is reliable on every rig (stance is rig-independent by nature).  Fusion blends
 the two per frame:
 
-    d_t = w_t · d_lock,t + (1 − w_t) · d_net,t,   w_t = w_stance while a foot joint is locked, else 0,
+    d_t = w_t · d_lock,t + (1 − w_t) · d_net,t,
+
+    w_t = 1 while standing (both feet down for ≥ 0.3 s), w_stance while one foot joint is
+    locked, 0 in flight,
 
 where ``d_lock`` is the root step that keeps the supporting foot joint still (the foot-locking
 state machine of :mod:`stride.footlock`), ``d_net`` the u-net's ensemble displacement, and
-``w_stance`` is clamped to [0.5, 0.9] as in TransPose.  Heights come from the network with a
+``w_stance`` is at most 0.9 (TransPose clamps to [0.5, 0.9]; our default is 0, see
+:data:`STANCE_WEIGHT`).  Heights come from the network with a
 floor clamp: the lowest foot joint may not go below the floor.
 
 Difference from TransPose: the contact confidence is not a learned per-foot probability but
@@ -24,7 +28,11 @@ import numpy as np
 from . import skeleton as sk
 from .footlock import CONTACT_HEIGHT_CM, HYSTERESIS_CM, LANDING_SPEED_CM_S, SPEED_THRESHOLD_CM_S, _lock
 
-STANCE_WEIGHT = 0.9
+STANCE_WEIGHT = 0.0
+"""Default w during single stance.  Measured on 40 Bandai test clips and the 10 other-rig clips
+(docs/results.md): w = 0 / 0.3 / 0.5 / 0.9 gave cumulative error at 5 m 28.7 / 34.0 / 38.1 /
+46.5 cm on Bandai and end drift 22.3 / 20.1 / 19.0 / 17.6 % on the other rigs: in distribution
+the network beats the feet, so by default only standing is locked (``--stance-weight`` to trade)."""
 SMOOTH_FRAMES = 5  # at 100 Hz
 STANDING_FRAMES = 30  # both feet down this long (at 100 Hz): standing, the feet alone decide
 

@@ -98,7 +98,7 @@ class UNet(nn.Module):
         out: output channels per frame (3).
     """
 
-    def __init__(self, n_features: int = N_FEATURES, width: int = 32, kernel: int = 5, depth: int = 3, out: int = 3):
+    def __init__(self, n_features: int = N_FEATURES, width: int = 16, kernel: int = 5, depth: int = 3, out: int = 3):
         super().__init__()
         if kernel % 2 != 1:
             raise ValueError(f"kernel must be odd for 'same' padding, got {kernel}")

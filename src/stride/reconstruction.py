@@ -31,7 +31,9 @@ import numpy as np
 from . import skeleton as sk
 from .features import WINDOW, Clip, frame_arrays, load_clip, window_inputs
 
-DEFAULT_STEP = 1
+DEFAULT_STEP = 8
+"""Offline window step: accuracy is flat from step 1 to 32 on 60 test clips (docs/results.md);
+8 keeps an ensemble of 8 windows per frame for the uncertainty at 1/8 of the cost."""
 
 
 # ----------------------------------------------------------------------------------------

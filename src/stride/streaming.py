@@ -24,8 +24,9 @@ from .body import centre_of_mass, leg_length
 from .features import heading_angles, window_inputs
 from .reconstruction import Runner
 
-DEFAULT_DELAY = 32
-"""Default delay D in frames at 100 Hz (see docs/results.md for the error-vs-delay curve)."""
+DEFAULT_DELAY = 16
+"""Default delay D in frames at 100 Hz: the smallest D whose cumulative error (2 m and 5 m) is within
+25 % of the full-delay estimate on 60 test clips (docs/results.md, scripts/latency_curves.py)."""
 
 
 @dataclass

@@ -51,7 +51,7 @@ from .dataset import SUBSETS, Cache
 from .features import N_FEATURES, TARGETS, VERTICALS, WINDOW, window_batch
 from .model import ARCHS, ARCH_ARGS, Network, save_checkpoint
 
-DEFAULT_AUGMENT = {"mirror": True, "yaw_deg": 0.0, "proportions": 0.0, "rotation_noise_deg": 0.0}
+DEFAULT_AUGMENT = {"mirror": True, "yaw_deg": 5.0, "proportions": 0.15, "rotation_noise_deg": 0.0}  # as the shipped models
 STATS_WINDOWS = 50_000
 CHECKPOINT_EVERY_S = 300.0
 MIN_STD = 1e-3  # leg lengths: floor on normalisation std (features that barely vary)
@@ -250,7 +250,7 @@ def write_history(out_dir: Path, history: list[dict]) -> None:
 # ----------------------------------------------------------------------------------------
 # Training.
 
-def train(cache_dir, out_dir, arch: str = "unet", width: int = 32, kernel: int = 5, window: int = WINDOW,
+def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int = 5, window: int = WINDOW,
           subset: str = "ALL", target: str = "cm", vertical: str = "absolute", batch_size: int = 256,
           lr: float = 1e-3, weight_decay: float = 1e-5, epochs: int = 100, windows_per_epoch: int | None = None,
           val_windows: int = 20_000, augment: dict | None = None, seed: int = 0, resume: bool = True,
@@ -507,7 +507,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cache", required=True, help="cache folder made by `stride prepare`")
     p.add_argument("--out", required=True, help="run folder (checkpoints, history, loss plot); resumes if it holds last.pt")
     p.add_argument("--arch", choices=ARCHS, default="unet")
-    p.add_argument("--width", type=int, default=32, help="u-net channels at the first scale (default 32)")
+    p.add_argument("--width", type=int, default=16, help="u-net channels at the first scale (default 16: as accurate as 32 per training window, 3.9x fewer FLOPs; docs/results.md)")
     p.add_argument("--kernel", type=int, default=5, choices=(3, 5), help="temporal kernel size (default 5)")
     p.add_argument("--window", type=int, default=WINDOW, help="frames per window (default 64)")
     p.add_argument("--subset", choices=SUBSETS, default="ALL")
