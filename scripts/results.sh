@@ -8,9 +8,9 @@ if [ ! -d "$DATA/dataset" ]; then
   mkdir -p "$DATA" && tar -xJf ../shared/data/bandai-namco-research-motion.tar.xz -C "$DATA"
 fi
 [ -f cache/bandai/manifest.json ] || stride prepare "$DATA/dataset" -o cache/bandai
-stride evaluate "$DATA/dataset" --manifest cache/bandai/manifest.json --split test \
-  --methods unet,cnn,unet-rwi,foot-locking --report docs/results/bandai-test --title "Bandai test split" > /dev/null
-stride evaluate ../shared/data/other-rigs --methods unet,cnn,foot-locking \
+stride evaluate "$DATA/dataset" --manifest cache/bandai/manifest.json --split test --cleanup \
+  --methods fusion,unet,cnn,unet-rwi,foot-locking --report docs/results/bandai-test --title "Bandai test split" > /dev/null
+stride evaluate ../shared/data/other-rigs --methods fusion,unet,cnn,foot-locking \
   --report docs/results/other-rigs --title "Other rigs (never trained on)" > /dev/null
 python scripts/latency_curves.py "$DATA/dataset" cache/bandai/manifest.json --clips-max 60 --out docs/results/latency_curves.json
 python scripts/rig_diagnosis.py "$DATA/dataset" cache/bandai/manifest.json --clips-max 12 --out docs/results/rig_diagnosis.json

@@ -47,7 +47,7 @@ def _evaluate_file(job) -> dict:
     except Exception as e:
         return {"file": str(path), "error": f"{type(e).__name__}: {e}"}
     ref_j, ref_cm = clip.joints, clip.cm
-    out = {"file": Path(path).name, "content": labels_from_name(Path(path).name)[0],
+    out = {"file": Path(path).name, "path": str(path), "content": labels_from_name(Path(path).name)[0],
            "path_cm": float(M.path_length(ref_cm)[-1]), "frames": clip.n_frames, "methods": {},
            "reference_cm": ref_cm, "heading": clip.heading, "pred_cm": {}}
     for method in methods:
@@ -190,6 +190,28 @@ def write_report(records: list[dict], methods, report: str | os.PathLike, title:
     return summary
 
 
+def cleanup_section(records: list[dict], model: str, report, workers: int | None = None) -> dict:
+    """Foot clean-up and flight-phase rows (:mod:`stride.cleanup_eval`) for the evaluated clips,
+    appended to ``report/report.md`` and ``metrics.json`` (key ``cleanup``)."""
+    import multiprocessing
+
+    from . import cleanup_eval as C
+
+    good = [r for r in records if "error" not in r]
+    jobs = [(r["path"], model, 1, r["content"] in ("run", "dash"), True) for r in good]
+    workers = max(1, min(workers or os.cpu_count() or 1, len(jobs) or 1))
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as ex:
+        rows = list(ex.map(C.evaluate, jobs, chunksize=4))
+    s = C.summarise([r for r in rows if "error" not in r])
+    report = Path(report)
+    with open(report / "report.md", "a") as f:
+        f.write("\n" + C.report(s, f"Foot clean-up and flight phases ({model})") + "\n")
+    metrics = json.loads((report / "metrics.json").read_text())
+    metrics["cleanup"] = s
+    (report / "metrics.json").write_text(json.dumps(metrics, indent=1, default=float))
+    return s
+
+
 def register_cli(sub) -> None:
     p = sub.add_parser("evaluate", help="compare methods on clips that have a real global root")
     p.add_argument("inputs", nargs="+", help="BVH files, folders or globs (with a real global root)")
@@ -202,6 +224,8 @@ def register_cli(sub) -> None:
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--title", default="stride evaluation")
     p.add_argument("--json", action="store_true", help="also print metrics.json to stdout")
+    p.add_argument("--cleanup", action="store_true",
+                   help="add foot clean-up (sliding, penetration) and flight-phase (run/dash airborne height) rows")
 
     def run(args) -> int:
         import shlex
@@ -213,6 +237,8 @@ def register_cli(sub) -> None:
                                  args.workers, (args.manifest, args.split) if args.manifest else None)
         command = "stride " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else ""
         s = write_report(records, methods, args.report, args.title, command)
+        if args.cleanup:
+            s["cleanup"] = cleanup_section(records, args.model or "unet", args.report, args.workers)
         if args.json:
             print(json.dumps(s, default=float))
         print((Path(args.report) / "report.md").read_text())
