@@ -375,3 +375,20 @@ def test_flight_least_squares_arc_keeps_level_and_joins_smoothly(run_clip):
     assert np.array_equal(cm[~air], traj.cm[~air])
     with pytest.raises(ValueError, match="fit"):
         flight_phase(traj.cm, contacts, traj.fps, fit="cubic")
+
+
+def test_predict_cli_clean_feet_and_flight(tmp_path):
+    """`stride predict --clean-feet --flight` on the bundled run writes a BVH whose only changed
+    channels are the translation and the leg rotations."""
+    from stride.cli import main
+    from stride.io import read_bvh, sample_path
+
+    src = sample_path("bandai_run")
+    assert main(["predict", str(src), "-o", str(tmp_path), "--clean-feet", "--flight", "--formats", "bvh"]) == 0
+    m, out = read_bvh(src), read_bvh(tmp_path / "bandai_run.bvh")
+    changed = {m.joint_names[j] for j in range(m.n_joints)
+               for c in range(sum(map(len, m.channels[:j])), sum(map(len, m.channels[:j + 1])))
+               if not np.array_equal(m.channel_values[:, c], out.channel_values[:, c])}
+    assert "Hips" in changed and changed <= {"Hips", "UpperLeg_L", "LowerLeg_L", "Foot_L",
+                                             "UpperLeg_R", "LowerLeg_R", "Foot_R"}
+    assert np.all(np.isfinite(out.channel_values))

@@ -414,15 +414,21 @@ def _expand_inputs(inputs: list[str]) -> list[Path]:
 
 
 def predict_file(path: Path, out: Path, formats: tuple[str, ...], model=None, step: int = DEFAULT_STEP,
-                 clean_feet: bool = False, method: str = DEFAULT_METHOD, **load) -> list[Path]:
+                 clean_feet: bool = False, method: str = DEFAULT_METHOD, flight: bool = False,
+                 **load) -> list[Path]:
     """Predict one file and write the requested outputs ``out/<stem>.<format>`` (or ``out`` itself
     when it ends in ``.bvh`` and only one input is given).  ``clean_feet``: plant the feet of the
-    output BVH with :func:`stride.cleanup.clean_feet` (leg rotations only)."""
+    output BVH with :func:`stride.cleanup.clean_feet` (leg rotations only); ``flight``: ballistic
+    flight phases (:func:`stride.cleanup.apply_flight`)."""
     from .io import read_bvh, write_bvh
     from .plots import trajectory_figure
 
     motion = read_bvh(path)
     traj = predict(motion, model=model, method=method, step=step, **load)
+    if flight:
+        from .cleanup import apply_flight
+
+        traj = apply_flight(traj)
     stem_path = out if out.suffix.lower() == ".bvh" else out / path.stem
     stem_path.parent.mkdir(parents=True, exist_ok=True)
     written = []
@@ -452,17 +458,18 @@ def _worker_init(model, backend):
 
 
 def _worker_run(job):
-    path, out, formats, step, clean, method, load = job
+    path, out, formats, step, clean, method, flight, load = job
     try:
         return str(path), [str(p) for p in predict_file(path, out, formats, _WORKER["runner"], step, clean,
-                                                        method, **load)], None
+                                                        method, flight, **load)], None
     except Exception as e:  # one bad file must not stop the others
         return str(path), [], f"{type(e).__name__}: {e}"
 
 
 def predict_files(inputs: list[str], out: str | os.PathLike, formats=("bvh", "csv", "png"), model=None,
                   step: int = DEFAULT_STEP, workers: int | None = None, backend: str = "auto",
-                  progress: bool = True, clean_feet: bool = False, method: str = DEFAULT_METHOD, **load) -> tuple[dict[str, list[str]], dict[str, str]]:
+                  progress: bool = True, clean_feet: bool = False, method: str = DEFAULT_METHOD,
+                  flight: bool = False, **load) -> tuple[dict[str, list[str]], dict[str, str]]:
     """Predict many files in parallel; returns ``(written, failed)`` keyed by input path."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
@@ -483,7 +490,7 @@ def predict_files(inputs: list[str], out: str | os.PathLike, formats=("bvh", "cs
         Runner(model, backend=backend)  # fail fast on a bad --model, in this process
     else:
         model = None
-    jobs = [(f, out, tuple(formats), step, clean_feet, method, load) for f in files]
+    jobs = [(f, out, tuple(formats), step, clean_feet, method, flight, load) for f in files]
     workers = max(1, min(workers or os.cpu_count() or 1, len(files)))
     written, failed = {}, {}
     if workers == 1:  # in this process
@@ -519,11 +526,13 @@ def register_cli(sub) -> None:
     p.add_argument("--up", choices=["y", "z"], help="override the detected up axis")
     p.add_argument("--floor", type=float, default=0.0, help="floor height in file units (default 0)")
     p.add_argument("--clean-feet", action="store_true", help="plant the feet in the output BVH (leg IK)")
+    p.add_argument("--flight", action="store_true",
+                   help="ballistic flight phases (off by default: 1.56 -> 1.50 cm airborne height error on runs)")
 
     def run(args) -> int:
         written, failed = predict_files(args.inputs, args.out, tuple(args.formats.split(",")), args.model,
                                         args.step, args.workers, args.backend, clean_feet=args.clean_feet,
-                                        method=args.method,
+                                        method=args.method, flight=args.flight,
                                         mapping=args.mapping,
                                         units=args.units, up=args.up, floor=args.floor)
         for path, paths in written.items():
