@@ -15,7 +15,7 @@ import numpy as np
 
 from stride import metrics as M
 from stride import skeleton as sk
-from stride.features import frame_arrays, load_clip, window_inputs
+from stride.features import frame_arrays, load_clip, targets_to_world, window_inputs
 from stride.reconstruction import Runner, predict_clip
 from stride.streaming import StreamingPredictor
 
@@ -59,9 +59,7 @@ for name in names:
     starts = np.arange(n - T + 1)
     y = np.concatenate([runner(window_inputs(a["pose"], a["heading"], starts[b:b + 512], T))
                         for b in range(0, len(starts), 512)]).astype(np.float64)
-    th = a["heading"][starts].astype(np.float64)[:, None]
-    c, s = np.cos(th), np.sin(th)
-    world = np.stack([y[..., 0] * s + y[..., 1] * c, y[..., 0] * c - y[..., 1] * s, y[..., 2]], -1)
+    world = targets_to_world(y, a["heading"][starts])
     for D in DELAYS:
         acc, cnt = np.zeros((n, 3)), np.zeros(n)
         for k in range(T):

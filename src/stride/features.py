@@ -216,6 +216,21 @@ def window_batch(pose: np.ndarray, heading: np.ndarray, track: np.ndarray, start
     return x.astype(np.float32), y.astype(np.float32)
 
 
+def targets_to_world(y: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """Window targets from the heading frame back to the world (inverse of :func:`window_batch`).
+
+    Args:
+        y: ``(..., T, 3)`` per-frame (forward, lateral, height).
+        theta: ``(...)`` heading of each window's first frame, radians.
+    Returns:
+        ``(..., T, 3)`` world (x, z) displacement and the height, float64.
+    """
+    y = np.asarray(y, dtype=np.float64)
+    th = np.asarray(theta, dtype=np.float64)[..., None]
+    c, s = np.cos(th), np.sin(th)
+    return np.stack([y[..., 0] * s + y[..., 1] * c, y[..., 0] * c - y[..., 1] * s, y[..., 2]], axis=-1)
+
+
 def window_inputs(pose: np.ndarray, heading: np.ndarray, starts: np.ndarray, window: int = WINDOW) -> np.ndarray:
     """Inputs only (inference): ``(B, T, 57)`` float32; see :func:`window_batch`."""
     dummy = np.zeros((len(pose), 3), dtype=np.float32)

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from . import skeleton as sk
-from .features import WINDOW, Clip, frame_arrays, load_clip, window_inputs
+from .features import WINDOW, Clip, frame_arrays, load_clip, targets_to_world, window_inputs
 
 DEFAULT_STEP = 8
 """Offline window step: accuracy is flat from step 1 to 32 on 60 test clips (docs/results.md);
@@ -154,9 +154,7 @@ def ensemble(runner: Runner, pose: np.ndarray, heading: np.ndarray, step: int = 
     for b in range(0, len(starts), batch):
         s = starts[b:b + batch]
         y = runner(window_inputs(pose, heading, s, t)).astype(np.float64)  # (B, T, 3)
-        th = heading[s].astype(np.float64)[:, None]
-        c, sn = np.cos(th), np.sin(th)
-        world = np.stack([y[..., 0] * sn + y[..., 1] * c, y[..., 0] * c - y[..., 1] * sn, y[..., 2]], -1)
+        world = targets_to_world(y, heading[s])
         for k in range(t):  # starts are unique, so fancy-index += is exact
             acc[s + k] += world[:, k]
             acc_h[s + k] += y[:, k]

@@ -21,7 +21,7 @@ import numpy as np
 
 from . import skeleton as sk
 from .body import centre_of_mass, leg_length
-from .features import heading_angles, window_inputs
+from .features import heading_angles, targets_to_world, window_inputs
 from .reconstruction import Runner
 
 DEFAULT_DELAY = 16
@@ -122,9 +122,7 @@ class StreamingPredictor:
         T, R = self.T, 2 * self.T + 1
         pose, heading = self._pose[ring_start:ring_start + T], self._heading[ring_start:ring_start + T]
         y = self.runner(window_inputs(pose, heading, np.zeros(1, dtype=np.int64), T))[0].astype(np.float64)
-        th = float(heading[0])
-        c, sn = np.cos(th), np.sin(th)
-        world = np.stack([y[:, 0] * sn + y[:, 1] * c, y[:, 0] * c - y[:, 1] * sn, y[:, 2]], axis=-1)
+        world = targets_to_world(y, heading[0])
         frames = s + np.arange(T)
         keep = frames > self.emitted
         idx = frames[keep] % R
