@@ -35,7 +35,9 @@ for name in ("unet", "cnn", "unet-rwi"):
               f"- hyper-parameters: {json.dumps({k: v for k, v in train.items()})}",
               f"- best validation loss (MSE, normalised targets): {best.get('val_loss', float('nan')):.4f} at epoch "
               f"{best.get('epoch')}; last: {h[-1]['val_loss']:.4f}" if h else "- no history",
-              "- loss per epoch (validation): " + ", ".join(format(r["val_loss"], ".4f") for r in h), ""]
+              "- loss per epoch (validation): " + ", ".join(format(r["val_loss"], ".4f") for r in h),
+              f"- convergence: {'NOT converged, the validation loss was still falling when the time ran out' if len(h) > 2 and h[-1]['val_loss'] < min(r['val_loss'] for r in h[:-2]) else 'validation loss flat over the last epochs'}; "
+              f"loss curve: docs/results/loss_{name}.png", ""]
     m = metrics.get("methods", {}).get(name)
     if m:
         t, c = m["overall"]["table1_pooled_frames"], m["overall"]["clip_mean"]

@@ -14,6 +14,7 @@ stride evaluate ../shared/data/other-rigs --methods fusion,unet,cnn,foot-locking
   --report docs/results/other-rigs --title "Other rigs (never trained on)" > /dev/null
 python scripts/latency_curves.py "$DATA/dataset" cache/bandai/manifest.json --clips-max 60 --out docs/results/latency_curves.json
 python scripts/rig_diagnosis.py "$DATA/dataset" cache/bandai/manifest.json --clips-max 12 --out docs/results/rig_diagnosis.json
+python scripts/model_cards.py docs/results/bandai-test/metrics.json
 python benchmarks/eval_flight.py --model unet --data "$DATA"/dataset/*/data --manifest cache/bandai/manifest.json \
   --out docs/results/flight_cleanup.json
 stride bench --json docs/results/bench.json
