@@ -187,6 +187,8 @@ def window_batch(pose: np.ndarray, heading: np.ndarray, track: np.ndarray, start
         0 at a clip's first frame is avoided by the caller) and its absolute height (or
         vertical displacement).  All / leg length, per frame at the clip's rate.
     """
+    if vertical not in VERTICALS:
+        raise ValueError(f"vertical must be one of {VERTICALS}, got {vertical!r}")
     idx = starts[:, None] + np.arange(window)[None, :]  # (B, T)
     theta = heading[starts].astype(np.float64)
     if yaw is not None:
