@@ -26,9 +26,8 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from .skeleton import FEET, LEFT_HIP, PELVIS, RIGHT_HIP
+from .skeleton import FEET, PELVIS
 
-UP = np.array([0.0, 1.0, 0.0])
 DISTANCES_M = (1, 2, 3, 4, 5, 6, 7)
 SECONDS = (2, 5, 10)
 _XZ = [0, 2]
@@ -50,15 +49,12 @@ def align_start(pred, ref) -> np.ndarray:
 
 
 def heading(joints) -> np.ndarray:
-    """Heading angle per frame, radians, (F,) from canonical joints (F, 20, 3).
+    """Heading angle per frame, radians, (F,) from canonical joints (F, 20, 3): the same
+    hip-line heading as the features (:func:`stride.features.heading_angles`; 0 when facing +Z,
+    pi/2 when facing +X)."""
+    from .features import heading_angles
 
-    Lateral axis l = (left_hip - right_hip) on the ground plane, normalised; forward
-    f = cross(l, up); theta = atan2(f_x, f_z) (0 when facing +Z, pi/2 when facing +X).
-    """
-    j = np.asarray(joints, dtype=float)
-    lat = j[:, LEFT_HIP] - j[:, RIGHT_HIP]
-    fwd = np.cross(lat * [1.0, 0.0, 1.0], UP)
-    return np.arctan2(fwd[:, 0], fwd[:, 2])
+    return heading_angles(np.asarray(joints, dtype=float))
 
 
 def per_frame_errors(pred_cm, ref_cm, heading, fps=100) -> dict[str, np.ndarray]:
