@@ -276,16 +276,8 @@ def translation_joint(motion, mapping: sk.RigMapping) -> int:
     ancestor, the one whose positions vary most over the clip (Bandai: ``Hips``, since its
     ``joint_Root`` stays at the origin); the deepest one when none varies (pose-only input).
     """
-    parents = motion.parents
-    i, path = mapping.joints["left_hip"], []
-    while i >= 0:
-        path.append(i)
-        i = int(parents[i])
-    right = set()
-    i = mapping.joints["right_hip"]
-    while i >= 0:
-        right.add(i)
-        i = int(parents[i])
+    path = sk.ancestors_of(motion.parents, mapping.joints["left_hip"])
+    right = set(sk.ancestors_of(motion.parents, mapping.joints["right_hip"]))
     base = next(j for j in path if j in right)
     chain = [j for j in path[path.index(base):] if any(c.endswith("position") for c in motion.channels[j])]
     if not chain:

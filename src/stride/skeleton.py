@@ -194,6 +194,15 @@ def load_mapping_file(path: str | Path) -> dict[str, str]:
     return {k: str(v) for k, v in data.items()}
 
 
+def ancestors_of(parents: np.ndarray, joint: int) -> list[int]:
+    """``joint`` and its ancestors up to the root, in that order."""
+    out = []
+    while joint >= 0:
+        out.append(joint)
+        joint = int(parents[joint])
+    return out
+
+
 def map_rig(motion: "Motion", user: dict[str, str] | str | Path | None = None) -> RigMapping:
     """Map a rig onto the canonical skeleton.
 
@@ -253,13 +262,7 @@ def map_rig(motion: "Motion", user: dict[str, str] | str | Path | None = None) -
             "and pass it with --mapping.")
 
     parents = np.asarray(motion.parents)
-
-    def ancestors(i: int) -> list[int]:
-        out = []
-        while i >= 0:
-            out.append(i)
-            i = int(parents[i])
-        return out
+    ancestors = lambda i: ancestors_of(parents, i)  # noqa: E731
 
     # Sanity: each limb must be a chain in the hierarchy.
     for side in ("left", "right"):
