@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 
 from stride import metrics as M
-from stride import skeleton as sk
 from stride.features import frame_arrays, load_clip, targets_to_world, window_inputs
 from stride.reconstruction import Runner, predict_clip
 from stride.streaming import StreamingPredictor
@@ -24,7 +23,7 @@ ap.add_argument("clips")
 ap.add_argument("manifest")
 ap.add_argument("--model", default="unet")
 ap.add_argument("--clips-max", type=int, default=60)
-ap.add_argument("--out", default="docs/latency_curves.json")
+ap.add_argument("--out", default="docs/results/latency_curves.json")
 args = ap.parse_args()
 
 manifest = json.loads(Path(args.manifest).read_text())
@@ -77,7 +76,7 @@ for name in names:
             live = np.array([e.cm for e in est])
             assert np.abs(live - track).max() < 1e-4, np.abs(live - track).max()  # cm
             checked = True
-        rows[("delay", D)].append(M.evaluate_clip(clip.joints - clip.joints[:, :1] + (track - (clip.cm - clip.joints[:, sk.PELVIS]))[:, None],
+        rows[("delay", D)].append(M.evaluate_clip(clip.joints - clip.joints[:, :1] + (track - clip.cm_offset)[:, None],
                                                   clip.joints, track, clip.cm))
     for st in STEPS:
         tr = predict_clip(clip, runner, step=st)

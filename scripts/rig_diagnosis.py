@@ -26,7 +26,6 @@ ap.add_argument("--clips-max", type=int, default=12)
 ap.add_argument("--out", default="docs/results/rig_diagnosis.json")
 args = ap.parse_args()
 
-ARMS = ("UpperArm", "LowerArm", "Hand")
 LEGS = ("LowerLeg", "Foot", "Toes")
 
 

@@ -275,8 +275,7 @@ def flattened_stand_in(clip):
     for t0, t1 in flight_intervals(ref_c, clip.fps, min_flight=1, max_flight_s=10):
         cm[t0:t1 + 1, 1] = np.linspace(cm[t0, 1], cm[t1, 1], t1 - t0 + 1)
     pelvis = clip.joints[:, sk.PELVIS] + (cm - clip.cm)
-    return Trajectory(cm=cm, pelvis=pelvis, uncertainty=np.zeros_like(cm), fps=clip.fps, clip=clip,
-                      reference_cm=clip.cm.copy(), reference_pelvis=clip.joints[:, sk.PELVIS].copy())
+    return Trajectory(cm=cm, pelvis=pelvis, uncertainty=np.zeros_like(cm), fps=clip.fps, clip=clip)
 
 
 def test_height_flights_are_ballistic_in_the_reference(run_clip):

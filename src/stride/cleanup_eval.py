@@ -62,18 +62,15 @@ FEET = list(sk.FEET)
 CLEAN_VARIANTS = ("reference", "raw", "clean", "clean, pose rest heights")
 FLIGHT_VARIANTS = ("raw", "flight", "flight+horizontal", "flight, least-squares arc",
                    "flight, height+speed labels", "flight, reference support")
-_RUNNER: dict = {}
 
 
 def prediction(clip, model: str, step: int) -> Trajectory:
     """The network's (or foot locking's) trajectory of a canonical clip at 100 Hz."""
-    from .reconstruction import Runner, predict_method
+    from .reconstruction import predict_method, shared_runner
 
     if model == "foot-locking":
         return predict_method(clip, "foot-locking")
-    if model not in _RUNNER:
-        _RUNNER[model] = Runner(model, threads=1)
-    return predict_method(clip, "unet", _RUNNER[model], step=step)
+    return predict_method(clip, "unet", shared_runner(model), step=step)
 
 
 def contact_sliding(feet, contact, fps) -> float:

@@ -20,7 +20,6 @@ from .features import DEFAULT_FPS, load_clip
 
 from .reconstruction import METHODS
 
-_RUNNERS: dict = {}
 
 
 def method_trajectory(clip, method: str, model=None, step: int = 1) -> tuple[np.ndarray, np.ndarray]:
@@ -28,15 +27,10 @@ def method_trajectory(clip, method: str, model=None, step: int = 1) -> tuple[np.
 
     The prediction starts where the reference starts (peers.md: aligned at the first frame).
     """
-    from .reconstruction import Runner, predict_method
+    from .reconstruction import method_model, predict_method, shared_runner
 
-    runner = None
-    if method != "foot-locking":
-        key = model or ("unet" if method == "fusion" else method)
-        if key not in _RUNNERS:
-            _RUNNERS[key] = Runner(key, threads=1)
-        runner = _RUNNERS[key]
-    traj = predict_method(clip, method, runner, step=step)
+    key = method_model(method, model)
+    traj = predict_method(clip, method, None if key is None else shared_runner(str(key)), step=step)
     return traj.joints, traj.cm
 
 

@@ -78,6 +78,11 @@ class Clip:
         return c
 
     @cached_property
+    def cm_offset(self) -> np.ndarray:
+        """``(frames, 3)`` CM minus pelvis point: where the CM sits in the pose alone, cm."""
+        return self.cm - self.joints[:, sk.PELVIS]
+
+    @cached_property
     def heading(self) -> np.ndarray:
         """``(frames,)`` heading angle θ in radians: forward = (sin θ, 0, cos θ)."""
         return heading_angles(self.joints)

@@ -25,7 +25,6 @@ import dataclasses
 
 import numpy as np
 
-from . import skeleton as sk
 from .footlock import CONTACT_HEIGHT_CM, HYSTERESIS_CM, LANDING_SPEED_CM_S, SPEED_THRESHOLD_CM_S, _lock
 
 STANCE_WEIGHT = 0.0
@@ -73,5 +72,4 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, smooth_frames: int = SMOOTH
     pelvis = traj.pelvis.copy()
     pelvis[:, [0, 2]] = traj.pelvis[0, [0, 2]] + np.cumsum(step, axis=0)
     pelvis[:, 1] = np.maximum(traj.pelvis[:, 1], clip.floor - lowest)  # floor clamp
-    cm = pelvis + (clip.cm - clip.joints[:, sk.PELVIS])
-    return dataclasses.replace(traj, pelvis=pelvis, cm=cm, method=f"{traj.method}+fusion")
+    return dataclasses.replace(traj, pelvis=pelvis, cm=pelvis + clip.cm_offset, method=f"{traj.method}+fusion")

@@ -20,6 +20,7 @@ trajectory starts there.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 import tempfile
@@ -103,8 +104,6 @@ class Trajectory:
             forward, lateral (cm/frame) and height (cm) predictions.
         fps: frame rate.
         clip: the canonical clip predicted on (pose and its source conventions).
-        reference_cm / reference_pelvis: the input's own trajectory (only meaningful when the
-            input has a real global root), ``(frames, 3)``.
     """
 
     cm: np.ndarray
@@ -112,13 +111,21 @@ class Trajectory:
     uncertainty: np.ndarray
     fps: float
     clip: Clip = field(repr=False)
-    reference_cm: np.ndarray | None = field(default=None, repr=False)
-    reference_pelvis: np.ndarray | None = field(default=None, repr=False)
     method: str = "unet"
 
     @property
     def n_frames(self) -> int:
         return len(self.cm)
+
+    @property
+    def reference_cm(self) -> np.ndarray:
+        """``(frames, 3)`` the input's own CM trajectory (meaningful when it has a real root)."""
+        return self.clip.cm
+
+    @property
+    def reference_pelvis(self) -> np.ndarray:
+        """``(frames, 3)`` the input's own pelvis trajectory."""
+        return self.clip.joints[:, sk.PELVIS]
 
     @property
     def joints(self) -> np.ndarray:
@@ -186,10 +193,8 @@ def predict_clip(clip: Clip, model="unet", step: int = DEFAULT_STEP, start: np.n
     mean, std = ensemble(runner, padded["pose"], padded["heading"], step)
     mean, std = mean[before:before + clip.n_frames], std[before:before + clip.n_frames]
     leg = clip.leg
-    track_pose = clip.cm if runner.target == "cm" else clip.joints[:, sk.PELVIS]
-    offset = track_pose - clip.joints[:, sk.PELVIS]  # pose-only: from pelvis to the tracked point
-    ref = track_pose.copy()
-    origin = ref[0] if start is None else np.asarray(start, dtype=np.float64)
+    offset = clip.cm_offset if runner.target == "cm" else np.zeros((clip.n_frames, 3))  # pelvis → tracked point
+    origin = clip.joints[0, sk.PELVIS] + offset[0] if start is None else np.asarray(start, dtype=np.float64)
     track = np.zeros((clip.n_frames, 3))
     d = mean[:, :2] * leg
     d[0] = 0.0
@@ -201,15 +206,29 @@ def predict_clip(clip: Clip, model="unet", step: int = DEFAULT_STEP, start: np.n
         dv[0] = 0.0
         track[:, 1] = origin[1] + np.cumsum(dv)
     pelvis = track - offset
-    cm = pelvis + (clip.cm - clip.joints[:, sk.PELVIS])
-    return Trajectory(cm=cm, pelvis=pelvis, uncertainty=std * leg, fps=clip.fps, clip=clip,
-                      reference_cm=clip.cm.copy(), reference_pelvis=clip.joints[:, sk.PELVIS].copy(),
+    return Trajectory(cm=pelvis + clip.cm_offset, pelvis=pelvis, uncertainty=std * leg, fps=clip.fps, clip=clip,
                       method=Path(str(runner.path)).stem)
 
 
 METHODS = ("fusion", "unet", "cnn", "unet-rwi", "foot-locking")
 DEFAULT_METHOD = "fusion"
 """The default: the u-net's velocity, locked to the feet while the body stands (stride.fusion)."""
+
+
+def method_model(method: str, model=None):
+    """The model a method runs: ``model`` if given, else the method's own shipped network
+    (the u-net for fusion); ``None`` for foot locking.  Raises ValueError for unknown methods."""
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+    if method == "foot-locking":
+        return None
+    return model or ("unet" if method == "fusion" else method)
+
+
+@functools.lru_cache(maxsize=None)
+def shared_runner(model: str) -> Runner:
+    """One single-threaded :class:`Runner` per model and process (evaluation workers)."""
+    return Runner(model, threads=1)
 
 
 def predict_method(clip: Clip, method: str = DEFAULT_METHOD, model=None, step: int = DEFAULT_STEP,
@@ -220,18 +239,15 @@ def predict_method(clip: Clip, method: str = DEFAULT_METHOD, model=None, step: i
     checkpoint), ``fusion`` (the network — ``model``, default the u-net — blended with the feet,
     :func:`stride.fusion.fuse`) and ``foot-locking`` (no network, :mod:`stride.footlock`).
     """
-    if method not in METHODS:
-        raise ValueError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+    model = method_model(method, model)
     if method == "foot-locking":
         from .footlock import foot_locking
 
         origin = clip.joints[0, sk.PELVIS] if start is None else np.asarray(start, dtype=np.float64)
         pelvis = foot_locking(clip.joints - clip.joints[:, :1], clip.fps, floor=clip.floor, start=origin)
-        return Trajectory(cm=pelvis + clip.cm - clip.joints[:, sk.PELVIS], pelvis=pelvis,
-                          uncertainty=np.zeros((clip.n_frames, 3)), fps=clip.fps, clip=clip,
-                          reference_cm=clip.cm.copy(), reference_pelvis=clip.joints[:, sk.PELVIS].copy(),
-                          method=method)
-    traj = predict_clip(clip, model or ("unet" if method == "fusion" else method), step=step, start=start)
+        return Trajectory(cm=pelvis + clip.cm_offset, pelvis=pelvis, uncertainty=np.zeros((clip.n_frames, 3)),
+                          fps=clip.fps, clip=clip, method=method)
+    traj = predict_clip(clip, model, step=step, start=start)
     if method == "fusion":
         from .fusion import fuse
 
@@ -256,10 +272,9 @@ def predict(source, model=None, method: str = DEFAULT_METHOD, step: int = DEFAUL
     Returns:
         A :class:`Trajectory` at 100 Hz.
     """
-    if method not in METHODS:
-        raise ValueError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
-    if method != "foot-locking":
-        model = _runner(model or ("unet" if method == "fusion" else method))
+    model = method_model(method, model)
+    if model is not None:
+        model = _runner(model)
     fps = model.fps if isinstance(model, Runner) else 100.0
     clip = source if isinstance(source, Clip) else load_clip(source, fps=fps, mapping=mapping,
                                                               units=units, up=up, floor=floor)
@@ -473,13 +488,9 @@ def predict_files(inputs: list[str], out: str | os.PathLike, formats=("bvh", "cs
     bad = [f for f in formats if f not in FORMATS]
     if bad:
         raise ValueError(f"unknown output format(s) {bad}; choose from {list(FORMATS)}")
-    if method not in METHODS:
-        raise ValueError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
-    if method != "foot-locking":
-        model = model or ("unet" if method == "fusion" else method)
+    model = method_model(method, model)
+    if model is not None:
         Runner(model, backend=backend)  # fail fast on a bad --model, in this process
-    else:
-        model = None
     jobs = [(f, out, tuple(formats), step, clean_feet, method, flight, load) for f in files]
     workers = max(1, min(workers or os.cpu_count() or 1, len(files)))
     written, failed = {}, {}
