@@ -25,6 +25,7 @@ import dataclasses
 
 import numpy as np
 
+from .contacts import _runs
 from .footlock import CONTACT_HEIGHT_CM, HYSTERESIS_CM, LANDING_SPEED_CM_S, SPEED_THRESHOLD_CM_S, _lock
 
 STANCE_WEIGHT = 0.0
@@ -37,13 +38,11 @@ STANDING_FRAMES = 30  # both feet down this long (at 100 Hz): standing, the feet
 
 
 def _long_runs(x: np.ndarray, min_len: int) -> np.ndarray:
-    """``x`` (F,) bool with the True runs shorter than ``min_len`` removed."""
-    out = np.zeros_like(x)
-    edges = np.flatnonzero(np.diff(np.r_[0, x.astype(np.int8), 0]))
-    for a, b in zip(edges[::2], edges[1::2]):
-        if b - a >= min_len:
-            out[a:b] = True
-    return out
+    """``x`` (F,) bool with the True runs shorter than ``min_len`` removed (also at the ends)."""
+    if len(x) == 0:
+        return x
+    _, lens, vals = _runs(x)
+    return np.repeat(vals & (lens >= min_len), lens)
 
 
 def fuse(traj, stance_weight: float = STANCE_WEIGHT, smooth_frames: int = SMOOTH_FRAMES,
