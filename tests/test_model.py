@@ -18,11 +18,11 @@ import pytest
 import torch
 
 from stride import skeleton as sk
-from stride.dataset import prepare
+from stride.dataset import Cache, prepare
 from stride.features import frame_arrays, load_clip, window_inputs
 from stride.model import (CNN, MODELS_DIR, SHIPPED, Network, UNet, conv_macs, count_parameters, load_checkpoint,
-                          load_network, resolve_model_path)
-from stride.train import PARENTS, augment_pose, train
+                          load_matching, load_network, resolve_model_path)
+from stride.train import PARENTS, RIG_RANGES, augment_pose, make_batch, train
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "src" / "stride" / "data"
@@ -138,6 +138,33 @@ def test_augment_pose():
     assert 0.005 < moved.mean() < 0.3
 
 
+def test_augment_pose_synthetic_rigs():
+    x = real_windows(64)
+    j0 = _joints(x)
+    j = _joints(augment_pose(x, np.random.default_rng(1), rig=1.0))
+    width = lambda j, a, b: np.linalg.norm(j[:, 0, a] - j[:, 0, b], axis=-1)  # noqa: E731
+    hips = width(j, sk.LEFT_HIP, sk.RIGHT_HIP) / width(j0, sk.LEFT_HIP, sk.RIGHT_HIP)
+    shoulders = (np.linalg.norm(j[:, 0, sk.LEFT_SHOULDER] - j[:, 0, 3], axis=-1)
+                 / np.linalg.norm(j0[:, 0, sk.LEFT_SHOULDER] - j0[:, 0, 3], axis=-1))
+    for f, (lo, hi) in ((hips, RIG_RANGES["hips"]), (shoulders, RIG_RANGES["shoulders"])):
+        assert f.min() >= lo - 1e-5 and f.max() <= hi + 1e-5 and f.max() / f.min() > 1.3
+    np.testing.assert_allclose(_leg(j), _leg(j0), rtol=1e-5)  # the unit of every target is unchanged
+    np.testing.assert_allclose(j[..., [sk.LEFT_HIP, sk.RIGHT_HIP], :].mean(axis=-2), 0.0, atol=1e-6)  # pelvis point
+    np.testing.assert_allclose(j[..., sk.LEFT_KNEE, :] - j[..., sk.LEFT_HIP, :],  # thighs keep their vectors
+                               j0[..., sk.LEFT_KNEE, :] - j0[..., sk.LEFT_HIP, :], atol=1e-5)
+
+
+def test_make_batch_contacts_follow_mirroring(cache):
+    c = Cache.load(cache)
+    starts = c.window_starts(c.clips(), 64)[:16]
+    x, y, labels = make_batch(c.arrays, "cm", starts, 64, "absolute", contacts=c.contacts)
+    assert labels.shape == (16, 64, 2) and set(np.unique(labels)) <= {0.0, 1.0}
+    _, _, mirrored = make_batch(c.arrays, "cm", starts, 64, "absolute", {"mirror": True},
+                                np.random.default_rng(0), contacts=c.contacts)
+    flipped = (mirrored != labels).any(axis=(1, 2))
+    np.testing.assert_array_equal(mirrored[flipped], labels[flipped][..., ::-1])
+
+
 # ----------------------------------------------------------------------------------------
 # Training.
 
@@ -152,6 +179,31 @@ def test_training_loss_falls(cache, tmp_path, arch):
     net, config = load_network(best)
     assert net.arch == arch and config["window"] == 64 and config["target"] == "cm"
     assert config["vertical"] == "absolute" and config["subset"] == "ALL" and config["fps"] == 100.0
+
+
+def test_contact_head_learns_and_fine_tunes(cache, tiny_run, tmp_path):
+    """A 3-output u-net starts a 5-output one (--init): displacement rows copied, and the contact
+    head fits the training clip's reference contacts."""
+    _, start = tiny_run
+    train(cache, tmp_path, epochs=8, contacts=True, init=start, contact_weight=1.0,
+          **{**FAST, "lr": 3e-3, "windows_per_epoch": 512, "batch_size": 32})
+    hist = json.loads((tmp_path / "history.json").read_text())
+    assert {"val_contact_bce", "val_contact_acc"} <= set(hist[-1])
+    net, config = load_network(tmp_path / "last.pt")
+    assert config["contacts"] and net.n_contacts == 2
+    c = Cache.load(cache)
+    starts = c.window_starts(c.clips("train"), 64, step=16)
+    x, _, labels = make_batch(c.arrays, "cm", starts, 64, "absolute", contacts=c.contacts)
+    out = net(torch.from_numpy(x)).detach().numpy()
+    assert out.shape == (len(starts), 64, 5) and ((out[..., 3:] >= 0) & (out[..., 3:] <= 1)).all()
+    accuracy = ((out[..., 3:] > 0.5) == (labels > 0.5)).mean()
+    assert accuracy > max(0.8, labels.mean(), 1 - labels.mean()), accuracy
+    fresh = Network("unet", {"width": 8, "out": 5, "contacts": True})
+    load_matching(fresh, start)
+    old, _ = load_network(start)
+    np.testing.assert_array_equal(fresh.net.head.weight[:3].detach(), old.net.head.weight.detach())
+    with pytest.raises(ValueError, match="only the output head may differ"):
+        load_matching(Network("unet", {"width": 16}), start)
 
 
 def test_resume_continues(cache, tiny_run, tmp_path):

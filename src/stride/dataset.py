@@ -23,6 +23,7 @@ import os
 import re
 import tarfile
 import tempfile
+from functools import cached_property
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -158,6 +159,24 @@ class Cache:
     @property
     def fps(self) -> float:
         return float(self.manifest["fps"])
+
+    @cached_property
+    def contacts(self) -> np.ndarray:
+        """``(frames, 2)`` bool reference foot contacts (left, right) of every cached frame.
+
+        Computed on first use from each clip's global joints (pelvis point + pose, times the
+        clip's leg length, cm) with :func:`stride.contacts.foot_contacts`: the labels the
+        learned contact head is trained on and the metrics' "reference planted" frames.
+        """
+        from .contacts import foot_contacts
+
+        pose, root = self.arrays["pose"], self.arrays["root"]
+        out = np.zeros((len(pose), 2), dtype=bool)
+        for c in self.manifest["clips"]:
+            sl = slice(c["start"], c["start"] + c["frames"])
+            joints = np.concatenate([root[sl, None], root[sl, None] + pose[sl]], axis=1) * c["leg_cm"]
+            out[sl] = foot_contacts(joints, self.fps)
+        return out
 
     def clips(self, split: str | None = None, subset: str = "ALL") -> list[dict]:
         """Manifest entries of a split (``train``/``val``/``test`` or ``None`` = all) and subset."""

@@ -22,6 +22,31 @@ from .reconstruction import METHODS
 
 
 
+def parse_methods(spec) -> tuple[list[str], dict[str, tuple[str, str | None]]]:
+    """Method list of ``--methods``: ``(labels, {label: (method, model)})``.
+
+    Each entry is a method name (:data:`~stride.reconstruction.METHODS`), or ``LABEL=CHECKPOINT``
+    (the u-net method with that checkpoint, reported as LABEL: an ablation, a candidate model),
+    or ``LABEL=METHOD:CHECKPOINT`` (e.g. ``new-fusion=fusion:runs/x/best.pt``).
+    """
+    items = [m.strip() for m in (spec.split(",") if isinstance(spec, str) else spec) if m.strip()]
+    labels, table = [], {}
+    for item in items:
+        label, _, model = item.partition("=")
+        method = label
+        if model:
+            head, sep, rest = model.partition(":")
+            method, model = (head, rest) if sep and head in METHODS else ("unet", model)
+        if method not in METHODS:
+            raise ValueError(f"unknown method {label!r} in --methods; choose from {', '.join(METHODS)} "
+                             "or give LABEL=CHECKPOINT")
+        if label in table:
+            raise ValueError(f"--methods names {label!r} twice")
+        labels.append(label)
+        table[label] = (method, model or None)
+    return labels, table
+
+
 def method_trajectory(clip, method: str, model=None, step: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Predicted ``(joints (F, 20, 3), cm (F, 3))`` of a canonical clip by one method, in cm.
 
@@ -45,8 +70,9 @@ def _evaluate_file(job) -> dict:
            "path_cm": float(M.path_length(ref_cm)[-1]), "frames": clip.n_frames, "methods": {},
            "reference_cm": ref_cm, "heading": clip.heading, "pred_cm": {}}
     for method in methods:
+        base, model = models.get(method, (method, None))
         try:
-            pj, pc = method_trajectory(clip, method, models.get(method), step)
+            pj, pc = method_trajectory(clip, base, model, step)
         except Exception as e:
             out["methods"][method] = {"error": f"{type(e).__name__}: {e}"}
             continue
@@ -63,6 +89,8 @@ def evaluate_files(inputs: list[str], methods=("fusion", "unet", "cnn", "foot-lo
                    progress: bool = True) -> list[dict]:
     """Evaluate methods on BVH clips; returns one record per clip (see :func:`_evaluate_file`).
 
+    ``methods``: labels (see :func:`parse_methods`); ``models``: ``{label: checkpoint}`` or
+    ``{label: (method, checkpoint)}`` for labels that are not plain method names.
     ``split``: ``(manifest.json, "test")`` keeps only the files the manifest puts in that split.
     """
     from tqdm import tqdm
@@ -76,10 +104,14 @@ def evaluate_files(inputs: list[str], methods=("fusion", "unet", "cnn", "foot-lo
         files = [f for f in files if f.name in keep]
         if not files:
             raise FileNotFoundError(f"none of the inputs is in the {split[1]!r} split of {split[0]}")
-    bad = [m for m in methods if m not in METHODS]
-    if bad:
-        raise ValueError(f"unknown method(s) {bad}; choose from {', '.join(METHODS)}")
-    jobs = [(f, tuple(methods), dict(models or {}), step) for f in files]
+    table = {}
+    for m in methods:
+        given = (models or {}).get(m)
+        base, model = given if isinstance(given, tuple) else (m, given)
+        if base not in METHODS:
+            raise ValueError(f"unknown method {m!r}; choose from {', '.join(METHODS)} (or give it a checkpoint)")
+        table[m] = (base, model)
+    jobs = [(f, tuple(methods), table, step) for f in files]
     workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
     import multiprocessing
 
@@ -209,7 +241,9 @@ def cleanup_section(records: list[dict], model: str, report, workers: int | None
 def register_cli(sub) -> None:
     p = sub.add_parser("evaluate", help="compare methods on clips that have a real global root")
     p.add_argument("inputs", nargs="+", help="BVH files, folders or globs (with a real global root)")
-    p.add_argument("--methods", default="fusion,unet,cnn,foot-locking", help=f"comma-separated, from {','.join(METHODS)}")
+    p.add_argument("--methods", default="fusion,unet,cnn,foot-locking",
+                   help=f"comma-separated, from {','.join(METHODS)}; LABEL=CHECKPOINT adds a u-net checkpoint, "
+                        "LABEL=METHOD:CHECKPOINT a method run with that checkpoint")
     p.add_argument("--model", help="checkpoint for the 'unet' and 'fusion' methods (default: the shipped u-net)")
     p.add_argument("--report", required=True, help="folder for report.md, metrics.json and figures")
     p.add_argument("--manifest", help="cache manifest.json: evaluate only the clips of --split")
@@ -225,9 +259,11 @@ def register_cli(sub) -> None:
         import shlex
         import sys
 
-        methods = tuple(args.methods.split(","))
-        records = evaluate_files(args.inputs, methods, {"unet": args.model, "fusion": args.model} if args.model else {},
-                                 args.step,
+        methods, table = parse_methods(args.methods)
+        if args.model:
+            table = {k: (m, args.model if m in ("unet", "fusion") and k == m else model)
+                     for k, (m, model) in table.items()}
+        records = evaluate_files(args.inputs, methods, table, args.step,
                                  args.workers, (args.manifest, args.split) if args.manifest else None)
         command = "stride " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else ""
         s = write_report(records, methods, args.report, args.title, command)

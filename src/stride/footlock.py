@@ -65,8 +65,11 @@ def resting_heights(joints_rel, toe_height_cm=TOE_HEIGHT_CM) -> tuple[float, flo
 
 
 def _lock(joints_rel, fps, rest_heights, contact_height_cm, hysteresis_cm, speed_threshold_cm_s,
-          landing_speed_cm_s):
+          landing_speed_cm_s, contacts=None):
     """Support state machine (module doc, steps 2-5).
+
+    ``contacts`` (F, 2) bool replaces the height-based per-foot contacts of step 3 (the fusion
+    passes the learned contact probabilities, thresholded and cleaned).
 
     Returns support (F,) canonical joint index or -1, root_step (F, 2) cm horizontal root
     motion per frame (row 0 is zero), lowest (F,) cm and contacts (F, 2) bool.
@@ -79,7 +82,9 @@ def _lock(joints_rel, fps, rest_heights, contact_height_cm, hysteresis_cm, speed
     lowest = h.min(axis=1)
     above = h - lowest[:, None]  # height above the lowest foot joint, cm
     near = above < contact_height_cm
-    contacts = clean_contacts(near[:, [0, 2]] | near[:, [1, 3]], fps=fps)
+    if contacts is None:
+        contacts = clean_contacts(near[:, [0, 2]] | near[:, [1, 3]], fps=fps)
+    contacts = np.asarray(contacts, dtype=bool)
     ready = near & np.repeat(contacts, 2, axis=1)  # joints that may take the support
     xz = rel[:, idx][..., [0, 2]]
     step = np.diff(xz, axis=0, prepend=xz[:1])  # (F, 4, 2) relative motion, cm/frame

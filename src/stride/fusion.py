@@ -1,4 +1,4 @@
-"""Contact + velocity fusion in the manner of TransPose (Yi et al. 2021), with pose-based contacts.
+"""Contact + velocity fusion in the manner of TransPose (Yi et al. 2021).
 
 The network's velocity is reliable when the body is in distribution and during flight; a
 planted foot is reliable on every rig (stance is rig-independent by nature).  Fusion blends
@@ -6,18 +6,22 @@ the two per frame:
 
     d_t = w_t · d_lock,t + (1 − w_t) · d_net,t,
 
-    w_t = 1 while standing (both feet down for ≥ 0.3 s), w_stance while one foot joint is
-    locked, 0 in flight,
+    w_t = 1 while standing (both feet down for ≥ 0.3 s),
+          w_stance · c_t while one foot joint is locked,
+          0 in flight,
 
 where ``d_lock`` is the root step that keeps the supporting foot joint still (the foot-locking
-state machine of :mod:`stride.footlock`), ``d_net`` the u-net's ensemble displacement, and
-``w_stance`` is at most 0.9 (TransPose clamps to [0.5, 0.9]; our default is 0, see
-:data:`STANCE_WEIGHT`).  Heights come from the network with a
+state machine of :mod:`stride.footlock`), ``d_net`` the network's ensemble displacement and
+``c_t`` the confidence of the supporting foot's contact.  Heights come from the network with a
 floor clamp: the lowest foot joint may not go below the floor.
 
-Difference from TransPose: the contact confidence is not a learned per-foot probability but
-the foot-locking support detection (height above the lowest foot, speed, cleaning), smoothed
-over ``smooth_frames``; a learned contact head is future work (issue 5).
+Contacts come from the network's **learned per-foot contact probability** when it has a
+contact head (``stride train --contacts``: trained on the reference contacts of the same
+split, :attr:`stride.dataset.Cache.contacts`): a foot is down where p > 0.5 (cleaned like every
+contact label) and c_t = clip((p − 0.5) / 0.4, 0, 1), so w reaches ``w_stance`` at p ≥ 0.9 as in
+TransPose.  A network without one falls back to the pose-based support detection of foot
+locking (height above the lowest foot, speed) with c_t = 1.  ``w`` is smoothed over
+``smooth_frames``.
 """
 from __future__ import annotations
 
@@ -25,8 +29,9 @@ import dataclasses
 
 import numpy as np
 
-from .contacts import _runs
+from .contacts import _runs, clean_contacts
 from .footlock import CONTACT_HEIGHT_CM, HYSTERESIS_CM, LANDING_SPEED_CM_S, SPEED_THRESHOLD_CM_S, _lock
+from .skeleton import LEFT_ANKLE, LEFT_TOE
 
 STANCE_WEIGHT = 0.0
 """Default w during single stance.  Measured on 40 Bandai test clips and the 10 other-rig clips
@@ -35,6 +40,7 @@ STANCE_WEIGHT = 0.0
 the network beats the feet, so by default only standing is locked (``--stance-weight`` to trade)."""
 SMOOTH_FRAMES = 5  # at 100 Hz
 STANDING_FRAMES = 30  # both feet down this long (at 100 Hz): standing, the feet alone decide
+CONFIDENT = (0.5, 0.9)  # contact probability giving confidence 0 and 1
 
 
 def _long_runs(x: np.ndarray, min_len: int) -> np.ndarray:
@@ -46,22 +52,32 @@ def _long_runs(x: np.ndarray, min_len: int) -> np.ndarray:
 
 
 def fuse(traj, stance_weight: float = STANCE_WEIGHT, smooth_frames: int = SMOOTH_FRAMES,
-         standing_frames: int = STANDING_FRAMES):
+         standing_frames: int = STANDING_FRAMES, learned: bool = True):
     """Blend a network :class:`~stride.reconstruction.Trajectory` with foot locking.
 
     Args:
         stance_weight: w while one foot joint is locked (clamped to [0, 0.9]).
         standing_frames: where both feet have been down at least this long (100 Hz frames),
             the body is standing and w = 1: a body standing still cannot creep.
-    Returns a new Trajectory (pelvis and CM replaced; uncertainty kept).
+        learned: use the trajectory's learned contact probabilities when it has them
+            (``traj.contact_prob``); ``False`` forces the pose-based contacts.
+    Returns a new Trajectory (pelvis and CM replaced; uncertainty and contacts kept).
     """
     w_stance = float(np.clip(stance_weight, 0.0, 0.9))
     clip = traj.clip
     rel = clip.joints - clip.joints[:, :1]
+    prob = traj.contact_prob if learned else None
+    contacts = None if prob is None else clean_contacts(prob > 0.5, fps=clip.fps)
     support, lock_step, lowest, contacts = _lock(rel, clip.fps, None, CONTACT_HEIGHT_CM, HYSTERESIS_CM,
-                                                 SPEED_THRESHOLD_CM_S, LANDING_SPEED_CM_S)
+                                                 SPEED_THRESHOLD_CM_S, LANDING_SPEED_CM_S, contacts=contacts)
     standing = _long_runs(contacts.all(axis=1) & (support >= 0), max(1, round(standing_frames * clip.fps / 100)))
-    w = np.where(standing, 1.0, np.where(support >= 0, w_stance, 0.0))
+    if prob is None:
+        confidence = np.ones(clip.n_frames)
+    else:
+        foot = np.where(np.isin(support, (LEFT_ANKLE, LEFT_TOE)), 0, 1)
+        p = prob[np.arange(clip.n_frames), foot]
+        confidence = np.clip((p - CONFIDENT[0]) / (CONFIDENT[1] - CONFIDENT[0]), 0.0, 1.0)
+    w = np.where(standing, 1.0, np.where(support >= 0, w_stance * confidence, 0.0))
     k = max(1, round(smooth_frames * clip.fps / 100))
     if k > 1:
         w = np.convolve(np.pad(w, (k // 2, k - 1 - k // 2), mode="edge"), np.ones(k) / k, mode="valid")

@@ -35,6 +35,8 @@ import torch.nn.functional as F
 from .features import N_FEATURES, WINDOW
 
 ARCHS = ("unet", "cnn")
+N_CONTACTS = 2
+"""Extra outputs of a network trained with contacts: (left, right) foot contact probability."""
 ARCH_ARGS: dict[str, tuple[str, ...]] = {
     "unet": ("n_features", "width", "kernel", "depth", "out"),
     "cnn": ("n_features", "out", "kernel"),
@@ -187,6 +189,8 @@ class Network(nn.Module):
         self.config = dict(config or {})
         self.net = build_arch(arch, self.config)
         n, out = self.config.get("n_features", N_FEATURES), self.config.get("out", 3)
+        self.n_contacts = N_CONTACTS if self.config.get("contacts") else 0
+        out -= self.n_contacts
         self.register_buffer("x_mean", torch.zeros(n))
         self.register_buffer("x_std", torch.ones(n))
         self.register_buffer("y_mean", torch.zeros(out))
@@ -212,8 +216,14 @@ class Network(nn.Module):
         return y * self.y_std + self.y_mean
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """Raw features ``(B, T, N)`` (leg lengths) -> raw targets ``(B, T, out)`` (leg lengths)."""
-        return self.denormalise_y(self.net(self.normalise_x(x)))
+        """Raw features ``(B, T, N)`` (leg lengths) -> raw targets ``(B, T, 3)`` (leg lengths),
+        followed, for a network trained with contacts, by the (left, right) foot contact
+        probabilities: ``(B, T, 5)``."""
+        y = self.net(self.normalise_x(x))
+        if not self.n_contacts:
+            return self.denormalise_y(y)
+        k = y.shape[-1] - self.n_contacts
+        return torch.cat([self.denormalise_y(y[..., :k]), torch.sigmoid(y[..., k:])], dim=-1)
 
 
 # ----------------------------------------------------------------------------------------
@@ -292,6 +302,30 @@ def load_network(path_or_name: str | os.PathLike, device: str | torch.device = "
     net = Network(ckpt["arch"], ckpt["config"])
     net.load_state_dict(ckpt["state_dict"])
     return net.to(device).eval(), dict(ckpt["config"])
+
+
+def load_matching(network: Network, path_or_name: str | os.PathLike) -> None:
+    """Copy a checkpoint's weights and normalisation into ``network`` (a fine-tune's start).
+
+    Every tensor must match in shape, except the output head, whose matching leading rows are
+    copied (a 3-output model starting a 5-output one with contacts: the contact rows keep
+    their fresh initialisation).  Raises ValueError naming the first tensor that does not fit.
+    """
+    ckpt = load_checkpoint(path_or_name)
+    if ckpt["arch"] != network.arch:
+        raise ValueError(f"{path_or_name}: a {ckpt['arch']} checkpoint cannot start a {network.arch}")
+    own = network.state_dict()
+    for name, value in ckpt["state_dict"].items():
+        if name not in own:
+            raise ValueError(f"{path_or_name}: tensor {name} has no counterpart in the new network")
+        target = own[name]
+        if target.shape == value.shape:
+            target.copy_(value)
+        elif name.startswith("net.head.") and target.shape[1:] == value.shape[1:] and target.shape[0] > value.shape[0]:
+            target[:value.shape[0]].copy_(value)
+        else:
+            raise ValueError(f"{path_or_name}: tensor {name} has shape {tuple(value.shape)}, the new network "
+                             f"needs {tuple(target.shape)}; only the output head may differ")
 
 
 def count_parameters(module: nn.Module) -> int:

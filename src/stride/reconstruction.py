@@ -41,7 +41,9 @@ DEFAULT_STEP = 8
 # Models: a shipped name or a checkpoint, run by ONNX Runtime when an .onnx is available.
 
 class Runner:
-    """Runs a trained network on raw windows ``(B, T, 57)`` → ``(B, T, 3)`` (leg lengths).
+    """Runs a trained network on raw windows ``(B, T, 57)`` → ``(B, T, 3)`` (leg lengths), or
+    ``(B, T, 5)`` with the (left, right) foot contact probabilities of a network trained with
+    contacts (``n_contacts`` = 2).
 
     Uses ONNX Runtime when an ``.onnx`` export sits beside the checkpoint (the shipped models
     have one) and PyTorch otherwise or when ``backend="torch"``.
@@ -56,6 +58,7 @@ class Runner:
         self.fps = float(self.config.get("fps", 100.0))
         self.vertical = self.config.get("vertical", "absolute")
         self.target = self.config.get("target", "cm")
+        self.n_contacts = self.network.n_contacts
         onnx_path = self.path.with_suffix(".onnx")
         self.backend = "onnx" if backend in ("auto", "onnx") and onnx_path.exists() else "torch"
         if backend == "onnx" and self.backend != "onnx":
@@ -104,6 +107,8 @@ class Trajectory:
             forward, lateral (cm/frame) and height (cm) predictions.
         fps: frame rate.
         clip: the canonical clip predicted on (pose and its source conventions).
+        contact_prob: ``(frames, 2)`` learned (left, right) foot contact probability, mean over
+            the windows, when the network has a contact head; else ``None``.
     """
 
     cm: np.ndarray
@@ -112,6 +117,7 @@ class Trajectory:
     fps: float
     clip: Clip = field(repr=False)
     method: str = "unet"
+    contact_prob: np.ndarray | None = None
 
     @property
     def n_frames(self) -> int:
@@ -142,26 +148,30 @@ def window_starts(n_frames: int, window: int, step: int) -> np.ndarray:
 
 
 def ensemble(runner: Runner, pose: np.ndarray, heading: np.ndarray, step: int = DEFAULT_STEP,
-             batch: int = 512) -> tuple[np.ndarray, np.ndarray]:
+             batch: int = 512) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """Per-frame mean and std of all window predictions, rotated to the world.
 
     Args:
         pose, heading: per-frame arrays of :func:`stride.features.frame_arrays`
             (``(frames, 19, 3)``, ``(frames,)``), at least one window long.
     Returns:
-        ``(mean, std)`` each ``(frames, 3)``: world (x, z) displacement per frame and height,
-        in leg lengths; ``std`` is the spread in the heading frame (forward, lateral, height).
+        ``(mean, std, contact)``: ``mean`` and ``std`` each ``(frames, 3)``, world (x, z)
+        displacement per frame and height, in leg lengths; ``std`` is the spread in the heading
+        frame (forward, lateral, height); ``contact`` ``(frames, 2)`` the mean (left, right)
+        foot contact probability, or ``None`` for a network without a contact head.
     """
     n, t = len(pose), runner.window
     starts = window_starts(n, t, step)
-    acc = np.zeros((n, 3))  # world-frame sums (for the mean)
+    k_c = runner.n_contacts
+    acc = np.zeros((n, 3 + k_c))  # world-frame sums (for the mean), then contact sums
     acc_h = np.zeros((n, 3))  # heading-frame sums and squares (for the spread)
     acc2 = np.zeros((n, 3))
     cnt = np.zeros(n)
     for b in range(0, len(starts), batch):
         s = starts[b:b + batch]
-        y = runner(window_inputs(pose, heading, s, t)).astype(np.float64)  # (B, T, 3)
-        world = targets_to_world(y, heading[s])
+        out = runner(window_inputs(pose, heading, s, t)).astype(np.float64)  # (B, T, 3 [+ 2])
+        y = out[..., :3]
+        world = np.concatenate([targets_to_world(y, heading[s]), out[..., 3:]], axis=-1)
         for k in range(t):  # starts are unique, so fancy-index += is exact
             acc[s + k] += world[:, k]
             acc_h[s + k] += y[:, k]
@@ -170,7 +180,7 @@ def ensemble(runner: Runner, pose: np.ndarray, heading: np.ndarray, step: int = 
     mean = acc / cnt[:, None]
     mean_h = acc_h / cnt[:, None]
     std = np.sqrt(np.maximum(acc2 / cnt[:, None] - mean_h ** 2, 0.0))
-    return mean, std
+    return mean[:, :3], std, (mean[:, 3:] if k_c else None)
 
 
 def _pad(arrays: dict[str, np.ndarray], window: int) -> tuple[dict[str, np.ndarray], int]:
@@ -190,8 +200,9 @@ def predict_clip(clip: Clip, model="unet", step: int = DEFAULT_STEP, start: np.n
                          "load it with load_clip(..., fps=model rate)")
     arrays = frame_arrays(clip)
     padded, before = _pad(arrays, runner.window)
-    mean, std = ensemble(runner, padded["pose"], padded["heading"], step)
-    mean, std = mean[before:before + clip.n_frames], std[before:before + clip.n_frames]
+    mean, std, contact = ensemble(runner, padded["pose"], padded["heading"], step)
+    keep = slice(before, before + clip.n_frames)
+    mean, std = mean[keep], std[keep]
     leg = clip.leg
     offset = clip.cm_offset if runner.target == "cm" else np.zeros((clip.n_frames, 3))  # pelvis → tracked point
     origin = clip.joints[0, sk.PELVIS] + offset[0] if start is None else np.asarray(start, dtype=np.float64)
@@ -207,7 +218,7 @@ def predict_clip(clip: Clip, model="unet", step: int = DEFAULT_STEP, start: np.n
         track[:, 1] = origin[1] + np.cumsum(dv)
     pelvis = track - offset
     return Trajectory(cm=pelvis + clip.cm_offset, pelvis=pelvis, uncertainty=std * leg, fps=clip.fps, clip=clip,
-                      method=Path(str(runner.path)).stem)
+                      method=Path(str(runner.path)).stem, contact_prob=None if contact is None else contact[keep])
 
 
 METHODS = ("fusion", "unet", "cnn", "unet-rwi", "foot-locking")
@@ -363,7 +374,8 @@ def _atomic_write(path: Path, write) -> None:
 
 
 def trajectory_table(traj: Trajectory) -> dict[str, np.ndarray]:
-    """Columns of the trajectory files: time (s), pelvis, CM (cm, canonical Y up) and uncertainty."""
+    """Columns of the trajectory files: time (s), pelvis, CM (cm, canonical Y up), uncertainty and,
+    from a network with a contact head, the (left, right) foot contact probabilities."""
     t = np.arange(traj.n_frames) / traj.fps
     cols = {"time_s": t}
     for name, arr in (("pelvis", traj.pelvis), ("cm", traj.cm)):
@@ -371,6 +383,8 @@ def trajectory_table(traj: Trajectory) -> dict[str, np.ndarray]:
             cols[f"{name}_{axis}_cm"] = arr[:, a]
     for a, axis in enumerate(("forward_cm_per_frame", "lateral_cm_per_frame", "height_cm")):
         cols[f"uncertainty_{axis}"] = traj.uncertainty[:, a]
+    if traj.contact_prob is not None:
+        cols["contact_left"], cols["contact_right"] = traj.contact_prob[:, 0], traj.contact_prob[:, 1]
     return cols
 
 

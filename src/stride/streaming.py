@@ -121,7 +121,7 @@ class StreamingPredictor:
     def _add_window(self, s: int, ring_start: int) -> None:
         T, R = self.T, 2 * self.T + 1
         pose, heading = self._pose[ring_start:ring_start + T], self._heading[ring_start:ring_start + T]
-        y = self.runner(window_inputs(pose, heading, np.zeros(1, dtype=np.int64), T))[0].astype(np.float64)
+        y = self.runner(window_inputs(pose, heading, np.zeros(1, dtype=np.int64), T))[0, :, :3].astype(np.float64)
         world = targets_to_world(y, heading[0])
         frames = s + np.arange(T)
         keep = frames > self.emitted

@@ -49,9 +49,16 @@ from tqdm import tqdm
 from . import skeleton as sk
 from .dataset import SUBSETS, Cache
 from .features import N_FEATURES, TARGETS, VERTICALS, WINDOW, window_batch
-from .model import ARCHS, ARCH_ARGS, Network, save_checkpoint
+from .model import ARCHS, ARCH_ARGS, N_CONTACTS, Network, load_matching, save_checkpoint
 
-DEFAULT_AUGMENT = {"mirror": True, "yaw_deg": 5.0, "proportions": 0.15, "rotation_noise_deg": 0.0}  # as the shipped models
+DEFAULT_AUGMENT = {"mirror": True, "yaw_deg": 5.0, "proportions": 0.15, "rotation_noise_deg": 0.0, "rig": 0.0}
+RIG_RANGES = {"hips": (0.75, 1.5), "shoulders": (0.8, 1.9), "head": (0.8, 2.2)}
+"""Synthetic-rig factors (``rig`` = 1): log-uniform per window.  What the rigs we know differ in,
+relative to Bandai's (bone / leg length; docs/results.md): shoulder girdle (upper chest → shoulder)
+0.158 vs CMU-type 0.247 (1.56×) and Perception Neuron 0.228 (1.44×); neck → head 0.081 vs 0.132 /
+0.156; hip width 0.162 vs 0.14 (0.86×) / 0.22 (1.36×).  Spine, arms and legs vary with
+``proportions``."""
+CONTACT_WEIGHT = 0.2  # contact BCE against the normalised displacement MSE (contacts=True)
 STATS_WINDOWS = 50_000
 CHECKPOINT_EVERY_S = 300.0
 MIN_STD = 1e-3  # leg lengths: floor on normalisation std (features that barely vary)
@@ -60,12 +67,16 @@ MIN_STD = 1e-3  # leg lengths: floor on normalisation std (features that barely 
 PARENTS = (-1, 0, 1, 2, 3, 4,          # pelvis, spine, chest, upper_chest, neck, head
            0, 6, 7, 8, 0, 10, 11, 12,  # left hip, knee, ankle, toe; right ...
            3, 14, 15, 3, 17, 18)       # left shoulder, elbow, wrist; right ...
-# Body part of the bone ending at each joint 1..19: 0 spine/neck/head (incl. the shoulder
-# girdle), 1 arms (shoulder→elbow→wrist), 2 legs (pelvis→hip→knee→ankle→toe).
+# Body part of the bone ending at each joint 1..19 for ``proportions``: 0 spine/neck/head (incl.
+# the shoulder girdle), 1 arms (shoulder→elbow→wrist), 2 legs (pelvis→hip→knee→ankle→toe).
 _SPINE, _ARM, _LEG = 0, 1, 2
 BONE_GROUP = np.array([_SPINE, _SPINE, _SPINE, _SPINE, _SPINE,        # joints 1-5
                        _LEG, _LEG, _LEG, _LEG, _LEG, _LEG, _LEG, _LEG,  # joints 6-13
                        _SPINE, _ARM, _ARM, _SPINE, _ARM, _ARM])        # joints 14-19
+# Bones (by end joint, 0-based over joints 1..19) that ``rig`` rescales on top: hip width
+# (pelvis→hips), shoulder girdle (upper chest→shoulders), neck→head.
+RIG_BONES = {"hips": (sk.LEFT_HIP - 1, sk.RIGHT_HIP - 1),
+             "shoulders": (sk.LEFT_SHOULDER - 1, sk.RIGHT_SHOULDER - 1), "head": (sk.HEAD - 1,)}
 HIP_BONES = (sk.LEFT_HIP - 1, sk.RIGHT_HIP - 1)  # pelvis→hip: define the pelvis point and heading
 
 
@@ -103,7 +114,7 @@ def random_rotations(rng: np.random.Generator, shape: tuple[int, ...], sigma_deg
 
 
 def augment_pose(x: np.ndarray, rng: np.random.Generator, proportions: float = 0.0,
-                 rotation_noise_deg: float = 0.0) -> np.ndarray:
+                 rotation_noise_deg: float = 0.0, rig: float = 0.0) -> np.ndarray:
     """Random body proportions and bone rotation noise on a batch of windows.
 
     Works on bone vectors (joint minus its parent along :data:`PARENTS`), in the window's
@@ -116,6 +127,10 @@ def augment_pose(x: np.ndarray, rng: np.random.Generator, proportions: float = 0
       (normalised by leg length) require.  Net effect: torso and arms change relative to the legs.
     * ``rotation_noise_deg`` = σ: every bone except pelvis→hip is turned about a random axis by
       an angle drawn from N(0, σ²) (degrees), like IMU sensor-to-segment misalignment.
+    * ``rig`` = r: synthetic rigs — hip width, shoulder girdle and neck→head are further scaled
+      by factors drawn log-uniformly from :data:`RIG_RANGES` (each range's ends raised to the
+      power r), the same on both sides.  None of these bones is in the leg length, and the
+      pelvis point (hip midpoint) and the hip-line heading stay where they are.
 
     Args:
         x: ``(B, T, 57)`` features from :func:`~stride.features.window_batch`.
@@ -123,7 +138,7 @@ def augment_pose(x: np.ndarray, rng: np.random.Generator, proportions: float = 0
     Returns:
         ``(B, T, 57)`` float32 (``x`` itself when both amounts are 0).
     """
-    if not proportions and not rotation_noise_deg:
+    if not proportions and not rotation_noise_deg and not rig:
         return x
     B, T = x.shape[:2]
     # Joints as one (19, B*T*3) matrix, so that bones and their rebuild are single products.
@@ -135,13 +150,25 @@ def augment_pose(x: np.ndarray, rng: np.random.Generator, proportions: float = 0
         factor = rng.uniform(1.0 - proportions, 1.0 + proportions, size=(B, 3)).astype(np.float32)
         scale = factor[:, BONE_GROUP] / factor[:, _LEG:_LEG + 1]  # (B, 19); legs stay 1
         bones = bones * scale.T[:, :, None, None]
+    if rig:
+        scale = np.ones((19, B), dtype=np.float32)
+        for part, (lo, hi) in RIG_RANGES.items():
+            f = np.exp(rng.uniform(rig * np.log(lo), rig * np.log(hi), size=B)).astype(np.float32)
+            scale[list(RIG_BONES[part])] = f
+        bones = bones * scale[:, :, None, None]
     out = (JOINTS_OF_BONES @ bones.reshape(19, -1)).reshape(19, B, T, 3)
     return np.ascontiguousarray(out.transpose(1, 2, 0, 3), dtype=np.float32).reshape(B, T, 57)
 
 
 def make_batch(arrays: dict, track: str, starts: np.ndarray, window: int, vertical: str,
-               augment: dict | None = None, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Inputs ``(B, T, 57)`` and targets ``(B, T, 3)`` of windows, augmented when ``augment`` is given."""
+               augment: dict | None = None, rng: np.random.Generator | None = None,
+               contacts: np.ndarray | None = None):
+    """Inputs ``(B, T, 57)`` and targets ``(B, T, 3)`` of windows, augmented when ``augment`` is given.
+
+    With ``contacts`` (``(frames, 2)`` bool, :attr:`stride.dataset.Cache.contacts`) a third
+    array ``(B, T, 2)`` float32 holds the windows' (left, right) foot contact labels, swapped
+    where a window is mirrored.
+    """
     yaw = mirror = None
     B = len(starts)
     if augment:
@@ -152,8 +179,14 @@ def make_batch(arrays: dict, track: str, starts: np.ndarray, window: int, vertic
     x, y = window_batch(arrays["pose"], arrays["heading"], arrays[track], starts, window, vertical,
                         yaw=yaw, mirror=mirror)
     if augment:
-        x = augment_pose(x, rng, augment.get("proportions", 0.0), augment.get("rotation_noise_deg", 0.0))
-    return x, y
+        x = augment_pose(x, rng, augment.get("proportions", 0.0), augment.get("rotation_noise_deg", 0.0),
+                         augment.get("rig", 0.0))
+    if contacts is None:
+        return x, y
+    c = contacts[starts[:, None] + np.arange(window)[None, :]].astype(np.float32)  # (B, T, 2)
+    if mirror is not None:
+        c = np.where(mirror[:, None, None], c[..., ::-1], c)
+    return x, y, np.ascontiguousarray(c)
 
 
 def normalisation_stats(arrays: dict, track: str, starts: np.ndarray, window: int, vertical: str,
@@ -255,7 +288,8 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
           lr: float = 1e-3, weight_decay: float = 1e-5, epochs: int = 100, windows_per_epoch: int | None = None,
           val_windows: int = 20_000, augment: dict | None = None, seed: int = 0, resume: bool = True,
           restart_optimizer_every: int | None = None, device: str = "auto", time_limit_s: float | None = None,
-          progress: bool = True, checkpoint_every_s: float = CHECKPOINT_EVERY_S, workers: int = 2) -> Path:
+          progress: bool = True, checkpoint_every_s: float = CHECKPOINT_EVERY_S, workers: int = 2,
+          contacts: bool = False, contact_weight: float = CONTACT_WEIGHT, init: str | os.PathLike | None = None) -> Path:
     """Train a network on a prepared cache; returns the path of the best checkpoint.
 
     Args:
@@ -281,6 +315,11 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
         progress: show a tqdm bar (rank 0).
         checkpoint_every_s: save ``last.pt`` this often inside an epoch.
         workers: threads preparing batches ahead of the training step.
+        contacts: also learn per-foot contact probabilities (two more outputs, binary
+            cross-entropy on the reference contacts of :attr:`stride.dataset.Cache.contacts`,
+            weighted by ``contact_weight`` against the displacement MSE); the fusion uses them.
+        init: start from this checkpoint's weights and normalisation (a fine-tune; its
+            architecture must match, a head with other outputs keeps its matching rows).
     Returns:
         ``out_dir/best.pt`` (``out_dir/last.pt`` if no epoch has finished yet).
     Raises:
@@ -328,7 +367,8 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
     val_starts = np.sort(np.random.default_rng([seed, 0xA1]).choice(
         val_starts, size=min(val_windows, len(val_starts)), replace=False))
 
-    arch_config = {"n_features": N_FEATURES, "out": 3, "kernel": kernel}
+    arch_config = {"n_features": N_FEATURES, "out": 3 + (N_CONTACTS if contacts else 0), "kernel": kernel,
+                   "contacts": bool(contacts)}
     if arch == "unet":
         arch_config.update(width=width, depth=3)
     config = {**arch_config, "window": window, "target": target, "vertical": vertical, "subset": subset,
@@ -337,7 +377,10 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
                         "windows_per_epoch": windows_per_epoch, "val_windows": len(val_starts),
                         "augment": augment, "seed": seed, "restart_optimizer_every": restart_optimizer_every,
                         "world_size": dist.world, "cache": str(Path(cache_dir).resolve()),
-                        "train_clips": len(train_clips), "train_windows": int(len(train_starts))}}
+                        "train_clips": len(train_clips), "train_windows": int(len(train_starts)),
+                        "contact_weight": contact_weight if contacts else None,
+                        "init": str(init) if init else None}}
+    labels = cache.contacts if contacts else None
 
     torch.manual_seed(seed)
     np.random.seed(seed)
@@ -369,6 +412,10 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
         if is_main:
             print(f"stride train: resuming {last_path} at epoch {start_epoch + 1}"
                   + (f", batch {start_step + 1}" if start_step else ""), file=sys.stderr)
+    elif init:
+        load_matching(network, init)
+        if is_main:
+            print(f"stride train: starting from the weights of {init}", file=sys.stderr)
     else:
         stats = normalisation_stats(arrays, target, train_starts, window, vertical, seed=seed)
         network.set_normalisation(*stats)
@@ -388,22 +435,42 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
             save_checkpoint(last_path, network, epoch_done, history, optimizer=optimizer, rng=rng_state(),
                             step=step, partial=part)
 
-    def evaluate() -> float:
-        """Validation MSE on normalised targets over this rank's share of the fixed windows."""
+    def losses(out: torch.Tensor, y: torch.Tensor, c: torch.Tensor | None):
+        """(displacement MSE on normalised targets, contact BCE or None)."""
+        mse = F.mse_loss(out[..., :3], network.normalise_y(y))
+        if c is None:
+            return mse, None
+        return mse, F.binary_cross_entropy_with_logits(out[..., 3:], c)
+
+    def evaluate() -> dict:
+        """Validation losses over this rank's share of the fixed windows: ``val_loss`` (the
+        displacement MSE on normalised targets) and, with contacts, ``val_contact_bce`` and
+        ``val_contact_acc`` (fraction of frames/feet whose p > 0.5 matches the label)."""
         model.eval()
         net = model.module if dist.enabled else model
-        se, count = 0.0, 0
+        sums = [0.0, 0.0, 0.0, 0.0]  # squared error, its count, contact BCE sum, correct
         mine = val_starts[dist.rank::dist.world]
         with torch.no_grad():
             for i in range(0, len(mine), max(batch_size, 1024)):
-                x, y = make_batch(arrays, target, mine[i:i + max(batch_size, 1024)], window, vertical)
+                x, y, *c = make_batch(arrays, target, mine[i:i + max(batch_size, 1024)], window, vertical,
+                                      contacts=labels)
                 x, y = torch.from_numpy(x).to(dev), torch.from_numpy(y).to(dev)
-                err = net(network.normalise_x(x)) - network.normalise_y(y)
-                se += float((err * err).sum())
-                count += err.numel()
+                out = net(network.normalise_x(x))
+                err = out[..., :3] - network.normalise_y(y)
+                sums[0] += float((err * err).sum())
+                sums[1] += err.numel()
+                if c:
+                    c = torch.from_numpy(c[0]).to(dev)
+                    logit = out[..., 3:]
+                    sums[2] += float(F.binary_cross_entropy_with_logits(logit, c, reduction="sum"))
+                    sums[3] += float(((logit > 0) == (c > 0.5)).sum())
         model.train()
-        se, count = dist.sum([se, float(count)], dev)
-        return se / max(count, 1.0)
+        se, count, bce, correct = dist.sum(sums, dev)
+        n = max(count, 1.0)
+        out = {"val_loss": se / n}
+        if labels is not None:
+            out.update(val_contact_bce=bce / (n / 3 * 2), val_contact_acc=correct / (n / 3 * 2))
+        return out
 
     def batches(epoch: int, shard: np.ndarray, first: int):
         """Yields ``(step, x, y)`` tensors, prepared ``workers`` batches ahead in threads."""
@@ -411,10 +478,10 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
 
         def prepare(step: int):
             rng = np.random.default_rng([seed, epoch, step, dist.rank])
-            x, y = make_batch(arrays, target, shard[step * batch_size:(step + 1) * batch_size], window,
-                              vertical, augment, rng)
-            x, y = torch.from_numpy(x), torch.from_numpy(y)
-            return (x.pin_memory(), y.pin_memory()) if pin else (x, y)
+            arrs = make_batch(arrays, target, shard[step * batch_size:(step + 1) * batch_size], window,
+                              vertical, augment, rng, contacts=labels)
+            arrs = [torch.from_numpy(a) for a in arrs]
+            return [a.pin_memory() for a in arrs] if pin else arrs
 
         with ThreadPoolExecutor(max(1, workers)) as pool:
             queue = deque()
@@ -427,8 +494,8 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
                 if nxt < n_steps:
                     queue.append((nxt, pool.submit(prepare, nxt)))
                     nxt += 1
-                x, y = fut.result()
-                yield step, x.to(dev, non_blocking=True), y.to(dev, non_blocking=True)
+                arrs = [a.to(dev, non_blocking=True) for a in fut.result()]
+                yield step, arrs[0], arrs[1], (arrs[2] if len(arrs) > 2 else None)
 
     stop = False
     last_save = time.time()
@@ -450,9 +517,9 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
         bar = tqdm(total=n_steps, initial=start_step, desc=f"epoch {epoch + 1}/{epochs}", unit="batch",
                    disable=not (progress and is_main), dynamic_ncols=True, leave=False)
         step = start_step - 1
-        for step, x, y in batches(epoch, shard, start_step):
-            pred = model(network.normalise_x(x))
-            loss = F.mse_loss(pred, network.normalise_y(y))
+        for step, x, y, c in batches(epoch, shard, start_step):
+            mse, bce = losses(model(network.normalise_x(x)), y, c)
+            loss = mse if bce is None else mse + contact_weight * bce
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -477,8 +544,9 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
 
         train_loss = dist.sum([float(loss_sum), float(steps_done)], dev)
         train_loss = train_loss[0] / max(train_loss[1], 1.0)
-        val_loss = evaluate()
-        history.append({"epoch": epoch + 1, "train_loss": train_loss, "val_loss": val_loss,
+        val = evaluate()
+        val_loss = val["val_loss"]
+        history.append({"epoch": epoch + 1, "train_loss": train_loss, **val,
                         "lr": optimizer.param_groups[0]["lr"], "seconds": time.time() - t_epoch,
                         "windows": int(len(perm)), "optimizer_restart": restart})
         start_step, partial = 0, {"loss_sum": 0.0, "steps": 0, "seconds": 0.0}
@@ -490,7 +558,8 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
                 save_checkpoint(best_path, network, epoch + 1, history, rng=rng_state())
             write_history(out_dir, history)
             if progress:
-                print(f"epoch {epoch + 1}/{epochs}: train {train_loss:.5f}  val {val_loss:.5f}  "
+                extra = (f"  contact acc {val['val_contact_acc']:.4f}" if "val_contact_acc" in val else "")
+                print(f"epoch {epoch + 1}/{epochs}: train {train_loss:.5f}  val {val_loss:.5f}{extra}  "
                       f"({history[-1]['seconds']:.0f} s)", file=sys.stderr)
         if stop:
             break
@@ -524,6 +593,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--yaw-deg", type=float, default=0.0, help="uniform heading noise ± this many degrees")
     p.add_argument("--proportions", type=float, default=0.0, help="random torso/arm/leg scale ± this fraction (e.g. 0.15)")
     p.add_argument("--rotation-noise-deg", type=float, default=0.0, help="per-bone rotation noise, std in degrees")
+    p.add_argument("--rig", type=float, default=0.0, help="synthetic rigs: hip width, shoulder girdle and neck scaled "
+                   "within RIG_RANGES (1 = the full ranges, 0 = off)")
+    p.add_argument("--contacts", action="store_true", help="also learn per-foot contact probabilities (for the fusion)")
+    p.add_argument("--contact-weight", type=float, default=CONTACT_WEIGHT, help="contact loss weight (default 0.2)")
+    p.add_argument("--init", default=None, metavar="CHECKPOINT", help="start from this checkpoint's weights (fine-tune)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--restart-optimizer-every", type=int, default=None, metavar="K", help="fresh Adam state every K epochs")
     p.add_argument("--time-limit", type=float, default=None, metavar="MINUTES", help="stop cleanly after this long")
@@ -539,10 +613,11 @@ def run_from_args(args: argparse.Namespace) -> int:
                  lr=args.lr, weight_decay=args.weight_decay, epochs=args.epochs,
                  windows_per_epoch=args.windows_per_epoch, val_windows=args.val_windows,
                  augment={"mirror": args.mirror, "yaw_deg": args.yaw_deg, "proportions": args.proportions,
-                          "rotation_noise_deg": args.rotation_noise_deg},
+                          "rotation_noise_deg": args.rotation_noise_deg, "rig": args.rig},
                  seed=args.seed, resume=args.resume, restart_optimizer_every=args.restart_optimizer_every,
                  device=args.device, time_limit_s=None if args.time_limit is None else 60.0 * args.time_limit,
-                 progress=args.progress, workers=args.workers)
+                 progress=args.progress, workers=args.workers, contacts=args.contacts,
+                 contact_weight=args.contact_weight, init=args.init)
     if int(os.environ.get("RANK", "0")) == 0:
         print(f"best checkpoint: {path}")
     return 0
