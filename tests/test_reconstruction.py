@@ -161,6 +161,40 @@ def test_fusion_holds_a_standing_body_still(samples, tiny_model):
     np.testing.assert_allclose(fused.cm[:, 1], np.maximum(raw.cm[:, 1], fused.cm[:, 1]), atol=1e-9)
 
 
+def test_speed_scale_measures_the_network_against_the_feet():
+    from stride.fusion import speed_scale
+
+    rng = np.random.default_rng(0)
+    lock = rng.normal(size=(300, 2))
+    stance = np.r_[np.ones(200), np.zeros(100)]
+    k = speed_scale(lock, 2.0 * lock, stance, 100.0, None, prior_cm=0.0)
+    np.testing.assert_allclose(k, 0.5)  # the network runs twice too fast
+    np.testing.assert_allclose(speed_scale(lock, 2.0 * lock, stance, 100.0, None, bias=1.1, prior_cm=0.0), 0.55)
+    local = speed_scale(lock, 2.0 * lock, stance, 100.0, 0.2, prior_cm=10.0)
+    assert np.all(local[:150] < 0.7) and np.allclose(local[-50:], 1.0)  # no stance nearby: the prior, k = 1
+
+
+def test_fusion_with_learned_contacts(samples, tiny_model):
+    """Fusion reads ``contact_prob``: none down = the network's path; the reference contacts
+    with full weight = foot locking on them (close to the truth); calibration fixes the speed."""
+    from stride.contacts import foot_contacts
+    from stride.fusion import fuse
+
+    raw = predict(samples["bandai_walk"], model=tiny_model, method="unet")
+    clip = raw.clip
+    path = np.linalg.norm(np.diff(clip.cm[:, [0, 2]], axis=0), axis=1).sum()
+    end_error = lambda t: np.linalg.norm((t.cm[-1] - t.cm[0] - clip.cm[-1] + clip.cm[0])[[0, 2]])  # noqa: E731
+    none = fuse(dataclasses.replace(raw, contact_prob=np.zeros((clip.n_frames, 2))), calibrate_s=0)
+    np.testing.assert_allclose(none.pelvis[:, [0, 2]], raw.pelvis[:, [0, 2]], atol=1e-9)  # height: floor clamp
+    truth = dataclasses.replace(raw, contact_prob=foot_contacts(clip.joints, clip.fps).astype(float))
+    locked = fuse(truth, stance_weight=1.0, calibrate_s=0)
+    assert end_error(locked) < 0.05 * path < end_error(raw)
+    calibrated = fuse(truth, stance_weight=0.0, calibrate_s=1.0)
+    travelled = lambda t: np.linalg.norm(t.cm[-1, [0, 2]] - t.cm[0, [0, 2]])  # noqa: E731
+    ref = np.linalg.norm(clip.cm[-1, [0, 2]] - clip.cm[0, [0, 2]])
+    assert abs(travelled(calibrated) / ref - 1) < 0.1 < abs(travelled(raw) / ref - 1)
+
+
 def test_foot_locking_method_needs_no_model(samples):
     traj = predict(samples["bandai_walk"], method="foot-locking")
     drift = np.linalg.norm((traj.pelvis[-1] - traj.reference_pelvis[-1])[[0, 2]])

@@ -38,6 +38,9 @@ STANCE_WEIGHT = 0.0
 (docs/results.md): w = 0 / 0.3 / 0.5 / 0.9 gave cumulative error at 5 m 28.7 / 34.0 / 38.1 /
 46.5 cm on Bandai and end drift 22.3 / 20.1 / 19.0 / 17.6 % on the other rigs: in distribution
 the network beats the feet, so by default only standing is locked (``--stance-weight`` to trade)."""
+FLIGHT_WEIGHT = 0.0
+CALIBRATE_S = 0  # speed calibration window (s); 0 off, < 0 the whole clip
+LOCK_BIAS = 1.0
 SMOOTH_FRAMES = 5  # at 100 Hz
 STANDING_FRAMES = 30  # both feet down this long (at 100 Hz): standing, the feet alone decide
 CONFIDENT = (0.5, 0.9)  # contact probability giving confidence 0 and 1
@@ -51,19 +54,54 @@ def _long_runs(x: np.ndarray, min_len: int) -> np.ndarray:
     return np.repeat(vals & (lens >= min_len), lens)
 
 
-def fuse(traj, stance_weight: float = STANCE_WEIGHT, smooth_frames: int = SMOOTH_FRAMES,
-         standing_frames: int = STANDING_FRAMES, learned: bool = True):
+def _window_sums(x: np.ndarray, half: int) -> np.ndarray:
+    """Sum of ``x`` (F,) over frames t - half .. t + half (cut at the ends)."""
+    c = np.concatenate([[0.0], np.cumsum(x)])
+    t = np.arange(len(x))
+    return c[np.minimum(t + half + 1, len(x))] - c[np.maximum(t - half, 0)]
+
+
+def speed_scale(lock_step: np.ndarray, net_step: np.ndarray, weight: np.ndarray, fps: float,
+                window_s: float | None, bias: float = 1.0, prior_cm: float = 20.0,
+                limits: tuple[float, float] = (0.5, 2.0)) -> np.ndarray:
+    """Per-frame factor k_t that brings the network's speed to the speed the planted feet measure.
+
+    k_t = (Σ w_s |d_lock,s| · bias + P) / (Σ w_s |d_net,s| + P) over the frames s within
+    ``window_s`` of t (the whole clip when ``None``), where w is the stance confidence and P =
+    ``prior_cm`` pulls k to 1 where the feet have measured little; clipped to ``limits``.
+
+    Args:
+        lock_step, net_step: ``(F, 2)`` horizontal root steps, cm/frame.
+        weight: ``(F,)`` stance confidence in [0, 1] (0 in flight).
+    Returns:
+        ``(F,)`` factors.
+    """
+    num = np.linalg.norm(lock_step, axis=1) * weight * bias
+    den = np.linalg.norm(net_step, axis=1) * weight
+    if window_s is None:
+        num, den = np.full(len(num), num.sum()), np.full(len(den), den.sum())
+    else:
+        k = max(1, round(window_s * fps))
+        num, den = _window_sums(num, k), _window_sums(den, k)
+    return np.clip((num + prior_cm) / (den + prior_cm), *limits)
+
+
+def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIGHT_WEIGHT,
+         smooth_frames: int = SMOOTH_FRAMES, standing_frames: int = STANDING_FRAMES, learned: bool = True,
+         calibrate_s: float | None = CALIBRATE_S, lock_bias: float = LOCK_BIAS):
     """Blend a network :class:`~stride.reconstruction.Trajectory` with foot locking.
 
     Args:
-        stance_weight: w while one foot joint is locked (clamped to [0, 0.9]).
+        stance_weight: w while one foot joint is locked (clamped to [0, 1]).
+        flight_weight: w while no foot is down (clamped to [0, 1]); there ``d_lock`` is the
+            mean root step of the last 0.1 s of support (the horizontal momentum of take-off).
         standing_frames: where both feet have been down at least this long (100 Hz frames),
             the body is standing and w = 1: a body standing still cannot creep.
         learned: use the trajectory's learned contact probabilities when it has them
             (``traj.contact_prob``); ``False`` forces the pose-based contacts.
     Returns a new Trajectory (pelvis and CM replaced; uncertainty and contacts kept).
     """
-    w_stance = float(np.clip(stance_weight, 0.0, 0.9))
+    w_stance, w_flight = float(np.clip(stance_weight, 0.0, 1.0)), float(np.clip(flight_weight, 0.0, 1.0))
     clip = traj.clip
     rel = clip.joints - clip.joints[:, :1]
     prob = traj.contact_prob if learned else None
@@ -77,11 +115,15 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, smooth_frames: int = SMOOTH
         foot = np.where(np.isin(support, (LEFT_ANKLE, LEFT_TOE)), 0, 1)
         p = prob[np.arange(clip.n_frames), foot]
         confidence = np.clip((p - CONFIDENT[0]) / (CONFIDENT[1] - CONFIDENT[0]), 0.0, 1.0)
-    w = np.where(standing, 1.0, np.where(support >= 0, w_stance * confidence, 0.0))
+    w = np.where(standing, 1.0, np.where(support >= 0, w_stance * confidence, w_flight))
     k = max(1, round(smooth_frames * clip.fps / 100))
     if k > 1:
         w = np.convolve(np.pad(w, (k // 2, k - 1 - k // 2), mode="edge"), np.ones(k) / k, mode="valid")
     net_step = np.diff(traj.pelvis[:, [0, 2]], axis=0, prepend=traj.pelvis[:1, [0, 2]])
+    if calibrate_s is not None and calibrate_s != 0:
+        stance = np.where(support >= 0, confidence, 0.0)
+        net_step = net_step * speed_scale(lock_step, net_step, stance, clip.fps,
+                                          None if calibrate_s < 0 else calibrate_s, lock_bias)[:, None]
     step = w[:, None] * lock_step + (1.0 - w[:, None]) * net_step
     step[0] = 0.0
     pelvis = traj.pelvis.copy()

@@ -1,0 +1,125 @@
+"""Choose the fusion's stance weight: sweep it on Bandai validation clips and the other rigs.
+
+The network runs once per clip; every setting re-fuses its trajectory.  Prints, per setting,
+the mean cumulative error at 5 m, end drift (% of path) and idle excursion on the validation
+clips, and the end drift on the other-rig clips that travel at least 1 m (issue 8's bar),
+next to foot locking's.
+
+    python scripts/fusion_sweep.py DATA/dataset cache/bandai/manifest.json ../shared/data/other-rigs \\
+        --model runs/unet16-rig-contacts/best.pt --clips-max 80
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from stride import metrics as M
+from stride.evaluation import STATIONARY
+from stride.dataset import labels_from_name
+from stride.features import load_clip
+from stride.contacts import clean_contacts
+from stride.footlock import (CONTACT_HEIGHT_CM, HYSTERESIS_CM, LANDING_SPEED_CM_S, SPEED_THRESHOLD_CM_S, _lock,
+                             foot_locking)
+from stride.fusion import fuse
+from stride.reconstruction import Runner, Trajectory, predict_clip
+
+SETTINGS = [("net", None, {}), ("standing only", 0.0, {})] + [
+    (f"w={w:g} cal {c:g} bias {b:g}", w, {"calibrate_s": c, "lock_bias": b})
+    for w in (0.0, 0.5) for c in (1, 2) for b in (1.0, 1.03, 1.05, 1.08)] + [
+    ("w=0.9 pose contacts", 0.9, {"learned": False})]
+
+
+def score(traj: Trajectory, clip) -> dict:
+    r = M.evaluate_clip(traj.joints, clip.joints, traj.cm, clip.cm, fps=clip.fps)
+    pred = M.align_start(traj.cm, clip.cm)
+    r["excursion"] = float(np.linalg.norm((pred - pred[:1])[:, [0, 2]], axis=1).max())
+    return r
+
+
+def lock_bias(files, runner) -> float:
+    """Σ |reference root step| / Σ |foot-locking root step| over the confident stance frames of
+    ``files`` (the speed the planted feet miss: mocap feet creep while planted)."""
+    num = den = 0.0
+    for f in files:
+        clip = load_clip(f)
+        base = predict_clip(clip, runner, step=8)
+        rel = clip.joints - clip.joints[:, :1]
+        contacts = None if base.contact_prob is None else clean_contacts(base.contact_prob > 0.5, fps=clip.fps)
+        support, step, _, _ = _lock(rel, clip.fps, None, CONTACT_HEIGHT_CM, HYSTERESIS_CM, SPEED_THRESHOLD_CM_S,
+                                    LANDING_SPEED_CM_S, contacts=contacts)
+        ref = np.diff(clip.joints[:, 0, [0, 2]], axis=0, prepend=clip.joints[:1, 0, [0, 2]])
+        m = support >= 0
+        num += np.linalg.norm(ref[m], axis=1).sum()
+        den += np.linalg.norm(step[m], axis=1).sum()
+    return num / den
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("data")
+    ap.add_argument("manifest")
+    ap.add_argument("other_rigs")
+    ap.add_argument("--model", default="unet")
+    ap.add_argument("--split", default="val")
+    ap.add_argument("--clips-max", type=int, default=80)
+    ap.add_argument("--json", help="write the table here")
+    ap.add_argument("--fit-bias", type=int, default=0, metavar="N",
+                    help="only measure the lock's speed bias on N training clips, and stop")
+    args = ap.parse_args()
+    runner = Runner(args.model, threads=1)
+    names = [c["name"] for c in json.loads(Path(args.manifest).read_text())["clips"] if c["split"] == args.split]
+    names = names[::max(1, len(names) // args.clips_max)][:args.clips_max]
+    where = {p.name: p for p in Path(args.data).rglob("*.bvh")}
+    if args.fit_bias:
+        train = [c["name"] for c in json.loads(Path(args.manifest).read_text())["clips"] if c["split"] == "train"]
+        train = train[::max(1, len(train) // args.fit_bias)][:args.fit_bias]
+        print(f"lock speed bias on {len(train)} training clips: {lock_bias([where[n] for n in train], runner):.4f}")
+        return
+    sets = {"bandai": [where[n] for n in names],
+            "rigs": sorted(Path(args.other_rigs).glob("*.bvh"))}
+    rows: dict[str, dict[str, list]] = {}
+    for which, files in sets.items():
+        for f in files:
+            clip = load_clip(f)
+            path = M.path_length(clip.cm)[-1]
+            if which == "rigs" and path < 100:
+                continue
+            base = predict_clip(clip, runner, step=8)
+            lock = foot_locking(clip.joints - clip.joints[:, :1], clip.fps, floor=clip.floor, start=clip.joints[0, 0])
+            trajs = {"foot-locking": Trajectory(cm=lock + clip.cm_offset, pelvis=lock, uncertainty=base.uncertainty,
+                                                fps=clip.fps, clip=clip)}
+            for label, w, kw in SETTINGS:
+                trajs[label] = base if w is None else fuse(base, stance_weight=w, **kw)
+            idle = labels_from_name(f.name)[0] in STATIONARY
+            for label, t in trajs.items():
+                r = score(t, clip)
+                row = rows.setdefault(label, {"cum5": [], "drift": [], "idle": [], "rig_drift": []})
+                if which == "bandai":
+                    row["cum5"].append(r.get("cum_err_5m", np.nan))
+                    row["drift"].append(r["end_drift_pct"])
+                    if idle:
+                        row["idle"].append(r["excursion"])
+                else:
+                    row["rig_drift"].append(r["end_drift_pct"])
+    lock_rigs = np.array(rows["foot-locking"]["rig_drift"])
+    print(f"{len(sets['bandai'])} {args.split} clips, {len(lock_rigs)} other-rig clips >= 1 m; model {args.model}")
+    print(f"{'setting':22s} {'cum5 cm':>8s} {'drift %':>8s} {'idle cm':>8s} | {'rigs drift %':>12s} {'beats lock':>10s}  per clip")
+    table = {}
+    for label, r in rows.items():
+        rig = np.array(r["rig_drift"])
+        table[label] = {"cum_err_5m": float(np.nanmean(r["cum5"])), "end_drift_pct": float(np.mean(r["drift"])),
+                        "idle_cm": float(np.mean(r["idle"])) if r["idle"] else None,
+                        "rigs_end_drift_pct": float(rig.mean()), "rigs_beating_lock": int((rig < lock_rigs).sum()),
+                        "rigs_per_clip": [round(float(v), 1) for v in rig]}
+        t = table[label]
+        print(f"{label:22s} {t['cum_err_5m']:8.1f} {t['end_drift_pct']:8.2f} {t['idle_cm'] or 0:8.1f} | "
+              f"{t['rigs_end_drift_pct']:12.1f} {t['rigs_beating_lock']:>6d}/{len(rig)}  {t['rigs_per_clip']}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(table, indent=1))
+
+
+if __name__ == "__main__":
+    main()
