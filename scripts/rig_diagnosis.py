@@ -8,7 +8,6 @@ prediction (% of the path; predictions scaled back by leg length as stride does)
 change of the mean predicted CM height (cm).
 """
 import argparse
-import dataclasses
 import json
 from pathlib import Path
 
@@ -17,6 +16,7 @@ import numpy as np
 from stride.features import load_clip
 from stride.io import read_bvh
 from stride.reconstruction import Runner, predict_method
+from stride.rigs import move_joint, scale_bones
 
 ap = argparse.ArgumentParser()
 ap.add_argument("clips")
@@ -29,45 +29,16 @@ args = ap.parse_args()
 LEGS = ("LowerLeg", "Foot", "Toes")
 
 
-def scale_joints(m, names, s):
-    """Scale the OFFSETs (and their position channels) of the named joints by ``s``."""
-    offsets, v = m.offsets.copy(), m.channel_values.copy()
-    col = np.cumsum([0] + [len(c) for c in m.channels])
-    for j, name in enumerate(m.joint_names):
-        if any(name.startswith(n) for n in names):
-            offsets[j] *= s
-            for k, ch in enumerate(m.channels[j]):
-                if ch.endswith("position"):
-                    v[:, col[j] + k] *= s
-    return dataclasses.replace(m, offsets=offsets, channel_values=v)
-
-
-def root_moved(m, delta):
-    """Bandai's translation joint (Hips) moved inside the pelvis, children compensated."""
-    from scipy.spatial.transform import Rotation
-
-    hips = m.joint_names.index("Hips")
-    col = np.cumsum([0] + [len(c) for c in m.channels])
-    v, offsets = m.channel_values.copy(), m.offsets.copy()
-    rot = Rotation.from_quat(m.global_rotations()[:, hips])
-    parent_rot = Rotation.from_quat(m.global_rotations()[:, 0])
-    v[:, col[hips]:col[hips] + 3] += parent_rot.inv().apply(rot.apply(delta))
-    for c in np.flatnonzero(m.parents == hips):
-        offsets[c] -= delta
-        v[:, col[c]:col[c] + 3] -= delta
-    return dataclasses.replace(m, offsets=offsets, channel_values=v)
-
-
 ALTERATIONS = {
-    "uniform scale 0.8": lambda m: scale_joints(m, [""], 0.8),
-    "uniform scale 1.25": lambda m: scale_joints(m, [""], 1.25),
-    "root joint moved 8 cm": lambda m: root_moved(m, np.array([0.0, 8.0, 3.0])),
-    "shoulders 1.6x wider": lambda m: scale_joints(m, ["Shoulder_", "UpperArm_"], 1.6),
-    "arms 1.2x longer": lambda m: scale_joints(m, ["LowerArm", "Hand"], 1.2),
-    "arms 0.85x": lambda m: scale_joints(m, ["LowerArm", "Hand"], 0.85),
-    "legs 1.15x longer": lambda m: scale_joints(m, LEGS, 1.15),
-    "hips 1.4x wider": lambda m: scale_joints(m, ["UpperLeg_"], 1.4),
-    "spine 1.2x, neck 0.7x": lambda m: scale_joints(scale_joints(m, ["Chest", "Neck"], 1.2), ["Head"], 0.7),
+    "uniform scale 0.8": lambda m: scale_bones(m, [""], 0.8),
+    "uniform scale 1.25": lambda m: scale_bones(m, [""], 1.25),
+    "root joint moved 8 cm": lambda m: move_joint(m, "Hips", np.array([0.0, 8.0, 3.0])),
+    "shoulders 1.6x wider": lambda m: scale_bones(m, ["Shoulder_", "UpperArm_"], 1.6),
+    "arms 1.2x longer": lambda m: scale_bones(m, ["LowerArm", "Hand"], 1.2),
+    "arms 0.85x": lambda m: scale_bones(m, ["LowerArm", "Hand"], 0.85),
+    "legs 1.15x longer": lambda m: scale_bones(m, LEGS, 1.15),
+    "hips 1.4x wider": lambda m: scale_bones(m, ["UpperLeg_"], 1.4),
+    "spine 1.2x, neck 0.7x": lambda m: scale_bones(scale_bones(m, ["Chest", "Neck"], 1.2), ["Head"], 0.7),
 }
 
 manifest = json.loads(Path(args.manifest).read_text())
