@@ -29,3 +29,23 @@ def test_evaluate_writes_report_metrics_and_figures(tmp_path):
     assert "Table 1" in text and "Foot clean-up" in text
     for png in ("error_density.png", "cumulative_error.png"):
         assert (report / png).stat().st_size > 10_000
+
+
+def test_methods_with_checkpoints(tmp_path):
+    import pytest
+
+    from stride.evaluation import evaluate_files, parse_methods
+    from stride.model import MODELS_DIR
+
+    labels, table = parse_methods("unet,abl=runs/a/best.pt,new=fusion:runs/b/best.pt")
+    assert labels == ["unet", "abl", "new"]
+    assert table == {"unet": ("unet", None), "abl": ("unet", "runs/a/best.pt"), "new": ("fusion", "runs/b/best.pt")}
+    with pytest.raises(ValueError, match="unknown method 'magic'"):
+        parse_methods("magic")
+    with pytest.raises(ValueError, match="twice"):
+        parse_methods("unet,unet")
+    # a labelled copy of the shipped u-net gives the u-net's numbers
+    labels, table = parse_methods(f"unet,copy={MODELS_DIR / 'unet.pt'}")
+    records = evaluate_files([str(SAMPLE_DIR / "bandai_walk.bvh")], labels, table, step=8, workers=1, progress=False)
+    got = records[0]["methods"]
+    assert got["copy"]["end_drift_cm"] == got["unet"]["end_drift_cm"]
