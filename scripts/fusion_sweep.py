@@ -118,7 +118,8 @@ def main() -> None:
         print(f"{label:22s} {t['cum_err_5m']:8.1f} {t['end_drift_pct']:8.2f} {t['idle_cm'] or 0:8.1f} | "
               f"{t['rigs_end_drift_pct']:12.1f} {t['rigs_beating_lock']:>6d}/{len(rig)}  {t['rigs_per_clip']}")
     if args.json:
-        Path(args.json).write_text(json.dumps(table, indent=1))
+        Path(args.json).write_text(json.dumps({"model": str(args.model), "clips": len(sets["bandai"]),
+                                               "rig_clips": int(len(lock_rigs)), "settings": table}, indent=1))
 
 
 if __name__ == "__main__":

@@ -32,7 +32,15 @@ for name in ("unet", "cnn", "unet-rwi"):
               f"- training: {len(h)} epochs of {h[0].get('windows') if h else '?'} windows, "
               f"{sum(r.get('windows', 0) for r in h):,} windows in all, {sum(r.get('seconds', 0) for r in h) / 60:.0f} min "
               f"wall time on 1 CPU core (2-core machine shared with other jobs), no GPU",
+              *([f"- started from the previous `{name}` ({len(ck['init_history'])} epochs, "
+                 f"{sum(r.get('windows', 0) for r in ck['init_history']):,} windows, "
+                 f"{sum(r.get('seconds', 0) for r in ck['init_history']) / 60:.0f} min, augmentation "
+                 f"{json.dumps(ck.get('init_config', {}).get('train', {}).get('augment'))}), then fine-tuned as below "
+                 f"(the output head gained the contact rows)"] if ck.get("init_history") else []),
               f"- hyper-parameters: {json.dumps({k: v for k, v in train.items()})}",
+              *([f"- contact head: (left, right) foot contact probability; validation accuracy "
+                 f"{h[-1].get('val_contact_acc', float('nan')):.4f}, BCE {h[-1].get('val_contact_bce', float('nan')):.4f}"]
+                if cfg.get("contacts") and h else []),
               f"- best validation loss (MSE, normalised targets): {best.get('val_loss', float('nan')):.4f} at epoch "
               f"{best.get('epoch')}; last: {h[-1]['val_loss']:.4f}" if h else "- no history",
               "- loss per epoch (validation): " + ", ".join(format(r["val_loss"], ".4f") for r in h),

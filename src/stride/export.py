@@ -5,7 +5,8 @@
 * input ``pose``: ``(B, T, N)`` float32 raw window features (leg lengths, see
   :func:`stride.features.window_batch`), B dynamic unless a fixed batch is asked for;
 * output ``track``: ``(B, T, 3)`` float32 raw per-frame (forward, lateral, height or vertical
-  displacement), leg lengths;
+  displacement), leg lengths; ``(B, T, 5)`` for a network with a contact head, whose last two
+  channels are the (left, right) foot contact probabilities;
 
 and the checkpoint's config (window, target, vertical, fps, ...) as JSON in the model's
 metadata (key ``stride_config``).  After writing, the file is run with ONNX Runtime on real

@@ -1,0 +1,257 @@
+"""Fill the tables of docs/results.md from the JSON files that scripts/results.sh writes.
+
+Every table in docs/results.md sits between ``<!-- BEGIN name -->`` and ``<!-- END name -->``;
+this script rewrites what is between them, so no number in that file is typed by hand:
+
+    python scripts/results_tables.py            # after bash scripts/results.sh
+    python scripts/results_tables.py --check    # exit 1 if docs/results.md is out of date
+
+A table whose JSON is missing is left as it is (and named on stderr).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "docs" / "results"
+DOC = ROOT / "docs" / "results.md"
+BAR_PATH_CM = 100.0  # issue 8: clips that travel at least 1 m
+
+
+def load(name: str):
+    p = RESULTS / name
+    return json.loads(p.read_text()) if p.exists() else None
+
+
+def f(v, nd=1) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "–"
+    return f"{v:,.{nd}f}"
+
+
+def table(header: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])
+
+
+def best_marks(rows: list[list[str]], cols: list[int], lower=True) -> None:
+    """Bold the best value of each column ``cols`` in place."""
+    for c in cols:
+        vals = [(float(r[c].replace(",", "")), i) for i, r in enumerate(rows) if r[c] not in ("–", "")]
+        if vals:
+            i = (min if lower else max)(vals)[1]
+            rows[i][c] = f"**{rows[i][c]}**"
+
+
+def table1(metrics: dict) -> str:
+    rows = []
+    for m, s in metrics["methods"].items():
+        t = s["overall"]["table1_pooled_frames"]
+        rows.append([m] + [f(t.get(k), 3) for k in ("mu_f", "mu_l", "mu_v", "sigma_f", "sigma_l", "sigma_v")])
+    best_marks(rows, [4, 5, 6])
+    return table(["method", "μ_f", "μ_l", "μ_v", "σ_f", "σ_l", "σ_v"], rows)
+
+
+def drift(metrics: dict, columns=("cum_err_1m", "cum_err_2m", "cum_err_5m", "cum_err_7m", "disp_err_2s",
+                                  "disp_err_5s", "disp_err_10s", "end_drift_cm", "end_drift_pct")) -> str:
+    names = {"cum_err_1m": "cum. 1 m", "cum_err_2m": "2 m", "cum_err_5m": "5 m", "cum_err_7m": "7 m",
+             "disp_err_2s": "2 s", "disp_err_5s": "5 s", "disp_err_10s": "10 s", "end_drift_cm": "end drift cm",
+             "end_drift_pct": "end drift %"}
+    rows = []
+    for m, s in metrics["methods"].items():
+        c = s["overall"]["clip_mean"]
+        rows.append([m] + [f(c.get(k)) for k in columns] + [f(c.get("foot_sliding"), 3), f(c.get("jitter"), 0),
+                                                            f(s.get("stationary_max_excursion_cm"))])
+    best_marks(rows, [1 + list(columns).index(k) for k in ("cum_err_5m", "end_drift_cm", "end_drift_pct")
+                      if k in columns])
+    return table(["method"] + [names[k] for k in columns] + ["foot sliding", "jitter m/s³", "idle excursion cm"], rows)
+
+
+def by_class(metrics: dict, classes=("walk", "walk-turn-left", "walk-turn-right", "run", "dash", "wave-both-hands",
+                                     "bow")) -> str:
+    methods = list(metrics["methods"])
+    rows = []
+    for cls in classes:
+        row = [cls]
+        for m in methods:
+            c = metrics["methods"][m]["by_class"].get(cls, {}).get("clip_mean", {})
+            row.append(f(c.get("cum_err_5m")) if c.get("cum_err_5m") is not None else f(c.get("end_drift_cm")))
+        rows.append(row)
+    return table(["class (cum. err 5 m, or end drift cm when shorter)"] + methods, rows)
+
+
+def rigs_bar(metrics: dict, default="fusion", rival="foot-locking") -> str:
+    methods = list(metrics["methods"])
+    per = {m: {r["file"]: r for r in metrics["methods"][m]["per_clip"]} for m in methods}
+    files = list(per[methods[0]])
+    rows, long = [], []
+    for name in files:
+        path = per[methods[0]][name]["path_cm"]
+        row = [name.replace(".bvh", ""), f(path / 100, 2)] + [f(per[m][name]["end_drift_pct"]) for m in methods]
+        if path >= BAR_PATH_CM:
+            long.append(name)
+        rows.append(row)
+    if default in per and rival in per and long:
+        wins = sum(per[default][n]["end_drift_pct"] < per[rival][n]["end_drift_pct"] for n in long)
+        mean = {m: sum(per[m][n]["end_drift_pct"] for n in long) / len(long) for m in methods}
+        rows.append([f"**mean over the {len(long)} clips ≥ 1 m**", ""] + [f"**{f(mean[m])}**" for m in methods])
+        rows.append([f"**{default} below {rival}**", "", f"**{wins} of {len(long)}**"] + [""] * (len(methods) - 1))
+    return table(["clip", "path m"] + methods, rows)
+
+
+def diagnosis(d: dict, d_fusion: dict | None) -> str:
+    rows = []
+    for label, r in d["alterations"].items():
+        row = [label, f(r["end_shift_pct_mean"], 2), f(r["end_shift_pct_max"], 2), f(r["height_change_cm"], 2)]
+        if d_fusion:
+            q = d_fusion["alterations"].get(label, {})
+            row += [f(q.get("end_shift_pct_mean"), 2), f(q.get("end_shift_pct_max"), 2)]
+        rows.append(row)
+    head = ["alteration", f"{d['method']} mean %", "max %", "height change cm"]
+    if d_fusion:
+        head += [f"{d_fusion['method']} mean %", "max %"]
+    return table(head, rows)
+
+
+def latency(d: dict) -> str:
+    delays = list(d["delay"])
+    out = table(["D (frames at 100 Hz)"] + delays,
+                [["cum. error 2 m (cm)"] + [f(d["delay"][k]["cum_err_2m"], 2) for k in delays],
+                 ["cum. error 5 m (cm)"] + [f(d["delay"][k]["cum_err_5m"], 2) for k in delays],
+                 ["σ_f (cm/frame)"] + [f(d["delay"][k]["sigma_f"], 3) for k in delays]])
+    steps = list(d["step"])
+    return out + "\n\n" + table(["offline step"] + steps,
+                                [["cum. error 5 m (cm)"] + [f(d["step"][k]["cum_err_5m"], 2) for k in steps]])
+
+
+def bench(d: dict) -> str:
+    s, o, e = d["streaming"], d["offline"], d["eager_batch1"]
+    rows = [["streaming, 1 core, one network call per frame",
+             f"**{f(s['frames_per_s'], 0)} frames/s**, p50 {f(s['latency_p50_ms'], 2)} ms, p99 {f(s['latency_p99_ms'], 2)} ms",
+             "≥ 1,000"],
+            [f"offline, {o['threads']} cores, step {d['step']}", f"**{f(o['frames_per_s'], 0)} frames/s**", "≥ 20,000"],
+            ["eager PyTorch, batch 1, 1 core (paper-style baseline, same run)",
+             f"{f(e['frames_per_s'], 0)} frames/s ({f(e['latency_ms'], 2)} ms/window)", "—"],
+            ["offline vs eager batch 1", f"**{f(o['frames_per_s'] / e['frames_per_s'])}×**", "≥ 3×"],
+            ["streaming vs eager batch 1", f"{f(d['speedup_streaming_vs_eager_batch1'])}×", "≥ 3× (not met)"],
+            ["FLOPs per window", f"{f(d['flops_per_window'] / 1e6, 2)} M (2 × conv MACs)", "—"],
+            [f"streaming share of one core's peak (1-thread fp32 GEMM, {f(d['core_peak_gflops_measured'], 0)} GFLOP/s)",
+             f"{f(100 * s['fraction_of_core_peak'])} %", "—"]]
+    return table(["measurement", "result", "target"], rows)
+
+
+def cleanup(d: dict) -> str:
+    c = d["summary"]["clean"]
+    rows = [[label, f(c[k]["foot_sliding"], 3), f(c[k]["contact_sliding"], 3), f(c[k]["penetration_cm"], 3),
+             f(c[k]["cum_err_5m"])] for label, k in (("reference (mocap)", "reference"), ("raw u-net", "raw"),
+                                                      ("`--clean-feet`", "clean"))]
+    out = table(["motion", "foot sliding (peers.md)", "sliding during reference contacts", "penetration cm",
+                 "cum. err 5 m cm"], rows)
+    fl = d["summary"]["flight"]
+    rows = [[k, f(v["height_err_air_cm"], 2), f(v["horiz_err_air_cm_per_frame"], 3), f(v["cum_err_5m_cm"])]
+            for k, v in fl.items() if isinstance(v, dict)]
+    return out + "\n\n" + table(["flight handling", "airborne height error cm", "airborne horizontal error cm/frame",
+                                 "cum. err 5 m cm"], rows) + (
+        f"\n\n({fl['clips']} run/dash clips, {fl['airborne_frames']:,} reference-airborne frames at 100 Hz.)")
+
+
+HISTORIES = RESULTS / "ablations" / "histories.json"
+
+
+def histories(runs: Path) -> dict[str, list[dict]]:
+    """Training histories of the ablation runs: read from ``runs/ablations/*/history.json`` when
+    the runs are here (and copied to docs/results/ablations/histories.json), else that copy."""
+    found = {p.parent.name: json.loads(p.read_text()) for p in sorted(runs.glob("*/history.json"))}
+    if found:
+        HISTORIES.parent.mkdir(parents=True, exist_ok=True)
+        HISTORIES.write_text(json.dumps(found, indent=0))
+        return found
+    return json.loads(HISTORIES.read_text()) if HISTORIES.exists() else {}
+
+
+def ablations(metrics: dict, hist: dict) -> str:
+    rows = []
+    for m, s in metrics["methods"].items():
+        t, c = s["overall"]["table1_pooled_frames"], s["overall"]["clip_mean"]
+        h = hist.get(m, [])
+        rows.append([m, f(h[-1]["val_loss"], 4) if h else "–", f(t["sigma_f"], 3), f(t["sigma_l"], 3),
+                     f(t["sigma_v"], 3), f(c.get("cum_err_5m")), f(c.get("end_drift_cm"))])
+    best_marks(rows, [2, 3, 4, 5, 6])
+    return table(["ablation", "val loss*", "σ_f", "σ_l", "σ_v", "cum. err 5 m", "end drift cm"], rows)
+
+
+def augmentations(hist: dict, epoch: int = 3) -> str:
+    base = hist.get("base", [])
+    rows = []
+    for name, label in (("base", "base: mirror + yaw ±5° + proportions ±15 %"), ("aug-no-mirror", "no mirroring"),
+                        ("aug-no-yaw", "no heading noise"), ("aug-no-proportions", "no proportions"),
+                        ("aug-rotation-noise", "+ rotation noise σ 3°"), ("aug-rig", "+ synthetic rigs (`--rig 1`)")):
+        h = hist.get(name, [])
+        v = next((x["val_loss"] for x in h if x["epoch"] == epoch), None)
+        b = next((x["val_loss"] for x in base if x["epoch"] == epoch), None)
+        rows.append([label, f(v, 4), "–" if v is None or b is None or name == "base" else f"{100 * (v / b - 1):+.1f} %"])
+    return table([f"training (300k windows, from scratch)", f"val loss after epoch {epoch}", "vs base"], rows)
+
+
+def sweep(d: dict) -> str:
+    rows = [[k, f(v["cum_err_5m"]), f(v["end_drift_pct"], 2), f(v["idle_cm"]), f(v["rigs_end_drift_pct"]),
+             str(v["rigs_beating_lock"])] for k, v in d["settings"].items()]
+    return (f"({d['clips']} validation clips, {d['rig_clips']} other-rig clips ≥ 1 m, model {d['model']})\n\n"
+            + table(["fusion setting", "val cum. 5 m", "val end drift %", "val idle cm", "rigs end drift %",
+                     "rigs below foot locking"], rows))
+
+
+def render() -> dict[str, str]:
+    out = {}
+    bt, rigs = load("bandai-test/metrics.json"), load("other-rigs/metrics.json")
+    if bt:
+        out.update(table1=table1(bt), drift=drift(bt), classes=by_class(bt))
+    if rigs:
+        out.update(rigs_table1=table1(rigs), rigs_drift=drift(rigs, ("cum_err_1m", "cum_err_2m", "disp_err_2s",
+                                                                        "end_drift_cm", "end_drift_pct")),
+                   rigs_bar=rigs_bar(rigs))
+    if load("rig_diagnosis.json"):
+        out["diagnosis"] = diagnosis(load("rig_diagnosis.json"), load("rig_diagnosis_fusion.json"))
+    if load("latency_curves.json"):
+        out["latency"] = latency(load("latency_curves.json"))
+    if load("bench.json"):
+        out["bench"] = bench(load("bench.json"))
+    if load("flight_cleanup.json"):
+        out["cleanup"] = cleanup(load("flight_cleanup.json"))
+    hist = histories(ROOT / "runs" / "ablations")
+    if load("ablations/metrics.json"):
+        out["ablations"] = ablations(load("ablations/metrics.json"), hist)
+    if "base" in hist:
+        out["augmentations"] = augmentations(hist)
+    if load("fusion_sweep.json"):
+        out["sweep"] = sweep(load("fusion_sweep.json"))
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--check", action="store_true", help="only report whether docs/results.md is up to date")
+    args = ap.parse_args()
+    text = DOC.read_text()
+    new = text
+    tables = render()
+    for name in re.findall(r"<!-- BEGIN (\S+) -->", text):
+        if name not in tables:
+            print(f"results_tables: no data for table {name!r}; left as it is", file=sys.stderr)
+            continue
+        new = re.sub(rf"(<!-- BEGIN {re.escape(name)} -->\n).*?(\n<!-- END {re.escape(name)} -->)",
+                     lambda m: m.group(1) + tables[name] + m.group(2), new, flags=re.S)
+    if args.check:
+        print("docs/results.md is " + ("up to date" if new == text else "OUT OF DATE"))
+        return int(new != text)
+    DOC.write_text(new)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
