@@ -48,3 +48,19 @@ def test_synthetic_rig_gives_the_same_trajectory(samples, rig):
     gap = np.linalg.norm(moved(alt, s) - moved(base, 1.0), axis=1).max()
     print(f"{rig}: leg x{s:.3f}, largest gap {gap:.1f} cm = {100 * gap / path:.2f} % of the {path / 100:.1f} m path")
     assert gap < 0.05 * path
+
+
+def test_retarget_pose_removes_proportions(samples):
+    from stride import skeleton as sk
+    from stride.features import frame_arrays, load_clip, retarget_pose
+
+    m = read_bvh(samples["bandai_walk"])
+    pose = frame_arrays(load_clip(m))["pose"]
+    same = retarget_pose(pose)  # Bandai is the canonical rig: (almost) nothing changes
+    assert np.abs(same - pose).max() < 5e-3
+    bones = np.einsum("ij,fjk->fik", sk.BONES_OF_JOINTS, same)
+    np.testing.assert_allclose(np.linalg.norm(bones, axis=-1), np.broadcast_to(sk.CANONICAL_BONES, bones.shape[:2]),
+                               rtol=1e-4)
+    wide = frame_arrays(load_clip(scale_bones(m, ["Shoulder_", "UpperArm_", "UpperLeg_"], 1.5)))["pose"]
+    assert np.abs(wide - pose).max() > 0.05  # the rig differs ...
+    np.testing.assert_allclose(retarget_pose(wide), same, atol=1e-4)  # ... its retargeted pose does not

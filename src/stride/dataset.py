@@ -132,11 +132,31 @@ def prepare(sources, out: str | os.PathLike, fps: float = DEFAULT_FPS, workers: 
         raise RuntimeError(f"every clip failed; first reason: {failed[0]['reason'] if failed else '?'}")
     np.savez(out / "frames.npz", **{k: np.concatenate(v) for k, v in chunks.items()})
     manifest = {"fps": fps, "frames": start, "clips": clips, "failed": failed,
-                "split_rule": "by clip, stratified by content, 80/10/10 by sha1 of the file stem"}
+                "split_rule": "by clip, stratified by content, 80/10/10 by sha1 of the file stem",
+                "features_signature": features_signature(fps)}
     tmp_manifest = out / "manifest.json.tmp"
     tmp_manifest.write_text(json.dumps(manifest, indent=1))
     os.replace(tmp_manifest, out / "manifest.json")
     return manifest
+
+
+def features_signature(fps: float = DEFAULT_FPS) -> str:
+    """A hash of the per-frame arrays this version of stride computes for the bundled walk.
+
+    ``stride prepare`` stores it in the manifest and :meth:`Cache.load` compares: a cache made
+    by other feature code (another canonical skeleton, CM model or normalisation) would train a
+    network on inputs that inference never produces."""
+    from .io import sample_path
+
+    arrays = frame_arrays(load_clip(sample_path("bandai_walk"), fps=fps))
+    h = hashlib.sha1()
+    for k in ARRAYS:
+        h.update(np.round(arrays[k].astype(np.float64), 4).tobytes())
+    return h.hexdigest()[:16]
+
+
+class StaleCacheError(ValueError):
+    """The cache was prepared by feature code other than this stride's."""
 
 
 @dataclass
@@ -147,14 +167,23 @@ class Cache:
     manifest: dict
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "Cache":
+    def load(cls, path: str | os.PathLike, check: bool = True) -> "Cache":
+        """Load a cache; ``check`` refuses one whose features signature is not this code's
+        (:func:`features_signature`, :class:`StaleCacheError`)."""
         path = Path(path)
         if not (path / "manifest.json").exists():
             raise FileNotFoundError(f"{path}: not a stride cache (no manifest.json); make one with "
                                     "`stride prepare SOURCE -o CACHE`")
+        manifest = json.loads((path / "manifest.json").read_text())
+        if check and manifest.get("features_signature") != features_signature(float(manifest["fps"])):
+            raise StaleCacheError(
+                f"{path}: this cache was prepared by another version of stride's feature code "
+                f"(signature {manifest.get('features_signature', 'none')}, this version computes "
+                f"{features_signature(float(manifest['fps']))}); a network trained on it would see inputs that "
+                "inference never produces. Prepare it again: `stride prepare SOURCE -o CACHE`")
         with np.load(path / "frames.npz") as z:
             arrays = {k: z[k] for k in ARRAYS}
-        return cls(arrays, json.loads((path / "manifest.json").read_text()))
+        return cls(arrays, manifest)
 
     @property
     def fps(self) -> float:

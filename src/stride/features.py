@@ -242,3 +242,19 @@ def window_inputs(pose: np.ndarray, heading: np.ndarray, starts: np.ndarray, win
     """Inputs only (inference): ``(B, T, 57)`` float32; see :func:`window_batch`."""
     dummy = np.zeros((len(pose), 3), dtype=np.float32)
     return window_batch(pose, heading, dummy, starts, window)[0]
+
+
+def retarget_pose(pose: np.ndarray, lengths: np.ndarray = sk.CANONICAL_BONES) -> np.ndarray:
+    """The same pose on the canonical proportions: bone directions kept, bone lengths replaced.
+
+    Args:
+        pose: ``(..., 19, 3)`` joints minus the pelvis point, in leg lengths (:func:`frame_arrays`).
+        lengths: ``(19,)`` length of the bone ending at each joint, leg lengths (default the
+            Bandai rig's, :data:`stride.skeleton.CANONICAL_BONES`).
+    Returns:
+        ``(..., 19, 3)`` float32; legs keep unit length when ``lengths`` does (thigh + shin = 1).
+    """
+    bones = np.einsum("ij,...jk->...ik", sk.BONES_OF_JOINTS, np.asarray(pose, dtype=np.float32))
+    norm = np.linalg.norm(bones, axis=-1, keepdims=True)
+    dirs = bones / np.maximum(norm, 1e-9)
+    return np.einsum("ij,...jk->...ik", sk.JOINTS_OF_BONES, dirs * lengths[:, None]).astype(np.float32)

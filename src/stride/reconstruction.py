@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from . import skeleton as sk
-from .features import WINDOW, Clip, frame_arrays, load_clip, targets_to_world, window_inputs
+from .features import WINDOW, Clip, frame_arrays, load_clip, retarget_pose, targets_to_world, window_inputs
 
 DEFAULT_STEP = 8
 """Offline window step: accuracy is flat from step 1 to 32 on 60 test clips (docs/results.md);
@@ -192,13 +192,20 @@ def _pad(arrays: dict[str, np.ndarray], window: int) -> tuple[dict[str, np.ndarr
     return {k: np.concatenate([v[:1].repeat(before, 0), v, v[-1:].repeat(after, 0)]) for k, v in arrays.items()}, before
 
 
-def predict_clip(clip: Clip, model="unet", step: int = DEFAULT_STEP, start: np.ndarray | None = None) -> Trajectory:
-    """Predict the trajectory of a canonical clip (already at the model's rate)."""
+def predict_clip(clip: Clip, model="unet", step: int = DEFAULT_STEP, start: np.ndarray | None = None,
+                 retarget: bool = False) -> Trajectory:
+    """Predict the trajectory of a canonical clip (already at the model's rate).
+
+    ``retarget``: feed the network the pose on the canonical proportions
+    (:func:`stride.features.retarget_pose`) instead of the clip's own (an experiment of issue 8,
+    measured by ``scripts/retarget_experiment.py``; off by default, see docs/results.md)."""
     runner = _runner(model)
     if abs(clip.fps - runner.fps) > 1e-6:
         raise ValueError(f"{clip.name}: clip is at {clip.fps:g} Hz but the model expects {runner.fps:g} Hz; "
                          "load it with load_clip(..., fps=model rate)")
     arrays = frame_arrays(clip)
+    if retarget:
+        arrays["pose"] = retarget_pose(arrays["pose"])
     padded, before = _pad(arrays, runner.window)
     mean, std, contact = ensemble(runner, padded["pose"], padded["heading"], step)
     keep = slice(before, before + clip.n_frames)

@@ -63,6 +63,35 @@ import numpy as np
 if TYPE_CHECKING:  # pragma: no cover
     from .io import Motion
 
+# Canonical tree (parent of each canonical joint) for bone vectors.
+PARENTS = (-1, 0, 1, 2, 3, 4,          # pelvis, spine, chest, upper_chest, neck, head
+           0, 6, 7, 8, 0, 10, 11, 12,  # left hip, knee, ankle, toe; right ...
+           3, 14, 15, 3, 17, 18)       # left shoulder, elbow, wrist; right ...
+
+
+def _tree_matrices() -> tuple[np.ndarray, np.ndarray]:
+    """``(D, A)``, 19 x 19 over joints 1..19: bones = D @ joints (joint minus parent; the pelvis
+    is the origin) and joints = A @ bones (A = D⁻¹: A[j, k] = 1 when bone k lies on the path
+    from the pelvis to joint j)."""
+    D = np.eye(19, dtype=np.float32)
+    for j in range(1, 20):
+        if PARENTS[j] > 0:
+            D[j - 1, PARENTS[j] - 1] = -1.0
+    return D, np.rint(np.linalg.inv(D)).astype(np.float32)
+
+
+BONES_OF_JOINTS, JOINTS_OF_BONES = _tree_matrices()
+
+CANONICAL_BONES = np.array([0.1352, 0.1351, 0.1349, 0.1352, 0.0806,      # pelvis→spine … neck→head
+                            0.0808, 0.4881, 0.5119, 0.1468,              # left hip, thigh, shin, foot
+                            0.0808, 0.4881, 0.5119, 0.1468,              # right
+                            0.1576, 0.3039, 0.2784, 0.1551, 0.3039, 0.2784],  # shoulder girdle, arms
+                           dtype=np.float32)
+"""Length of the bone ending at each canonical joint 1..19, in leg lengths: the Bandai rig's
+(median over the training cache; every Bandai clip uses that one rig), i.e. the proportions the
+shipped networks were trained on.  :func:`stride.features.retarget_pose` maps any rig onto them."""
+
+
 # Rig joints picked directly (the pelvis and spine points are derived, see module doc).
 MAPPED_JOINTS: tuple[str, ...] = (
     "head",

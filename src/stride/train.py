@@ -48,6 +48,7 @@ from tqdm import tqdm
 
 from . import skeleton as sk
 from .dataset import SUBSETS, Cache
+from .skeleton import BONES_OF_JOINTS, JOINTS_OF_BONES, PARENTS
 from .features import N_FEATURES, TARGETS, VERTICALS, WINDOW, window_batch
 from .model import ARCHS, ARCH_ARGS, N_CONTACTS, Network, load_matching, save_checkpoint
 
@@ -63,10 +64,6 @@ STATS_WINDOWS = 50_000
 CHECKPOINT_EVERY_S = 300.0
 MIN_STD = 1e-3  # leg lengths: floor on normalisation std (features that barely vary)
 
-# Canonical tree (parent of each canonical joint; see stride.skeleton) for the bone vectors.
-PARENTS = (-1, 0, 1, 2, 3, 4,          # pelvis, spine, chest, upper_chest, neck, head
-           0, 6, 7, 8, 0, 10, 11, 12,  # left hip, knee, ankle, toe; right ...
-           3, 14, 15, 3, 17, 18)       # left shoulder, elbow, wrist; right ...
 # Body part of the bone ending at each joint 1..19 for ``proportions``: 0 spine/neck/head (incl.
 # the shoulder girdle), 1 arms (shoulder→elbow→wrist), 2 legs (pelvis→hip→knee→ankle→toe).
 _SPINE, _ARM, _LEG = 0, 1, 2
@@ -83,18 +80,6 @@ HIP_BONES = (sk.LEFT_HIP - 1, sk.RIGHT_HIP - 1)  # pelvis→hip: define the pelv
 # ----------------------------------------------------------------------------------------
 # Augmentation of pose features.
 
-def _tree_matrices() -> tuple[np.ndarray, np.ndarray]:
-    """``(D, A)``, 19 x 19 over joints 1..19: bones = D @ joints (joint minus parent; the pelvis
-    is the origin) and joints = A @ bones (A = D⁻¹: A[j, k] = 1 when bone k lies on the path
-    from the pelvis to joint j)."""
-    D = np.eye(19, dtype=np.float32)
-    for j in range(1, 20):
-        if PARENTS[j] > 0:
-            D[j - 1, PARENTS[j] - 1] = -1.0
-    return D, np.rint(np.linalg.inv(D)).astype(np.float32)
-
-
-BONES_OF_JOINTS, JOINTS_OF_BONES = _tree_matrices()
 
 
 def random_rotations(rng: np.random.Generator, shape: tuple[int, ...], sigma_deg: float,
