@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The paper's ablations (issue 5), each a u-net trained from scratch with the same budget:
-# 600k training windows (6 epochs x 100k), width 16, mirror + yaw 5 deg + proportions 15 %,
+# 400k training windows (4 epochs x 100k), width 16, mirror + yaw 5 deg + proportions 15 %,
 # seed 0, one CPU core.  Only the named setting differs from `base`.  Resumable: rerunning
 # continues unfinished runs and skips finished ones.  Then every model is evaluated on the
 # Bandai test split (docs/results/ablations).
@@ -11,7 +11,7 @@ CACHE=${CACHE:-cache/bandai}
 DATA=${DATA:-data/dataset}
 RUNS=${RUNS:-runs/ablations}
 STRIDE=${STRIDE:-stride}
-COMMON=(--cache "$CACHE" --width 16 --windows-per-epoch 100000 --val-windows 10000 --epochs 6
+COMMON=(--cache "$CACHE" --width 16 --windows-per-epoch 100000 --val-windows 10000 --epochs 4
         --proportions 0.15 --yaw-deg 5 --no-progress)
 declare -A ARGS=(
   [base]=""
@@ -34,4 +34,4 @@ fi
 methods=""
 for name in "${ORDER[@]}"; do methods+="${methods:+,}$name=$RUNS/$name/best.pt"; done
 $STRIDE evaluate "$DATA" --manifest "$CACHE/manifest.json" --split test --step 8 --methods "$methods" \
-  --report docs/results/ablations --title "Ablations (equal budget: 600k training windows each)"
+  --report docs/results/ablations --title "Ablations (equal budget: 400k training windows each)"

@@ -11,6 +11,9 @@ import torch
 root = Path(__file__).resolve().parents[1]
 models = root / "src" / "stride" / "models"
 metrics = json.loads(Path(sys.argv[1]).read_text()) if len(sys.argv) > 1 else {"methods": {}}
+# Stages of a fine-tune that trained on a cache made by older feature code (before the cache
+# carried a features signature; its spine points differed from what inference computes).
+STALE_CACHE_STAGES = ("unet16-rig-contacts", "src/stride/models/unet.pt")
 manifest_note = ("Bandai Namco Research Motion datasets 1 and 2 (3,076 clips, 30 fps resampled to 100 Hz), "
                  "split by clip, stratified by content, 80/10/10 by a hash of the file name "
                  "(`stride prepare`; 2,456 train / 310 validation / 310 test clips).")
@@ -32,11 +35,16 @@ for name in ("unet", "cnn", "unet-rwi"):
               f"- training: {len(h)} epochs of {h[0].get('windows') if h else '?'} windows, "
               f"{sum(r.get('windows', 0) for r in h):,} windows in all, {sum(r.get('seconds', 0) for r in h) / 60:.0f} min "
               f"wall time on 1 CPU core (2-core machine shared with other jobs), no GPU",
-              *([f"- started from the previous `{name}` ({len(ck['init_history'])} epochs, "
-                 f"{sum(r.get('windows', 0) for r in ck['init_history']):,} windows, "
-                 f"{sum(r.get('seconds', 0) for r in ck['init_history']) / 60:.0f} min, augmentation "
-                 f"{json.dumps(ck.get('init_config', {}).get('train', {}).get('augment'))}), then fine-tuned as below "
-                 f"(the output head gained the contact rows)"] if ck.get("init_history") else []),
+              *[f"- stage {k + 1} (started from an earlier checkpoint, `{c['checkpoint']}`): {len(c['history'])} epochs, "
+                f"{sum(r.get('windows', 0) for r in c['history']):,} windows, "
+                f"{sum(r.get('seconds', 0) for r in c['history']) / 60:.0f} min, augmentation "
+                f"{json.dumps(c['config'].get('train', {}).get('augment'))}, contacts {bool(c['config'].get('contacts'))}, "
+                f"cache {c['config'].get('train', {}).get('cache')}"
+                f"{' (made by older feature code: stale spine points)' if any(t in c['checkpoint'] for t in STALE_CACHE_STAGES) else ''}"
+                f"; last val loss "
+                f"{c['history'][-1]['val_loss'] if c['history'] else float('nan'):.4f}"
+                for k, c in enumerate(ck.get("init_chain", []))],
+              *([f"- final stage (below) started from the stage before"] if ck.get("init_chain") else []),
               f"- hyper-parameters: {json.dumps({k: v for k, v in train.items()})}",
               *([f"- contact head: (left, right) foot contact probability; validation accuracy "
                  f"{h[-1].get('val_contact_acc', float('nan')):.4f}, BCE {h[-1].get('val_contact_bce', float('nan')):.4f}"]

@@ -16,18 +16,25 @@ out.mkdir(parents=True, exist_ok=True)
 ckpt = torch.load(src, map_location="cpu", weights_only=False)
 for key in ("optimizer", "rng"):
     ckpt.pop(key, None)
-init = ckpt["config"].get("train", {}).get("init")
-if init and Path(init).exists():  # a fine-tune: keep where it started (read before it is overwritten)
+# A fine-tune keeps where it started: follow the chain of --init checkpoints (read before the
+# shipped file, possibly one of them, is overwritten), oldest first.
+init, chain = ckpt["config"].get("train", {}).get("init"), []
+while init and Path(init).exists():
     start = torch.load(init, map_location="cpu", weights_only=False)
-    ckpt["init_history"] = start.get("init_history", []) + start.get("history", [])
-    ckpt["init_config"] = start["config"]
+    chain.insert(0, {"checkpoint": str(init), "config": start["config"], "history": start.get("history", [])})
+    if start.get("init_chain"):  # a shipped fine-tune already carries its own chain
+        chain[:0] = start["init_chain"]
+        break
+    init = start["config"].get("train", {}).get("init")
+if chain:
+    ckpt["init_chain"] = chain
 torch.save(ckpt, out / f"{name}.pt")
 export_onnx(out / f"{name}.pt", out / f"{name}.onnx")
 h = ckpt.get("history", [])
 best = min(h, key=lambda r: r["val_loss"]) if h else {}
 print(f"{name}: epoch {ckpt.get('epoch')}, best val {best.get('val_loss')}, "
       f"{sum(r.get('seconds', 0) for r in h) / 60:.1f} min, {sum(r.get('windows', 0) for r in h)} windows"
-      + (f" (after {len(ckpt['init_history'])} epochs of {init})" if "init_history" in ckpt else ""))
+      + "".join(f" after {len(c['history'])} epochs of {c['checkpoint']}" for c in reversed(chain)))
 run_plot = src.parent / "loss.png"
 if run_plot.exists():
     (out.parents[2] / "docs" / "results" / f"loss_{name}.png").write_bytes(run_plot.read_bytes())

@@ -363,6 +363,7 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
                         "augment": augment, "seed": seed, "restart_optimizer_every": restart_optimizer_every,
                         "world_size": dist.world, "cache": str(Path(cache_dir).resolve()),
                         "train_clips": len(train_clips), "train_windows": int(len(train_starts)),
+                        "features_signature": cache.manifest.get("features_signature"),
                         "contact_weight": contact_weight if contacts else None,
                         "init": str(init) if init else None}}
     labels = cache.contacts if contacts else None
