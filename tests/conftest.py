@@ -32,13 +32,9 @@ def samples() -> dict[str, Path]:
 
 def scaled_motion(m, s: float):
     """The same clip with every length (offsets, End Sites, position channels) multiplied by ``s``."""
-    import dataclasses
+    from stride.rigs import scale_bones
 
-    v = m.channel_values.copy()
-    cols = [k for k, c in enumerate(c for chans in m.channels for c in chans) if c.endswith("position")]
-    v[:, cols] *= s
-    return dataclasses.replace(m, channel_values=v, offsets=m.offsets * s,
-                               end_sites={k: e * s for k, e in m.end_sites.items()})
+    return scale_bones(m, [""], s)
 
 
 def tiny_network_checkpoint(path):

@@ -23,8 +23,9 @@ def _columns(m: Motion) -> np.ndarray:
 
 def scale_bones(m: Motion, prefixes, s: float) -> Motion:
     """Scale the OFFSETs (and position channels) of every joint whose name starts with one of
-    ``prefixes`` by ``s`` (``[""]``: every joint, a uniform scale).  A joint's OFFSET is the bone
-    from its parent, so ``"UpperLeg_"`` widens the hips, ``"LowerLeg"`` lengthens the thighs."""
+    ``prefixes`` by ``s`` (``[""]``: every joint and End Site, a uniform scale).  A joint's OFFSET
+    is the bone from its parent, so ``"UpperLeg_"`` widens the hips, ``"LowerLeg"`` lengthens the
+    thighs."""
     offsets, v = m.offsets.copy(), m.channel_values.copy()
     col = _columns(m)
     for j, name in enumerate(m.joint_names):
@@ -33,7 +34,9 @@ def scale_bones(m: Motion, prefixes, s: float) -> Motion:
             for k, ch in enumerate(m.channels[j]):
                 if ch.endswith("position"):
                     v[:, col[j] + k] *= s
-    return dataclasses.replace(m, offsets=offsets, channel_values=v)
+    uniform = "" in prefixes
+    end_sites = {k: e * s for k, e in m.end_sites.items()} if uniform else m.end_sites
+    return dataclasses.replace(m, offsets=offsets, channel_values=v, end_sites=end_sites)
 
 
 def move_joint(m: Motion, name: str, delta) -> Motion:

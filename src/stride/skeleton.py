@@ -82,10 +82,10 @@ def _tree_matrices() -> tuple[np.ndarray, np.ndarray]:
 
 BONES_OF_JOINTS, JOINTS_OF_BONES = _tree_matrices()
 
-CANONICAL_BONES = np.array([0.1352, 0.1351, 0.1349, 0.1352, 0.0806,      # pelvis→spine … neck→head
+CANONICAL_BONES = np.array([0.1243, 0.1242, 0.1241, 0.1243, 0.1242,      # pelvis→spine … neck→head
                             0.0808, 0.4881, 0.5119, 0.1468,              # left hip, thigh, shin, foot
                             0.0808, 0.4881, 0.5119, 0.1468,              # right
-                            0.1576, 0.3039, 0.2784, 0.1551, 0.3039, 0.2784],  # shoulder girdle, arms
+                            0.1787, 0.3039, 0.2784, 0.1758, 0.3039, 0.2784],  # shoulder girdle, arms
                            dtype=np.float32)
 """Length of the bone ending at each canonical joint 1..19, in leg lengths: the Bandai rig's
 (median over the training cache; every Bandai clip uses that one rig), i.e. the proportions the

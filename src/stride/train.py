@@ -55,10 +55,10 @@ from .model import ARCHS, ARCH_ARGS, N_CONTACTS, Network, load_matching, save_ch
 DEFAULT_AUGMENT = {"mirror": True, "yaw_deg": 5.0, "proportions": 0.15, "rotation_noise_deg": 0.0, "rig": 0.0}
 RIG_RANGES = {"hips": (0.75, 1.5), "shoulders": (0.8, 1.9), "head": (0.8, 2.2)}
 """Synthetic-rig factors (``rig`` = 1): log-uniform per window.  What the rigs we know differ in,
-relative to Bandai's (bone / leg length; docs/results.md): shoulder girdle (upper chest → shoulder)
-0.158 vs CMU-type 0.247 (1.56×) and Perception Neuron 0.228 (1.44×); neck → head 0.081 vs 0.132 /
-0.156; hip width 0.162 vs 0.14 (0.86×) / 0.22 (1.36×).  Spine, arms and legs vary with
-``proportions``."""
+relative to Bandai's (bone / leg length, canonical skeleton): shoulder girdle (upper chest →
+shoulder) 0.179 vs CMU-type 0.247 (1.38×) and Perception Neuron 0.228 (1.28×); neck → head 0.124
+vs 0.132 / 0.156 (1.26×); hip width 0.162 vs 0.14 (0.86×) / 0.22 (1.36×).  The ranges are wider
+than that, for rigs not seen yet.  Spine, arms and legs vary with ``proportions``."""
 CONTACT_WEIGHT = 0.2  # contact BCE against the normalised displacement MSE (contacts=True)
 STATS_WINDOWS = 50_000
 CHECKPOINT_EVERY_S = 300.0
