@@ -61,6 +61,8 @@ def test_retarget_pose_removes_proportions(samples):
     bones = np.einsum("ij,fjk->fik", sk.BONES_OF_JOINTS, same)
     np.testing.assert_allclose(np.linalg.norm(bones, axis=-1), np.broadcast_to(sk.CANONICAL_BONES, bones.shape[:2]),
                                rtol=1e-4)
-    wide = frame_arrays(load_clip(scale_bones(m, ["Shoulder_", "UpperArm_", "UpperLeg_"], 1.5)))["pose"]
-    assert np.abs(wide - pose).max() > 0.05  # the rig differs ...
-    np.testing.assert_allclose(retarget_pose(wide), same, atol=1e-4)  # ... its retargeted pose does not
+    # longer arms, feet and legs: same bone directions, other lengths
+    other = scale_bones(scale_bones(scale_bones(m, ["LowerArm", "Hand"], 1.3), ["Toes"], 1.2), ["LowerLeg", "Foot"], 0.9)
+    other = frame_arrays(load_clip(other))["pose"]
+    assert np.abs(other - pose).max() > 0.05  # the rig differs ...
+    np.testing.assert_allclose(retarget_pose(other), same, atol=1e-4)  # ... its retargeted pose does not
