@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# The paper's ablations (issue 5), each a u-net trained from scratch with the same budget:
+# The paper's ablations (issue 5) and the input subsets of issue 8 (no arms; legs and head
+# only), each a u-net trained from scratch with the same budget:
 # 400k training windows (4 epochs x 100k), width 16, mirror + yaw 5 deg + proportions 15 %,
 # seed 0, one CPU core.  Only the named setting differs from `base`.  Resumable: rerunning
 # continues unfinished runs and skips finished ones.  Then every model is evaluated on the
@@ -21,8 +22,10 @@ declare -A ARGS=(
   [window32]="--window 32"
   [window128]="--window 128"
   [rwi]="--subset RWI"
+  [no-arms]="--drop-joints arms"
+  [legs-head]="--drop-joints upper-body"
 )
-ORDER=(base root-target vertical-displacement kernel3 window32 window128 rwi)
+ORDER=(base root-target vertical-displacement kernel3 window32 window128 rwi no-arms legs-head)
 mkdir -p "$RUNS"
 if [[ "${SKIP_TRAIN:-0}" != 1 ]]; then
   for name in "${ORDER[@]}"; do

@@ -206,6 +206,21 @@ def test_contact_head_learns_and_fine_tunes(cache, tiny_run, tmp_path):
         load_matching(Network("unet", {"width": 16}), start)
 
 
+def test_input_subset_hides_joints(cache, tmp_path):
+    from stride.train import DROP_JOINTS
+
+    train(cache, tmp_path, epochs=1, drop_joints="arms", **FAST)
+    net, config = load_network(tmp_path / "last.pt")
+    x = torch.from_numpy(real_windows(2))
+    moved = x.clone().reshape(2, 64, 19, 3)
+    moved[:, :, [j - 1 for j in DROP_JOINTS["arms"]]] += 0.3  # other arms entirely
+    np.testing.assert_array_equal(net(moved.reshape(2, 64, 57)).detach(), net(x).detach())
+    moved[:, :, sk.HEAD - 1] += 0.3  # the head is still an input
+    assert not torch.equal(net(moved.reshape(2, 64, 57)), net(x))
+    with pytest.raises(ValueError, match="drop_joints must be one of"):
+        train(cache, tmp_path / "bad", epochs=1, drop_joints="toes", **FAST)
+
+
 def test_resume_continues(cache, tiny_run, tmp_path):
     out, _ = tiny_run
     full = json.loads((out / "history.json").read_text())

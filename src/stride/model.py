@@ -193,6 +193,10 @@ class Network(nn.Module):
         out -= self.n_contacts
         self.register_buffer("x_mean", torch.zeros(n))
         self.register_buffer("x_std", torch.ones(n))
+        mask = torch.ones(n)
+        for j in self.config.get("drop_joints", ()):  # inputs the network must not see (zero after normalising)
+            mask[3 * (j - 1):3 * j] = 0.0
+        self.register_buffer("x_mask", mask, persistent=False)
         self.register_buffer("y_mean", torch.zeros(out))
         self.register_buffer("y_std", torch.ones(out))
 
@@ -207,7 +211,8 @@ class Network(nn.Module):
             buf.copy_(torch.as_tensor(v, dtype=buf.dtype).reshape(buf.shape))
 
     def normalise_x(self, x: torch.Tensor) -> torch.Tensor:
-        return (x - self.x_mean) / self.x_std
+        """Normalised inputs; the joints of ``config["drop_joints"]`` (canonical indices) are zeroed."""
+        return (x - self.x_mean) / self.x_std * self.x_mask
 
     def normalise_y(self, y: torch.Tensor) -> torch.Tensor:
         return (y - self.y_mean) / self.y_std

@@ -59,6 +59,12 @@ relative to Bandai's (bone / leg length, canonical skeleton): shoulder girdle (u
 shoulder) 0.179 vs CMU-type 0.247 (1.38×) and Perception Neuron 0.228 (1.28×); neck → head 0.124
 vs 0.132 / 0.156 (1.26×); hip width 0.162 vs 0.14 (0.86×) / 0.22 (1.36×).  The ranges are wider
 than that, for rigs not seen yet.  Spine, arms and legs vary with ``proportions``."""
+DROP_JOINTS = {
+    "arms": (sk.LEFT_SHOULDER, sk.LEFT_ELBOW, sk.LEFT_WRIST, sk.RIGHT_SHOULDER, sk.RIGHT_ELBOW, sk.RIGHT_WRIST),
+    "upper-body": (*sk.SPINE_POINTS, sk.LEFT_SHOULDER, sk.LEFT_ELBOW, sk.LEFT_WRIST, sk.RIGHT_SHOULDER,
+                   sk.RIGHT_ELBOW, sk.RIGHT_WRIST),
+}
+"""Input subsets (issue 8: drop the joints rigs disagree on most); ``upper-body`` keeps legs and head."""
 CONTACT_WEIGHT = 0.2  # contact BCE against the normalised displacement MSE (contacts=True)
 STATS_WINDOWS = 50_000
 CHECKPOINT_EVERY_S = 300.0
@@ -274,7 +280,8 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
           val_windows: int = 20_000, augment: dict | None = None, seed: int = 0, resume: bool = True,
           restart_optimizer_every: int | None = None, device: str = "auto", time_limit_s: float | None = None,
           progress: bool = True, checkpoint_every_s: float = CHECKPOINT_EVERY_S, workers: int = 2,
-          contacts: bool = False, contact_weight: float = CONTACT_WEIGHT, init: str | os.PathLike | None = None) -> Path:
+          contacts: bool = False, contact_weight: float = CONTACT_WEIGHT, init: str | os.PathLike | None = None,
+          drop_joints: str | None = None) -> Path:
     """Train a network on a prepared cache; returns the path of the best checkpoint.
 
     Args:
@@ -305,6 +312,8 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
             weighted by ``contact_weight`` against the displacement MSE); the fusion uses them.
         init: start from this checkpoint's weights and normalisation (a fine-tune; its
             architecture must match, a head with other outputs keeps its matching rows).
+        drop_joints: an input subset, :data:`DROP_JOINTS` key (``"arms"``, ``"upper-body"``):
+            those joints' features are zeroed, in training and in every later use of the model.
     Returns:
         ``out_dir/best.pt`` (``out_dir/last.pt`` if no epoch has finished yet).
     Raises:
@@ -352,8 +361,12 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
     val_starts = np.sort(np.random.default_rng([seed, 0xA1]).choice(
         val_starts, size=min(val_windows, len(val_starts)), replace=False))
 
+    if drop_joints is not None and drop_joints not in DROP_JOINTS:
+        raise ValueError(f"drop_joints must be one of {sorted(DROP_JOINTS)}, got {drop_joints!r}")
     arch_config = {"n_features": N_FEATURES, "out": 3 + (N_CONTACTS if contacts else 0), "kernel": kernel,
                    "contacts": bool(contacts)}
+    if drop_joints:
+        arch_config["drop_joints"] = list(DROP_JOINTS[drop_joints])
     if arch == "unet":
         arch_config.update(width=width, depth=3)
     config = {**arch_config, "window": window, "target": target, "vertical": vertical, "subset": subset,
@@ -381,7 +394,7 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
     partial = {"loss_sum": 0.0, "steps": 0, "seconds": 0.0}
     if resume and last_path.exists():
         ckpt = torch.load(last_path, map_location=dev, weights_only=True)
-        keys = ("window", "target", "vertical", "subset", *ARCH_ARGS[arch])
+        keys = ("window", "target", "vertical", "subset", "contacts", "drop_joints", *ARCH_ARGS[arch])
         old = {k: ckpt["config"].get(k) for k in keys}
         new = {k: config.get(k) for k in keys}
         if ckpt["arch"] != arch or old != new:
@@ -584,6 +597,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--contacts", action="store_true", help="also learn per-foot contact probabilities (for the fusion)")
     p.add_argument("--contact-weight", type=float, default=CONTACT_WEIGHT, help="contact loss weight (default 0.2)")
     p.add_argument("--init", default=None, metavar="CHECKPOINT", help="start from this checkpoint's weights (fine-tune)")
+    p.add_argument("--drop-joints", choices=sorted(DROP_JOINTS), default=None,
+                   help="input subset: hide the arms, or the arms and spine (legs and head only)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--restart-optimizer-every", type=int, default=None, metavar="K", help="fresh Adam state every K epochs")
     p.add_argument("--time-limit", type=float, default=None, metavar="MINUTES", help="stop cleanly after this long")
@@ -603,7 +618,7 @@ def run_from_args(args: argparse.Namespace) -> int:
                  seed=args.seed, resume=args.resume, restart_optimizer_every=args.restart_optimizer_every,
                  device=args.device, time_limit_s=None if args.time_limit is None else 60.0 * args.time_limit,
                  progress=args.progress, workers=args.workers, contacts=args.contacts,
-                 contact_weight=args.contact_weight, init=args.init)
+                 contact_weight=args.contact_weight, init=args.init, drop_joints=args.drop_joints)
     if int(os.environ.get("RANK", "0")) == 0:
         print(f"best checkpoint: {path}")
     return 0
