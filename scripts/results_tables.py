@@ -206,6 +206,28 @@ def sweep(d: dict) -> str:
                      "rigs below foot locking"], rows))
 
 
+def long_clip_mean(metrics: dict, method: str) -> float | None:
+    rows = [r for r in metrics["methods"][method]["per_clip"] if r["path_cm"] >= BAR_PATH_CM]
+    return sum(r["end_drift_pct"] for r in rows) / len(rows) if rows else None
+
+
+def retarget(d: dict) -> str:
+    keys = ["unet", "unet retargeted", "fusion", "fusion retargeted"]
+    rows = [[r["clip"].replace(".bvh", ""), f(r["path_m"], 2)] + [f(r[k]) for k in keys] for r in d["clips"]]
+    rows.append(["**mean over clips ≥ 1 m**", ""] + [f"**{f(d['mean_over_clips_1m'][k])}**" for k in keys])
+    return f"(model {d['model']}; end-of-clip drift, % of path)\n\n" + table(["clip", "path m"] + keys, rows)
+
+
+def subsets(bandai: dict, rigs: dict) -> str:
+    rows = []
+    for m in rigs["methods"]:
+        b = bandai["methods"].get(m, {}).get("overall", {})
+        rows.append([m, f(b.get("clip_mean", {}).get("cum_err_5m")), f(b.get("table1_pooled_frames", {}).get("sigma_f"), 3),
+                     f(long_clip_mean(rigs, m)), f(rigs["methods"][m]["overall"]["clip_mean"].get("end_drift_pct"))])
+    return table(["input (u-net alone, 400k windows)", "Bandai test cum. 5 m", "Bandai σ_f",
+                  "other rigs ≥ 1 m: end drift %", "all 10 other-rig clips: end drift %"], rows)
+
+
 def render() -> dict[str, str]:
     out = {}
     bt, rigs = load("bandai-test/metrics.json"), load("other-rigs/metrics.json")
@@ -228,6 +250,10 @@ def render() -> dict[str, str]:
         out["ablations"] = ablations(load("ablations/metrics.json"), hist)
     if "base" in hist:
         out["augmentations"] = augmentations(hist)
+    if load("retarget_experiment.json"):
+        out["retarget"] = retarget(load("retarget_experiment.json"))
+    if load("ablations/metrics.json") and load("input-subsets-rigs/metrics.json"):
+        out["subsets"] = subsets(load("ablations/metrics.json"), load("input-subsets-rigs/metrics.json"))
     if load("fusion_sweep.json"):
         out["sweep"] = sweep(load("fusion_sweep.json"))
     return out
