@@ -27,9 +27,9 @@ from stride.fusion import fuse
 from stride.reconstruction import Runner, Trajectory, predict_clip
 
 SETTINGS = [("net", None, {}), ("standing only", 0.0, {})] + [
-    (f"w={w:g} cal {c:g} bias {b:g}", w, {"calibrate_s": c, "lock_bias": b})
-    for w in (0.0, 0.5) for c in (1, 2) for b in (1.0, 1.03, 1.05, 1.08)] + [
-    ("w=0.9 pose contacts", 0.9, {"learned": False})]
+    (f"w={w:g} cal 1 tol {t:g} still {sp} bridge", w,
+     {"calibrate_s": 1.0, "tolerance": t, "still_point": sp, "bridge_flights": True})
+    for sp in ("raw", True) for w in (0.5, 0.9) for t in (0.0,)]
 
 
 def score(traj: Trajectory, clip) -> dict:
@@ -96,26 +96,29 @@ def main() -> None:
             idle = labels_from_name(f.name)[0] in STATIONARY
             for label, t in trajs.items():
                 r = score(t, clip)
-                row = rows.setdefault(label, {"cum5": [], "drift": [], "idle": [], "rig_drift": []})
+                row = rows.setdefault(label, {"cum5": [], "drift": [], "drift_cm": [], "idle": [], "rig_drift": []})
                 if which == "bandai":
                     row["cum5"].append(r.get("cum_err_5m", np.nan))
                     row["drift"].append(r["end_drift_pct"])
+                    row["drift_cm"].append(r["end_drift_cm"])
                     if idle:
                         row["idle"].append(r["excursion"])
                 else:
                     row["rig_drift"].append(r["end_drift_pct"])
     lock_rigs = np.array(rows["foot-locking"]["rig_drift"])
     print(f"{len(sets['bandai'])} {args.split} clips, {len(lock_rigs)} other-rig clips >= 1 m; model {args.model}")
-    print(f"{'setting':22s} {'cum5 cm':>8s} {'drift %':>8s} {'idle cm':>8s} | {'rigs drift %':>12s} {'beats lock':>10s}  per clip")
+    print(f"{'setting':22s} {'cum5 cm':>8s} {'drift %':>8s} {'drift cm':>8s} {'idle cm':>8s} | {'rigs drift %':>12s} "
+          f"{'beats lock':>10s}  per clip")
     table = {}
     for label, r in rows.items():
         rig = np.array(r["rig_drift"])
         table[label] = {"cum_err_5m": float(np.nanmean(r["cum5"])), "end_drift_pct": float(np.mean(r["drift"])),
+                        "end_drift_cm": float(np.mean(r["drift_cm"])),
                         "idle_cm": float(np.mean(r["idle"])) if r["idle"] else None,
                         "rigs_end_drift_pct": float(rig.mean()), "rigs_beating_lock": int((rig < lock_rigs).sum()),
                         "rigs_per_clip": [round(float(v), 1) for v in rig]}
         t = table[label]
-        print(f"{label:22s} {t['cum_err_5m']:8.1f} {t['end_drift_pct']:8.2f} {t['idle_cm'] or 0:8.1f} | "
+        print(f"{label:22s} {t['cum_err_5m']:8.1f} {t['end_drift_pct']:8.2f} {t['end_drift_cm']:8.1f} {t['idle_cm'] or 0:8.1f} | "
               f"{t['rigs_end_drift_pct']:12.1f} {t['rigs_beating_lock']:>6d}/{len(rig)}  {t['rigs_per_clip']}")
     if args.json:
         Path(args.json).write_text(json.dumps({"model": str(args.model), "clips": len(sets["bandai"]),

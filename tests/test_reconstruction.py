@@ -187,12 +187,42 @@ def test_fusion_with_learned_contacts(samples, tiny_model):
     none = fuse(dataclasses.replace(raw, contact_prob=np.zeros((clip.n_frames, 2))), calibrate_s=0)
     np.testing.assert_allclose(none.pelvis[:, [0, 2]], raw.pelvis[:, [0, 2]], atol=1e-9)  # height: floor clamp
     truth = dataclasses.replace(raw, contact_prob=foot_contacts(clip.joints, clip.fps).astype(float))
-    locked = fuse(truth, stance_weight=1.0, calibrate_s=0)
+    locked = fuse(truth, stance_weight=1.0, calibrate_s=0, still_point=False, bridge_flights=False)
     assert end_error(locked) < 0.05 * path < end_error(raw)
-    calibrated = fuse(truth, stance_weight=0.0, calibrate_s=1.0)
+    calibrated = fuse(truth, stance_weight=0.0, calibrate_s=1.0, still_point=False)
     travelled = lambda t: np.linalg.norm(t.cm[-1, [0, 2]] - t.cm[0, [0, 2]])  # noqa: E731
     ref = np.linalg.norm(clip.cm[-1, [0, 2]] - clip.cm[0, [0, 2]])
     assert abs(travelled(calibrated) / ref - 1) < 0.1 < abs(travelled(raw) / ref - 1)
+
+
+def test_still_point_is_the_point_the_foot_rolls_over():
+    from stride.fusion import still_point_steps
+
+    F = 20
+    rel = np.zeros((F, 20, 3))
+    t = np.arange(F)[:, None]
+    # the root moves +1 cm/frame in x; the left toe stays put in the world, the ankle rolls forward
+    rel[:, sk.LEFT_TOE, 0] = 10.0 - 1.0 * t[:, 0]
+    rel[:, sk.LEFT_ANKLE, 0] = -0.5 * t[:, 0]
+    support = np.full(F, sk.LEFT_ANKLE)
+    steps = still_point_steps(rel, support, np.tile([1.0, 0.0], (F, 1)))
+    np.testing.assert_allclose(steps[1:], np.tile([1.0, 0.0], (F - 1, 1)), atol=1e-12)  # the toe: exact speed
+    lazy = still_point_steps(rel, support, np.tile([0.4, 0.0], (F, 1)))  # a slow guide picks the ankle's speed
+    np.testing.assert_allclose(lazy[1:, 0], 0.5, atol=1e-12)
+
+
+def test_flights_are_bridged_ballistically():
+    from stride.fusion import bridge_flight_steps
+
+    step = np.tile([2.0, 0.0], (40, 1))
+    step[15:25] = [[9.0, -3.0]]  # nonsense during a 10-frame flight
+    flight = np.zeros(40, dtype=bool)
+    flight[15:25] = True
+    out = bridge_flight_steps(step, flight, np.zeros((40, 2)), 100.0)
+    np.testing.assert_allclose(out, np.tile([2.0, 0.0], (40, 1)))  # constant CM velocity across the flight
+    long = np.zeros(200, dtype=bool)
+    long[20:120] = True  # 1 s "flight": not a flight, left alone
+    np.testing.assert_array_equal(bridge_flight_steps(np.ones((200, 2)) * 3, long, np.zeros((200, 2)), 100.0), 3.0)
 
 
 def test_foot_locking_method_needs_no_model(samples):

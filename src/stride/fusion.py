@@ -31,16 +31,18 @@ import numpy as np
 
 from .contacts import _runs, clean_contacts
 from .footlock import CONTACT_HEIGHT_CM, HYSTERESIS_CM, LANDING_SPEED_CM_S, SPEED_THRESHOLD_CM_S, _lock
-from .skeleton import LEFT_ANKLE, LEFT_TOE
+from .skeleton import LEFT_ANKLE, LEFT_TOE, RIGHT_ANKLE, RIGHT_TOE
 
-STANCE_WEIGHT = 0.0
-"""Default w during single stance.  Measured on 40 Bandai test clips and the 10 other-rig clips
-(docs/results.md): w = 0 / 0.3 / 0.5 / 0.9 gave cumulative error at 5 m 28.7 / 34.0 / 38.1 /
-46.5 cm on Bandai and end drift 22.3 / 20.1 / 19.0 / 17.6 % on the other rigs: in distribution
-the network beats the feet, so by default only standing is locked (``--stance-weight`` to trade)."""
-FLIGHT_WEIGHT = 0.0
-CALIBRATE_S = 0  # speed calibration window (s); 0 off, < 0 the whole clip
-LOCK_BIAS = 1.0
+STANCE_WEIGHT = 0.9
+"""Default w during single stance (TransPose's upper clamp).  The settings below were chosen with
+``scripts/fusion_sweep.py`` on 80 Bandai validation clips and the 7 other-rig clips that travel
+≥ 1 m (docs/results.md: the table and what each setting costs)."""
+FLIGHT_WEIGHT = 0.0  # flights are bridged (BRIDGE_FLIGHTS), not dead-reckoned from take-off
+CALIBRATE_S = 1.0  # speed calibration window (±s); 0 off, < 0 the whole clip
+LOCK_BIAS = 1.0  # the feet's speed is taken as it is (Bandai's feet under-read by ~7 %, others' less)
+TOLERANCE = 0.0
+STILL_POINT = True  # lock the stillest point of the supporting foot, guided by the calibrated network
+BRIDGE_FLIGHTS = True
 SMOOTH_FRAMES = 5  # at 100 Hz
 STANDING_FRAMES = 30  # both feet down this long (at 100 Hz): standing, the feet alone decide
 CONFIDENT = (0.5, 0.9)  # contact probability giving confidence 0 and 1
@@ -63,12 +65,16 @@ def _window_sums(x: np.ndarray, half: int) -> np.ndarray:
 
 def speed_scale(lock_step: np.ndarray, net_step: np.ndarray, weight: np.ndarray, fps: float,
                 window_s: float | None, bias: float = 1.0, prior_cm: float = 20.0,
-                limits: tuple[float, float] = (0.5, 2.0)) -> np.ndarray:
+                limits: tuple[float, float] = (0.5, 2.0), tolerance: float = 0.0) -> np.ndarray:
     """Per-frame factor k_t that brings the network's speed to the speed the planted feet measure.
 
     k_t = (Σ w_s |d_lock,s| · bias + P) / (Σ w_s |d_net,s| + P) over the frames s within
     ``window_s`` of t (the whole clip when ``None``), where w is the stance confidence and P =
     ``prior_cm`` pulls k to 1 where the feet have measured little; clipped to ``limits``.
+    ``tolerance`` τ: disagreements within ±τ (in log k) are left alone and larger ones are
+    corrected only beyond it (log k ← sign · max(|log k| − τ, 0)): the feet themselves under-read
+    the speed by a few per cent (planted mocap feet creep, heels roll), which must not slow a
+    network that is right.
 
     Args:
         lock_step, net_step: ``(F, 2)`` horizontal root steps, cm/frame.
@@ -83,12 +89,67 @@ def speed_scale(lock_step: np.ndarray, net_step: np.ndarray, weight: np.ndarray,
     else:
         k = max(1, round(window_s * fps))
         num, den = _window_sums(num, k), _window_sums(den, k)
-    return np.clip((num + prior_cm) / (den + prior_cm), *limits)
+    log_k = np.log(np.clip((num + prior_cm) / (den + prior_cm), *limits))
+    return np.exp(np.sign(log_k) * np.maximum(np.abs(log_k) - tolerance, 0.0))
+
+
+def still_point_steps(rel: np.ndarray, support: np.ndarray, net_step: np.ndarray,
+                      alpha_max: float = 1.4) -> np.ndarray:
+    """Root steps that keep the stillest point of the supporting foot in place.
+
+    For the foot holding the support at frame t, points p(α) = ankle + α (toe − ankle),
+    α ∈ [0, ``alpha_max``], cover heel to toe tip; the network's root step plus a point's
+    relative step is that point's world step, and the α minimising its length (closed form,
+    clipped) is the point the foot rolls over.  Returns ``(F, 2)`` cm/frame (``-Δp(α*)``).
+
+    Args:
+        rel: ``(F, 20, 3)`` joints minus the pelvis, cm.
+        support: ``(F,)`` supporting canonical joint (-1: none); only its foot is used.
+        net_step: ``(F, 2)`` the network's horizontal root steps, cm/frame.
+    """
+    left = np.isin(support, (LEFT_ANKLE, LEFT_TOE))
+    ankle = np.where(left[:, None], rel[:, LEFT_ANKLE][:, [0, 2]], rel[:, RIGHT_ANKLE][:, [0, 2]])
+    toe = np.where(left[:, None], rel[:, LEFT_TOE][:, [0, 2]], rel[:, RIGHT_TOE][:, [0, 2]])
+    prev = lambda x: np.concatenate([x[:1], x[:-1]])  # noqa: E731  (same foot's previous frame)
+    d_ankle = ankle - np.where(left[:, None], prev(rel[:, LEFT_ANKLE][:, [0, 2]]), prev(rel[:, RIGHT_ANKLE][:, [0, 2]]))
+    d_toe = toe - np.where(left[:, None], prev(rel[:, LEFT_TOE][:, [0, 2]]), prev(rel[:, RIGHT_TOE][:, [0, 2]]))
+    a, b = net_step + d_ankle, d_toe - d_ankle
+    alpha = np.clip(-(a * b).sum(axis=1) / np.maximum((b * b).sum(axis=1), 1e-12), 0.0, alpha_max)
+    return -(d_ankle + alpha[:, None] * b)
+
+
+def bridge_flight_steps(step: np.ndarray, flight: np.ndarray, cm_offset: np.ndarray, fps: float,
+                        edge_frames: int = 5, max_flight_s: float = 0.5) -> np.ndarray:
+    """Pelvis steps ``(F, 2)`` with every flight replaced by a ballistic bridge.
+
+    A flight is a run of ``flight`` frames with support on both sides, at most ``max_flight_s``
+    long.  Its CM steps (pelvis step + change of the pose's CM offset) become the linear
+    interpolation between the mean CM step of the ``edge_frames`` frames before take-off and
+    after landing; the pelvis keeps moving relative to the CM as the pose says.
+
+    Args:
+        step: ``(F, 2)`` pelvis steps, cm/frame.  flight: ``(F,)`` bool.
+        cm_offset: ``(F, 2)`` horizontal CM minus pelvis of the pose, cm.
+    """
+    out = step.copy()
+    d_off = np.diff(cm_offset, axis=0, prepend=cm_offset[:1])
+    cm_step = step + d_off
+    starts, lens, vals = _runs(flight)
+    e = max(1, round(edge_frames * fps / 100))
+    for a, n, v in zip(starts, lens, vals):
+        b = a + n
+        if not v or a < e or b + e > len(step) or n > max_flight_s * fps:
+            continue
+        before, after = cm_step[a - e:a].mean(axis=0), cm_step[b:b + e].mean(axis=0)
+        t = (np.arange(n) + 1.0) / (n + 1.0)
+        out[a:b] = before + t[:, None] * (after - before) - d_off[a:b]
+    return out
 
 
 def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIGHT_WEIGHT,
          smooth_frames: int = SMOOTH_FRAMES, standing_frames: int = STANDING_FRAMES, learned: bool = True,
-         calibrate_s: float | None = CALIBRATE_S, lock_bias: float = LOCK_BIAS):
+         calibrate_s: float | None = CALIBRATE_S, lock_bias: float = LOCK_BIAS, tolerance: float = TOLERANCE,
+         still_point: bool | str = STILL_POINT, bridge_flights: bool = BRIDGE_FLIGHTS):
     """Blend a network :class:`~stride.reconstruction.Trajectory` with foot locking.
 
     Args:
@@ -99,6 +160,13 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
             the body is standing and w = 1: a body standing still cannot creep.
         learned: use the trajectory's learned contact probabilities when it has them
             (``traj.contact_prob``); ``False`` forces the pose-based contacts.
+        still_point: lock, instead of the state machine's ankle or toe joint, the point of the
+            supporting foot (on the ankle → toe line, up to 1.4 × beyond the ankle) that the
+            network says moves least in the world (:func:`still_point_steps`).
+        bridge_flights: in flight (no foot down, at most 0.5 s) the centre of mass moves
+            ballistically, its horizontal velocity constant: replace the steps of each flight
+            by the CM velocity interpolated between the 5 fused frames before take-off and
+            after landing (:func:`bridge_flights`).
     Returns a new Trajectory (pelvis and CM replaced; uncertainty and contacts kept).
     """
     w_stance, w_flight = float(np.clip(stance_weight, 0.0, 1.0)), float(np.clip(flight_weight, 0.0, 1.0))
@@ -120,11 +188,19 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
     if k > 1:
         w = np.convolve(np.pad(w, (k // 2, k - 1 - k // 2), mode="edge"), np.ones(k) / k, mode="valid")
     net_step = np.diff(traj.pelvis[:, [0, 2]], axis=0, prepend=traj.pelvis[:1, [0, 2]])
-    if calibrate_s is not None and calibrate_s != 0:
-        stance = np.where(support >= 0, confidence, 0.0)
-        net_step = net_step * speed_scale(lock_step, net_step, stance, clip.fps,
-                                          None if calibrate_s < 0 else calibrate_s, lock_bias)[:, None]
+    stance = np.where(support >= 0, confidence, 0.0)
+    calibrate = calibrate_s is not None and calibrate_s != 0
+    scale = lambda lock: speed_scale(lock, net_step, stance, clip.fps, None if calibrate_s < 0 else calibrate_s,  # noqa: E731
+                                     lock_bias, tolerance=tolerance)[:, None]
+    if still_point:  # the still point as seen by the network's velocity (calibrated by the joint lock first)
+        guide = net_step * scale(lock_step) if calibrate and still_point != "raw" else net_step
+        walking = (support >= 0) & ~standing  # standing keeps the state machine's joint: its steps telescope
+        lock_step = np.where(walking[:, None], still_point_steps(rel, support, guide), lock_step)
+    if calibrate:
+        net_step = net_step * scale(lock_step)
     step = w[:, None] * lock_step + (1.0 - w[:, None]) * net_step
+    if bridge_flights:
+        step = bridge_flight_steps(step, support < 0, clip.cm_offset[:, [0, 2]], clip.fps)
     step[0] = 0.0
     pelvis = traj.pelvis.copy()
     pelvis[:, [0, 2]] = traj.pelvis[0, [0, 2]] + np.cumsum(step, axis=0)
