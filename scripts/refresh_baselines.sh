@@ -7,6 +7,6 @@ STRIDE=${STRIDE:-stride}
 COMMON=(--cache "$CACHE" --windows-per-epoch 200000 --val-windows 10000 --epochs 100 --yaw-deg 5 --proportions 0.15
         --no-progress)
 STRIDE_THREADS=1 $STRIDE train --arch cnn "${COMMON[@]}" --out runs/cnn-v2 --init src/stride/models/cnn.pt \
-  --time-limit "${CNN_MINUTES:-12}" >> runs/cnn-v2.log 2>&1
+  --time-limit "${CNN_MINUTES:-9}" >> runs/cnn-v2.log 2>&1
 STRIDE_THREADS=1 $STRIDE train --width 16 --subset RWI --rig 1 --contacts "${COMMON[@]}" --out runs/unet16-rwi-v2 \
-  --init src/stride/models/unet-rwi.pt --time-limit "${RWI_MINUTES:-15}" >> runs/unet16-rwi-v2.log 2>&1
+  --init src/stride/models/unet-rwi.pt --time-limit "${RWI_MINUTES:-11}" >> runs/unet16-rwi-v2.log 2>&1
