@@ -2,7 +2,8 @@
 
 Methods: ``unet`` (the shipped u-net, or ``--model``), ``cnn`` (the paper's CNN baseline),
 ``unet-rwi`` (u-net trained on run/walk/idle only), ``foot-locking`` (what IMU suits do
-live) and ``fusion`` (u-net velocity blended with foot locking, :mod:`stride.fusion`).  Inputs are BVH clips that carry a real global root (the reference); every method
+live) and ``fusion`` (u-net velocity calibrated by and blended with the planted feet,
+:mod:`stride.fusion`).  Inputs are BVH clips that carry a real global root (the reference); every method
 sees only their pose.  Metric definitions: :mod:`stride.metrics`.
 """
 from __future__ import annotations

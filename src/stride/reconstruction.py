@@ -230,7 +230,7 @@ def predict_clip(clip: Clip, model="unet", step: int = DEFAULT_STEP, start: np.n
 
 METHODS = ("fusion", "unet", "cnn", "unet-rwi", "foot-locking")
 DEFAULT_METHOD = "fusion"
-"""The default: the u-net's velocity, locked to the feet while the body stands (stride.fusion)."""
+"""The default: the u-net's velocity calibrated by and blended with the planted feet (stride.fusion)."""
 
 
 def method_model(method: str, model=None):
