@@ -72,17 +72,19 @@ def drift(metrics: dict, columns=("cum_err_1m", "cum_err_2m", "cum_err_5m", "cum
     return table(["method"] + [names[k] for k in columns] + ["foot sliding", "jitter m/s³", "idle excursion cm"], rows)
 
 
-def by_class(metrics: dict, classes=("walk", "walk-turn-left", "walk-turn-right", "run", "dash", "wave-both-hands",
-                                     "bow")) -> str:
+def by_class(metrics: dict, classes=("walk", "walk-turn-left", "walk-turn-right", "walk-back", "walk-left", "run",
+                                     "dash", "wave-both-hands", "raise-up-both-hands")) -> str:
     methods = list(metrics["methods"])
     rows = []
     for cls in classes:
-        row = [cls]
+        n = next((s["by_class"][cls].get("n_clips") for s in metrics["methods"].values() if cls in s["by_class"]), 0)
+        row = [f"{cls} ({n})"]
         for m in methods:
             c = metrics["methods"][m]["by_class"].get(cls, {}).get("clip_mean", {})
-            row.append(f(c.get("cum_err_5m")) if c.get("cum_err_5m") is not None else f(c.get("end_drift_cm")))
+            v = c.get("cum_err_5m")
+            row.append(f(v) if v is not None and math.isfinite(v) else f(c.get("end_drift_cm")) + " (drift)")
         rows.append(row)
-    return table(["class (cum. err 5 m, or end drift cm when shorter)"] + methods, rows)
+    return table(["class (clips): cum. err 5 m, or end drift cm when shorter"] + methods, rows)
 
 
 def rigs_bar(metrics: dict, default="fusion", rival="foot-locking") -> str:
@@ -262,8 +264,10 @@ def render() -> dict[str, str]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--check", action="store_true", help="only report whether docs/results.md is up to date")
+    ap.add_argument("--doc", type=Path, default=DOC, help="the markdown file to fill (default docs/results.md)")
     args = ap.parse_args()
-    text = DOC.read_text()
+    doc = args.doc
+    text = doc.read_text()
     new = text
     tables = render()
     for name in re.findall(r"<!-- BEGIN (\S+) -->", text):
@@ -273,9 +277,9 @@ def main() -> int:
         new = re.sub(rf"(<!-- BEGIN {re.escape(name)} -->\n).*?(\n<!-- END {re.escape(name)} -->)",
                      lambda m: m.group(1) + tables[name] + m.group(2), new, flags=re.S)
     if args.check:
-        print("docs/results.md is " + ("up to date" if new == text else "OUT OF DATE"))
+        print(f"{doc} is " + ("up to date" if new == text else "OUT OF DATE"))
         return int(new != text)
-    DOC.write_text(new)
+    doc.write_text(new)
     return 0
 
 
