@@ -48,15 +48,24 @@ def parse_methods(spec) -> tuple[list[str], dict[str, tuple[str, str | None]]]:
     return labels, table
 
 
-def method_trajectory(clip, method: str, model=None, step: int = 1) -> tuple[np.ndarray, np.ndarray]:
+def method_trajectory(clip, method: str, model=None, step: int = 1, memo: dict | None = None):
     """Predicted ``(joints (F, 20, 3), cm (F, 3))`` of a canonical clip by one method, in cm.
 
     The prediction starts where the reference starts (peers.md: aligned at the first frame).
+    ``memo`` (a dict kept for one clip) shares a network's trajectory between the methods that
+    run the same checkpoint (the u-net alone and the fusion), so it is computed once.
     """
-    from .reconstruction import method_model, predict_method, shared_runner
+    from .fusion import fuse
+    from .reconstruction import method_model, predict_clip, predict_method, shared_runner
 
     key = method_model(method, model)
-    traj = predict_method(clip, method, None if key is None else shared_runner(str(key)), step=step)
+    if key is None or method not in ("fusion", "unet", "cnn", "unet-rwi"):
+        traj = predict_method(clip, method, None if key is None else shared_runner(str(key)), step=step)
+    else:
+        memo = {} if memo is None else memo
+        if str(key) not in memo:
+            memo[str(key)] = predict_clip(clip, shared_runner(str(key)), step=step)
+        traj = fuse(memo[str(key)]) if method == "fusion" else memo[str(key)]
     return traj.joints, traj.cm
 
 
@@ -70,10 +79,11 @@ def _evaluate_file(job) -> dict:
     out = {"file": Path(path).name, "path": str(path), "content": labels_from_name(Path(path).name)[0],
            "path_cm": float(M.path_length(ref_cm)[-1]), "frames": clip.n_frames, "methods": {},
            "reference_cm": ref_cm, "heading": clip.heading, "pred_cm": {}}
+    memo: dict = {}
     for method in methods:
         base, model = models.get(method, (method, None))
         try:
-            pj, pc = method_trajectory(clip, base, model, step)
+            pj, pc = method_trajectory(clip, base, model, step, memo)
         except Exception as e:
             out["methods"][method] = {"error": f"{type(e).__name__}: {e}"}
             continue
