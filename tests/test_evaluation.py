@@ -27,6 +27,8 @@ def test_evaluate_writes_report_metrics_and_figures(tmp_path):
     assert clean["clean"]["contact_sliding"] < 0.5 * clean["raw"]["contact_sliding"]
     text = (report / "report.md").read_text()
     assert "Table 1" in text and "Foot clean-up" in text
+    rigs = [line for line in text.splitlines() if line.startswith("| ") and "joints, root" in line]
+    assert len(rigs) == 1 and "| 3 | 2 |" in rigs[0]  # the bundled clips: one rig, 3 clips, 2 travel >= 1 m
     for png in ("error_density.png", "cumulative_error.png"):
         assert (report / png).stat().st_size > 10_000
 

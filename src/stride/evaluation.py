@@ -18,6 +18,7 @@ import numpy as np
 from . import metrics as M
 from .dataset import labels_from_name
 from .features import DEFAULT_FPS, load_clip
+from .io import read_bvh
 
 from .reconstruction import METHODS
 
@@ -69,14 +70,24 @@ def method_trajectory(clip, method: str, model=None, step: int = 1, memo: dict |
     return traj.joints, traj.cm
 
 
+def rig_label(motion, clip) -> str:
+    """A name for the rig a clip uses: its joint count and the names of its root and left-hip
+    joints (clips with the same label share a skeleton layout)."""
+    names = motion.joint_names
+    hip = clip.mapping.joints.get("left_hip", -1) if clip.mapping is not None else -1
+    return f"{len(names)} joints, root {names[0]}, hip {names[hip] if hip >= 0 else '?'}"
+
+
 def _evaluate_file(job) -> dict:
     path, methods, models, step = job
     try:
-        clip = load_clip(path, fps=DEFAULT_FPS)
+        motion = read_bvh(path)
+        clip = load_clip(motion, fps=DEFAULT_FPS)
     except Exception as e:
         return {"file": str(path), "error": f"{type(e).__name__}: {e}"}
     ref_j, ref_cm = clip.joints, clip.cm
     out = {"file": Path(path).name, "path": str(path), "content": labels_from_name(Path(path).name)[0],
+           "rig": rig_label(motion, clip),
            "path_cm": float(M.path_length(ref_cm)[-1]), "frames": clip.n_frames, "methods": {},
            "reference_cm": ref_cm, "heading": clip.heading, "pred_cm": {}}
     memo: dict = {}
@@ -152,6 +163,37 @@ def summarise_records(records: list[dict], methods) -> dict:
     return out
 
 
+LONG_PATH_CM = 100.0  # issue 8's bar counts clips that travel at least 1 m
+
+
+def across_rigs_section(records: list[dict], methods) -> list[str]:
+    """Markdown lines: per rig (:func:`rig_label`), the mean end-of-clip drift (% of path) of each
+    method over all its clips and over those that travel ≥ 1 m, and on how many of those the first
+    method drifts less than foot locking."""
+    rigs = sorted({r.get("rig", "?") for r in records})
+    lock = "foot-locking" if "foot-locking" in methods else None
+    head = ["rig", "clips", "≥ 1 m"] + [f"{m} % (all / ≥ 1 m)" for m in methods]
+    if lock and methods[0] != lock:
+        head.append(f"{methods[0]} below {lock} (≥ 1 m)")
+    lines = ["", "## Across rigs (end-of-clip drift, % of path; per-clip means)", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for rig in rigs:
+        rows = [r for r in records if r.get("rig", "?") == rig]
+        long = [r for r in rows if r["path_cm"] >= LONG_PATH_CM]
+        drift = lambda rs, m: [r["methods"][m]["end_drift_pct"] for r in rs  # noqa: E731
+                               if "end_drift_pct" in r["methods"].get(m, {})]
+        cells = [rig, str(len(rows)), str(len(long))]
+        for m in methods:
+            a, b = drift(rows, m), drift(long, m)
+            cells.append(f"{_fmt(float(np.mean(a)) if a else None, 1)} / {_fmt(float(np.mean(b)) if b else None, 1)}")
+        if lock and methods[0] != lock:
+            wins = sum(r["methods"][methods[0]].get("end_drift_pct", np.inf) < r["methods"][lock].get("end_drift_pct", np.inf)
+                       for r in long)
+            cells.append(f"{wins} of {len(long)}")
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
 def _fmt(v, nd=2) -> str:
     return "–" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.{nd}f}"
 
@@ -198,6 +240,7 @@ def write_report(records: list[dict], methods, report: str | os.PathLike, title:
             c = summary["methods"][m]["by_class"].get(cls, {}).get("clip_mean", {})
             row += [_fmt(c.get("cum_err_5m"), 1), _fmt(c.get("end_drift_pct"), 1)]
         lines.append("| " + " | ".join(row) + " |")
+    lines += across_rigs_section(good, methods)
     lines += ["", "## Per clip: end-of-clip drift (% of path)", "",
               "| clip | path m | " + " | ".join(methods) + " |", "|---|---|" + "---|" * len(methods)]
     for r in good:
