@@ -26,10 +26,21 @@ from stride.footlock import (CONTACT_HEIGHT_CM, HYSTERESIS_CM, LANDING_SPEED_CM_
 from stride.fusion import fuse
 from stride.reconstruction import Runner, Trajectory, predict_clip
 
-SETTINGS = [("net", None, {}), ("standing only", 0.0, {})] + [
-    (f"w={w:g} cal 1 tol {t:g} still {sp} bridge", w,
-     {"calibrate_s": 1.0, "tolerance": t, "still_point": sp, "bridge_flights": True})
-    for sp in ("raw", True) for w in (0.5, 0.9) for t in (0.0,)]
+OFF = {"calibrate_s": 0, "still_point": False, "bridge_flights": False}
+SETTINGS = [
+    ("network alone", None, {}),
+    ("standing lock only (previous default)", 0.0, OFF),
+    ("+ stance blend w 0.9, learned contacts", 0.9, OFF),
+    ("+ speed calibration ±1 s", 0.9, {**OFF, "calibrate_s": 1.0}),
+    ("+ still point, raw network guide", 0.9, {"calibrate_s": 1.0, "still_point": "raw", "bridge_flights": False}),
+    ("+ still point, calibrated guide", 0.9, {"calibrate_s": 1.0, "still_point": True, "bridge_flights": False}),
+    ("+ flights bridged = default", 0.9, {}),
+    ("default, raw still-point guide", 0.9, {"still_point": "raw"}),
+    ("default, w 0.5", 0.5, {}),
+    ("default, calibration tolerance 5 %", 0.9, {"tolerance": 0.05}),
+    ("default, pose-based contacts", 0.9, {"learned": False}),
+]
+"""(label, stance weight or None for the network alone, other fuse() arguments; the rest default)."""
 
 
 def score(traj: Trajectory, clip) -> dict:
@@ -107,7 +118,7 @@ def main() -> None:
                     row["rig_drift"].append(r["end_drift_pct"])
     lock_rigs = np.array(rows["foot-locking"]["rig_drift"])
     print(f"{len(sets['bandai'])} {args.split} clips, {len(lock_rigs)} other-rig clips >= 1 m; model {args.model}")
-    print(f"{'setting':22s} {'cum5 cm':>8s} {'drift %':>8s} {'drift cm':>8s} {'idle cm':>8s} | {'rigs drift %':>12s} "
+    print(f"{'setting':40s} {'cum5 cm':>8s} {'drift %':>8s} {'drift cm':>8s} {'idle cm':>8s} | {'rigs drift %':>12s} "
           f"{'beats lock':>10s}  per clip")
     table = {}
     for label, r in rows.items():
@@ -118,7 +129,7 @@ def main() -> None:
                         "rigs_end_drift_pct": float(rig.mean()), "rigs_beating_lock": int((rig < lock_rigs).sum()),
                         "rigs_per_clip": [round(float(v), 1) for v in rig]}
         t = table[label]
-        print(f"{label:22s} {t['cum_err_5m']:8.1f} {t['end_drift_pct']:8.2f} {t['end_drift_cm']:8.1f} {t['idle_cm'] or 0:8.1f} | "
+        print(f"{label:40s} {t['cum_err_5m']:8.1f} {t['end_drift_pct']:8.2f} {t['end_drift_cm']:8.1f} {t['idle_cm'] or 0:8.1f} | "
               f"{t['rigs_end_drift_pct']:12.1f} {t['rigs_beating_lock']:>6d}/{len(rig)}  {t['rigs_per_clip']}")
     if args.json:
         Path(args.json).write_text(json.dumps({"model": str(args.model), "clips": len(sets["bandai"]),

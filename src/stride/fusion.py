@@ -1,27 +1,28 @@
-"""Contact + velocity fusion in the manner of TransPose (Yi et al. 2021).
+"""Contact + velocity fusion in the manner of TransPose (Yi et al. 2021), made rig-robust.
 
 The network's velocity is reliable when the body is in distribution and during flight; a
-planted foot is reliable on every rig (stance is rig-independent by nature).  Fusion blends
-the two per frame:
+planted foot is reliable on every rig (stance is rig-independent by nature).  Per frame:
 
-    d_t = w_t · d_lock,t + (1 − w_t) · d_net,t,
-
-    w_t = 1 while standing (both feet down for ≥ 0.3 s),
-          w_stance · c_t while one foot joint is locked,
-          0 in flight,
-
-where ``d_lock`` is the root step that keeps the supporting foot joint still (the foot-locking
-state machine of :mod:`stride.footlock`), ``d_net`` the network's ensemble displacement and
-``c_t`` the confidence of the supporting foot's contact.  Heights come from the network with a
-floor clamp: the lowest foot joint may not go below the floor.
-
-Contacts come from the network's **learned per-foot contact probability** when it has a
-contact head (``stride train --contacts``: trained on the reference contacts of the same
-split, :attr:`stride.dataset.Cache.contacts`): a foot is down where p > 0.5 (cleaned like every
-contact label) and c_t = clip((p − 0.5) / 0.4, 0, 1), so w reaches ``w_stance`` at p ≥ 0.9 as in
-TransPose.  A network without one falls back to the pose-based support detection of foot
-locking (height above the lowest foot, speed) with c_t = 1.  ``w`` is smoothed over
-``smooth_frames``.
+1. **Contacts** come from the network's learned per-foot contact probability p when it has a
+   contact head (``stride train --contacts``, trained on the reference contacts of the same
+   split, :attr:`stride.dataset.Cache.contacts`): a foot is down where p > 0.5 (cleaned like
+   every contact label), with confidence c_t = clip((p − 0.5) / 0.4, 0, 1) (TransPose reaches
+   full weight at p ≥ 0.9).  A network without one falls back to the pose-based support
+   detection of foot locking (height above the lowest foot), c_t = 1.  The foot-locking state
+   machine (:mod:`stride.footlock`) picks the supporting foot and joint.
+2. **Lock step** d_lock: the root step that keeps the supporting foot still — its stillest
+   point on the heel → toe line according to the network (:func:`still_point_steps`), or the
+   state machine's ankle/toe joint while standing and when ``still_point`` is off.
+3. **Speed calibration**: the network's step is scaled by k_t, the ratio of the speed the
+   planted feet measure to the network's over ±1 s of stance (:func:`speed_scale`).  A new rig
+   or style makes the network run fast or slow; the feet do not care.
+4. **Blend**: d_t = w_t · d_lock + (1 − w_t) · k_t · d_net with w_t = 1 while standing (both
+   feet down ≥ 0.3 s: a standing body cannot creep), w_stance · c_t in single stance, 0 in
+   flight; w is smoothed over ``smooth_frames``.
+5. **Flights** (no foot down, ≤ 0.5 s) are bridged ballistically: the CM's horizontal velocity
+   is interpolated between take-off and landing (:func:`bridge_flight_steps`).
+6. Heights come from the network with a **floor clamp**: the lowest foot joint may not go below
+   the floor.
 """
 from __future__ import annotations
 
@@ -107,12 +108,10 @@ def still_point_steps(rel: np.ndarray, support: np.ndarray, net_step: np.ndarray
         support: ``(F,)`` supporting canonical joint (-1: none); only its foot is used.
         net_step: ``(F, 2)`` the network's horizontal root steps, cm/frame.
     """
-    left = np.isin(support, (LEFT_ANKLE, LEFT_TOE))
-    ankle = np.where(left[:, None], rel[:, LEFT_ANKLE][:, [0, 2]], rel[:, RIGHT_ANKLE][:, [0, 2]])
-    toe = np.where(left[:, None], rel[:, LEFT_TOE][:, [0, 2]], rel[:, RIGHT_TOE][:, [0, 2]])
-    prev = lambda x: np.concatenate([x[:1], x[:-1]])  # noqa: E731  (same foot's previous frame)
-    d_ankle = ankle - np.where(left[:, None], prev(rel[:, LEFT_ANKLE][:, [0, 2]]), prev(rel[:, RIGHT_ANKLE][:, [0, 2]]))
-    d_toe = toe - np.where(left[:, None], prev(rel[:, LEFT_TOE][:, [0, 2]]), prev(rel[:, RIGHT_TOE][:, [0, 2]]))
+    left = np.isin(support, (LEFT_ANKLE, LEFT_TOE))[:, None]
+    d = np.diff(rel[..., [0, 2]], axis=0, prepend=rel[:1, :, [0, 2]])  # (F, 20, 2) relative steps
+    d_ankle = np.where(left, d[:, LEFT_ANKLE], d[:, RIGHT_ANKLE])
+    d_toe = np.where(left, d[:, LEFT_TOE], d[:, RIGHT_TOE])
     a, b = net_step + d_ankle, d_toe - d_ankle
     alpha = np.clip(-(a * b).sum(axis=1) / np.maximum((b * b).sum(axis=1), 1e-12), 0.0, alpha_max)
     return -(d_ankle + alpha[:, None] * b)
