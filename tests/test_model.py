@@ -221,6 +221,13 @@ def test_input_subset_hides_joints(cache, tmp_path):
         train(cache, tmp_path / "bad", epochs=1, drop_joints="toes", **FAST)
 
 
+def test_anneal_lowers_the_learning_rate_on_the_clock(cache, tmp_path):
+    # time limit 1000 s, anneal over the last 2000 s: half-way through the cosine from the start
+    train(cache, tmp_path, epochs=1, time_limit_s=1000.0, anneal_s=2000.0, **FAST)
+    lr = json.loads((tmp_path / "history.json").read_text())[-1]["lr"]
+    assert lr == pytest.approx(1e-3 * (0.05 + 0.95 * 0.5), rel=0.01)
+
+
 def test_resume_continues(cache, tiny_run, tmp_path):
     out, _ = tiny_run
     full = json.loads((out / "history.json").read_text())

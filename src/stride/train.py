@@ -65,6 +65,7 @@ DROP_JOINTS = {
                    sk.RIGHT_ELBOW, sk.RIGHT_WRIST),
 }
 """Input subsets (issue 8: drop the joints rigs disagree on most); ``upper-body`` keeps legs and head."""
+ANNEAL_TO = 0.05  # the learning rate at the end of an annealed run, as a fraction of lr
 CONTACT_WEIGHT = 0.2  # contact BCE against the normalised displacement MSE (contacts=True)
 STATS_WINDOWS = 50_000
 CHECKPOINT_EVERY_S = 300.0
@@ -281,7 +282,7 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
           restart_optimizer_every: int | None = None, device: str = "auto", time_limit_s: float | None = None,
           progress: bool = True, checkpoint_every_s: float = CHECKPOINT_EVERY_S, workers: int = 2,
           contacts: bool = False, contact_weight: float = CONTACT_WEIGHT, init: str | os.PathLike | None = None,
-          drop_joints: str | None = None) -> Path:
+          drop_joints: str | None = None, anneal_s: float | None = None) -> Path:
     """Train a network on a prepared cache; returns the path of the best checkpoint.
 
     Args:
@@ -312,6 +313,10 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
             weighted by ``contact_weight`` against the displacement MSE); the fusion uses them.
         init: start from this checkpoint's weights and normalisation (a fine-tune; its
             architecture must match, a head with other outputs keeps its matching rows).
+        anneal_s: with ``time_limit_s``, lower the learning rate over the last ``anneal_s``
+            seconds of the run on a cosine from ``lr`` to ``lr`` × :data:`ANNEAL_TO` (a constant
+            rate leaves the validation loss bouncing; the annealed end settles it).  Set per step
+            from the wall time, so a resumed run continues the schedule of its own time limit.
         drop_joints: an input subset, :data:`DROP_JOINTS` key (``"arms"``, ``"upper-body"``):
             those joints' features are zeroed, in training and in every later use of the model.
     Returns:
@@ -517,6 +522,11 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
                    disable=not (progress and is_main), dynamic_ncols=True, leave=False)
         step = start_step - 1
         for step, x, y, c in batches(epoch, shard, start_step):
+            if anneal_s and time_limit_s:
+                left = max(0.0, time_limit_s - (time.time() - t_start))
+                frac = min(1.0, max(0.0, 1.0 - left / anneal_s))  # 0 before the anneal, 1 at the end
+                for group in optimizer.param_groups:
+                    group["lr"] = lr * (ANNEAL_TO + (1 - ANNEAL_TO) * 0.5 * (1 + math.cos(math.pi * frac)))
             mse, bce = losses(model(network.normalise_x(x)), y, c)
             loss = mse if bce is None else mse + contact_weight * bce
             optimizer.zero_grad(set_to_none=True)
@@ -602,6 +612,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--restart-optimizer-every", type=int, default=None, metavar="K", help="fresh Adam state every K epochs")
     p.add_argument("--time-limit", type=float, default=None, metavar="MINUTES", help="stop cleanly after this long")
+    p.add_argument("--anneal", type=float, default=None, metavar="MINUTES",
+                   help="with --time-limit: cosine-anneal the learning rate to 5 %% over the last MINUTES")
     p.add_argument("--device", default="auto", help="auto (CUDA when available), cpu, cuda, cuda:N")
     p.add_argument("--workers", type=int, default=2, help="threads preparing batches ahead (default 2; more on a GPU)")
     p.add_argument("--no-resume", dest="resume", action="store_false", help="ignore an existing last.pt")
@@ -618,7 +630,8 @@ def run_from_args(args: argparse.Namespace) -> int:
                  seed=args.seed, resume=args.resume, restart_optimizer_every=args.restart_optimizer_every,
                  device=args.device, time_limit_s=None if args.time_limit is None else 60.0 * args.time_limit,
                  progress=args.progress, workers=args.workers, contacts=args.contacts,
-                 contact_weight=args.contact_weight, init=args.init, drop_joints=args.drop_joints)
+                 contact_weight=args.contact_weight, init=args.init, drop_joints=args.drop_joints,
+                 anneal_s=None if args.anneal is None else 60.0 * args.anneal)
     if int(os.environ.get("RANK", "0")) == 0:
         print(f"best checkpoint: {path}")
     return 0
