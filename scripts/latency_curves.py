@@ -56,7 +56,7 @@ for name in names:
     a = frame_arrays(clip)
     n = clip.n_frames
     starts = np.arange(n - T + 1)
-    y = np.concatenate([runner(window_inputs(a["pose"], a["heading"], starts[b:b + 512], T))
+    y = np.concatenate([runner(window_inputs(a["pose"], a["heading"], starts[b:b + 512], T))[..., :3]
                         for b in range(0, len(starts), 512)]).astype(np.float64)
     world = targets_to_world(y, a["heading"][starts])
     for D in DELAYS:
