@@ -26,16 +26,16 @@ from stride.footlock import (CONTACT_HEIGHT_CM, HYSTERESIS_CM, LANDING_SPEED_CM_
 from stride.fusion import fuse
 from stride.reconstruction import Runner, Trajectory, predict_clip
 
-OFF = {"calibrate_s": 0, "still_point": False, "bridge_flights": False}
+OFF = {"calibrate_s": 0, "still_point": None, "bridge_flights": False}
 SETTINGS = [
     ("network alone", None, {}),
     ("standing lock only (previous default)", 0.0, OFF),
     ("+ stance blend w 0.9, learned contacts", 0.9, OFF),
     ("+ speed calibration ±1 s", 0.9, {**OFF, "calibrate_s": 1.0}),
-    ("+ still point, raw network guide", 0.9, {"calibrate_s": 1.0, "still_point": "raw", "bridge_flights": False}),
-    ("+ still point, calibrated guide", 0.9, {"calibrate_s": 1.0, "still_point": True, "bridge_flights": False}),
-    ("+ flights bridged = default", 0.9, {}),
-    ("default, raw still-point guide", 0.9, {"still_point": "raw"}),
+    ("+ still point (network's velocity)", 0.9, {"calibrate_s": 1.0, "still_point": "network", "bridge_flights": False}),
+    ("+ flights bridged", 0.9, {"still_point": "network"}),
+    ("+ still point by calibrated velocity = default", 0.9, {}),
+    ("default without flight bridges", 0.9, {"bridge_flights": False}),
     ("default, w 0.5", 0.5, {}),
     ("default, calibration tolerance 5 %", 0.9, {"tolerance": 0.05}),
     ("default, pose-based contacts", 0.9, {"learned": False}),

@@ -187,9 +187,9 @@ def test_fusion_with_learned_contacts(samples, tiny_model):
     none = fuse(dataclasses.replace(raw, contact_prob=np.zeros((clip.n_frames, 2))), calibrate_s=0)
     np.testing.assert_allclose(none.pelvis[:, [0, 2]], raw.pelvis[:, [0, 2]], atol=1e-9)  # height: floor clamp
     truth = dataclasses.replace(raw, contact_prob=foot_contacts(clip.joints, clip.fps).astype(float))
-    locked = fuse(truth, stance_weight=1.0, calibrate_s=0, still_point=False, bridge_flights=False)
+    locked = fuse(truth, stance_weight=1.0, calibrate_s=0, still_point=None, bridge_flights=False)
     assert end_error(locked) < 0.05 * path < end_error(raw)
-    calibrated = fuse(truth, stance_weight=0.0, calibrate_s=1.0, still_point=False)
+    calibrated = fuse(truth, stance_weight=0.0, calibrate_s=1.0, still_point=None)
     travelled = lambda t: np.linalg.norm(t.cm[-1, [0, 2]] - t.cm[0, [0, 2]])  # noqa: E731
     ref = np.linalg.norm(clip.cm[-1, [0, 2]] - clip.cm[0, [0, 2]])
     assert abs(travelled(calibrated) / ref - 1) < 0.1 < abs(travelled(raw) / ref - 1)

@@ -11,8 +11,8 @@ planted foot is reliable on every rig (stance is rig-independent by nature).  Pe
    detection of foot locking (height above the lowest foot), c_t = 1.  The foot-locking state
    machine (:mod:`stride.footlock`) picks the supporting foot and joint.
 2. **Lock step** d_lock: the root step that keeps the supporting foot still — its stillest
-   point on the heel → toe line according to the network (:func:`still_point_steps`), or the
-   state machine's ankle/toe joint while standing and when ``still_point`` is off.
+   point on the heel → toe line according to the network's velocity (:func:`still_point_steps`),
+   or the state machine's ankle/toe joint while standing and when ``still_point`` is off.
 3. **Speed calibration**: the network's step is scaled by k_t, the ratio of the speed the
    planted feet measure to the network's over ±1 s of stance (:func:`speed_scale`).  A new rig
    or style makes the network run fast or slow; the feet do not care.
@@ -37,12 +37,16 @@ from .skeleton import LEFT_ANKLE, LEFT_TOE, RIGHT_ANKLE, RIGHT_TOE
 STANCE_WEIGHT = 0.9
 """Default w during single stance (TransPose's upper clamp).  The settings below were chosen with
 ``scripts/fusion_sweep.py`` on 80 Bandai validation clips and the 7 other-rig clips that travel
-≥ 1 m (docs/results.md: the table and what each setting costs)."""
+≥ 1 m (docs/results.md: the table and what each setting costs).  They favour other rigs over
+Bandai: with the shipped u-net, the network alone reaches 6.2 cm cumulative error at 5 m on the
+validation clips and the default fusion 18.1 cm, but on the other rigs 11.8 % vs 2.3 % end drift
+(foot locking: 58.3 cm, 5.5 %); guiding the still point by the raw network velocity instead gives
+10.8 cm and 3.0 %, with one clip level with foot locking."""
 FLIGHT_WEIGHT = 0.0  # flights are bridged (BRIDGE_FLIGHTS), not dead-reckoned from take-off
 CALIBRATE_S = 1.0  # speed calibration window (±s); 0 off, < 0 the whole clip
 LOCK_BIAS = 1.0  # the feet's speed is taken as it is (Bandai's feet under-read by ~7 %, others' less)
 TOLERANCE = 0.0
-STILL_POINT = True  # lock the stillest point of the supporting foot, guided by the calibrated network
+STILL_POINT = "calibrated"  # lock the stillest point of the supporting foot as the calibrated network sees it
 BRIDGE_FLIGHTS = True
 SMOOTH_FRAMES = 5  # at 100 Hz
 STANDING_FRAMES = 30  # both feet down this long (at 100 Hz): standing, the feet alone decide
@@ -148,7 +152,7 @@ def bridge_flight_steps(step: np.ndarray, flight: np.ndarray, cm_offset: np.ndar
 def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIGHT_WEIGHT,
          smooth_frames: int = SMOOTH_FRAMES, standing_frames: int = STANDING_FRAMES, learned: bool = True,
          calibrate_s: float | None = CALIBRATE_S, lock_bias: float = LOCK_BIAS, tolerance: float = TOLERANCE,
-         still_point: bool | str = STILL_POINT, bridge_flights: bool = BRIDGE_FLIGHTS):
+         still_point: str | None = STILL_POINT, bridge_flights: bool = BRIDGE_FLIGHTS):
     """Blend a network :class:`~stride.reconstruction.Trajectory` with foot locking.
 
     Args:
@@ -160,8 +164,9 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
         learned: use the trajectory's learned contact probabilities when it has them
             (``traj.contact_prob``); ``False`` forces the pose-based contacts.
         still_point: lock, instead of the state machine's ankle or toe joint, the point of the
-            supporting foot (on the ankle → toe line, up to 1.4 × beyond the ankle) that the
-            network says moves least in the world (:func:`still_point_steps`).
+            supporting foot (on the ankle → toe line, up to 1.4 × beyond the ankle) that moves
+            least in the world (:func:`still_point_steps`) according to the network's velocity
+            (``"network"``) or to its speed-calibrated velocity (``"calibrated"``); ``None``: off.
         bridge_flights: in flight (no foot down, at most 0.5 s) the centre of mass moves
             ballistically, its horizontal velocity constant: replace the steps of each flight
             by the CM velocity interpolated between the 5 fused frames before take-off and
@@ -191,8 +196,10 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
     calibrate = calibrate_s is not None and calibrate_s != 0
     scale = lambda lock: speed_scale(lock, net_step, stance, clip.fps, None if calibrate_s < 0 else calibrate_s,  # noqa: E731
                                      lock_bias, tolerance=tolerance)[:, None]
-    if still_point:  # the still point as seen by the network's velocity (calibrated by the joint lock first)
-        guide = net_step * scale(lock_step) if calibrate and still_point != "raw" else net_step
+    if still_point not in (None, False, "network", "calibrated"):
+        raise ValueError(f"still_point must be 'network', 'calibrated' or None, got {still_point!r}")
+    if still_point:  # the still point as the network's velocity (optionally calibrated by the joint lock) sees it
+        guide = net_step * scale(lock_step) if calibrate and still_point == "calibrated" else net_step
         walking = (support >= 0) & ~standing  # standing keeps the state machine's joint: its steps telescope
         lock_step = np.where(walking[:, None], still_point_steps(rel, support, guide), lock_step)
     if calibrate:
