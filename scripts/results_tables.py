@@ -106,6 +106,20 @@ def rigs_bar(metrics: dict, default="fusion", rival="foot-locking") -> str:
     return table(["clip", "path m"] + methods, rows)
 
 
+def suit_sliding(metrics: dict, clip: str = "perception-neuron_down.bvh") -> str:
+    """Foot sliding on the IMU-suit clip: every method against the suit's own root."""
+    rows = []
+    for m, s in metrics["methods"].items():
+        r = next((x for x in s["per_clip"] if x["file"] == clip), None)
+        if r is not None:
+            rows.append([m, f(r.get("foot_sliding"), 3)])
+            own = r.get("reference_foot_sliding")
+    if not rows:
+        return "(clip not evaluated)"
+    return table(["root of the Perception Neuron clip", "foot sliding, cm per 1/100 s (peers.md)"],
+                 [["the suit's own root", f(own, 3)]] + rows)
+
+
 def diagnosis(d: dict, d_fusion: dict | None) -> str:
     rows = []
     for label, r in d["alterations"].items():
@@ -238,7 +252,7 @@ def render() -> dict[str, str]:
     if rigs:
         out.update(rigs_table1=table1(rigs), rigs_drift=drift(rigs, ("cum_err_1m", "cum_err_2m", "disp_err_2s",
                                                                         "end_drift_cm", "end_drift_pct")),
-                   rigs_bar=rigs_bar(rigs))
+                   rigs_bar=rigs_bar(rigs), suit=suit_sliding(rigs))
     if load("rig_diagnosis.json"):
         out["diagnosis"] = diagnosis(load("rig_diagnosis.json"), load("rig_diagnosis_fusion.json"))
     if load("latency_curves.json"):

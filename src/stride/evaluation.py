@@ -19,6 +19,7 @@ from . import metrics as M
 from .dataset import labels_from_name
 from .features import DEFAULT_FPS, load_clip
 from .io import read_bvh
+from .skeleton import FEET
 
 from .reconstruction import METHODS
 
@@ -88,6 +89,8 @@ def _evaluate_file(job) -> dict:
     ref_j, ref_cm = clip.joints, clip.cm
     out = {"file": Path(path).name, "path": str(path), "content": labels_from_name(Path(path).name)[0],
            "rig": rig_label(motion, clip),
+           # the file's own root, scored like a prediction (for a suit whose root is an estimate)
+           "reference_foot_sliding": M.foot_sliding(clip.joints[:, list(FEET)], clip.joints[:, list(FEET)], clip.fps),
            "path_cm": float(M.path_length(ref_cm)[-1]), "frames": clip.n_frames, "methods": {},
            "reference_cm": ref_cm, "heading": clip.heading, "pred_cm": {}}
     memo: dict = {}
@@ -157,6 +160,7 @@ def summarise_records(records: list[dict], methods) -> dict:
         s["stationary_max_excursion_cm"] = float(np.mean(idle)) if idle else None
         s["per_clip"] = [{"file": r["file"], "content": r["content"], "path_cm": round(r["path_cm"], 1),
                           "end_drift_cm": round(x["end_drift_cm"], 2), "end_drift_pct": round(x["end_drift_pct"], 2),
+                          "foot_sliding": x.get("foot_sliding"), "reference_foot_sliding": r.get("reference_foot_sliding"),
                           "cum_err_5m": x.get("cum_err_5m"), "max_excursion_cm": round(x["max_excursion_cm"], 2)}
                          for r, x in rows]
         out["methods"][m] = s
