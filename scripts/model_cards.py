@@ -11,9 +11,6 @@ import torch
 root = Path(__file__).resolve().parents[1]
 models = root / "src" / "stride" / "models"
 metrics = json.loads(Path(sys.argv[1]).read_text()) if len(sys.argv) > 1 else {"methods": {}}
-# Stages of a fine-tune that trained on a cache made by older feature code (before the cache
-# carried a features signature; its spine points differed from what inference computes).
-STALE_CACHE_STAGES = ("unet16-rig-contacts", "src/stride/models/unet.pt")
 manifest_note = ("Bandai Namco Research Motion datasets 1 and 2 (3,076 clips, 30 fps resampled to 100 Hz), "
                  "split by clip, stratified by content, 80/10/10 by a hash of the file name "
                  "(`stride prepare`; 2,456 train / 310 validation / 310 test clips).")
@@ -40,7 +37,8 @@ for name in ("unet", "cnn", "unet-rwi"):
                 f"{sum(r.get('seconds', 0) for r in c['history']) / 60:.0f} min, augmentation "
                 f"{json.dumps(c['config'].get('train', {}).get('augment'))}, contacts {bool(c['config'].get('contacts'))}, "
                 f"cache {c['config'].get('train', {}).get('cache')}"
-                f"{' (made by older feature code: stale spine points)' if any(t in c['checkpoint'] for t in STALE_CACHE_STAGES) else ''}"
+                # a stage without a features signature trained on the cache made by older feature code
+                f"{'' if c['config'].get('train', {}).get('features_signature') else ' (made by older feature code: stale spine points)'}"
                 f"; last val loss "
                 f"{c['history'][-1]['val_loss'] if c['history'] else float('nan'):.4f}"
                 for k, c in enumerate(ck.get("init_chain", []))],
