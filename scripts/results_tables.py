@@ -210,7 +210,8 @@ def augmentations(hist: dict, epoch: int = 3) -> str:
         h = hist.get(name, [])
         v = next((x["val_loss"] for x in h if x["epoch"] == epoch), None)
         b = next((x["val_loss"] for x in base if x["epoch"] == epoch), None)
-        rows.append([label, f(v, 4), "–" if v is None or b is None or name == "base" else f"{100 * (v / b - 1):+.1f} %"])
+        if v is not None:
+            rows.append([label, f(v, 4), "–" if b is None or name == "base" else f"{100 * (v / b - 1):+.1f} %"])
     return table([f"training (300k windows, from scratch)", f"val loss after epoch {epoch}", "vs base"], rows)
 
 
