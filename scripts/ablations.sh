@@ -24,8 +24,9 @@ declare -A ARGS=(
   [rwi]="--subset RWI"
   [no-arms]="--drop-joints arms"
   [legs-head]="--drop-joints upper-body"
+  [no-arms-rig]="--drop-joints arms --rig 1"
 )
-ORDER=(base root-target vertical-displacement kernel3 window32 window128 rwi no-arms legs-head)
+ORDER=(base root-target vertical-displacement kernel3 window32 window128 rwi no-arms legs-head no-arms-rig)
 mkdir -p "$RUNS"
 if [[ "${SKIP_TRAIN:-0}" != 1 ]]; then
   for name in "${ORDER[@]}"; do

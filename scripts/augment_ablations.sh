@@ -16,7 +16,7 @@ declare -A ARGS=(
   [aug-rotation-noise]="--yaw-deg 5 --proportions 0.15 --rotation-noise-deg 3"
   [aug-rig]="--yaw-deg 5 --proportions 0.15 --rig 1"
 )
-ORDER=(aug-no-mirror aug-no-proportions aug-rig)
+ORDER=(aug-no-mirror aug-no-proportions aug-rig aug-no-yaw aug-rotation-noise)
 mkdir -p "$RUNS"
 for name in "${ORDER[@]}"; do
   # shellcheck disable=SC2086
