@@ -10,3 +10,8 @@ STRIDE_THREADS=1 $STRIDE train --arch cnn "${COMMON[@]}" --out runs/cnn-v2 --ini
   --time-limit "${CNN_MINUTES:-9}" >> runs/cnn-v2.log 2>&1
 STRIDE_THREADS=1 $STRIDE train --width 16 --subset RWI --rig 1 --contacts "${COMMON[@]}" --out runs/unet16-rwi-v2 \
   --init src/stride/models/unet-rwi.pt --time-limit "${RWI_MINUTES:-11}" >> runs/unet16-rwi-v2.log 2>&1
+# then a cosine-annealed stage each (the learning rate settles the end of the run)
+STRIDE_THREADS=1 $STRIDE train --arch cnn "${COMMON[@]}" --out runs/cnn-v3 --init runs/cnn-v2/best.pt \
+  --time-limit 7 --anneal 7 >> runs/cnn-v3.log 2>&1
+STRIDE_THREADS=1 $STRIDE train --width 16 --subset RWI --rig 1 --contacts "${COMMON[@]}" --out runs/unet16-rwi-v3 \
+  --init runs/unet16-rwi-v2/best.pt --time-limit 7 --anneal 7 >> runs/unet16-rwi-v3.log 2>&1

@@ -28,7 +28,7 @@ python benchmarks/eval_flight.py --model unet --data "$DATA"/dataset/*/data --ma
 if [ -d runs/ablations/base ]; then
   SKIP_TRAIN=1 DATA="$DATA/dataset" bash scripts/ablations.sh > /dev/null
   stride evaluate ../shared/data/other-rigs --step 8 \
-    --methods "base=runs/ablations/base/best.pt,no-arms=runs/ablations/no-arms/best.pt,legs-head=runs/ablations/legs-head/best.pt" \
+    --methods "base=runs/ablations/base/best.pt,no-arms=runs/ablations/no-arms/best.pt,legs-head=runs/ablations/legs-head/best.pt,no-arms-rig=runs/ablations/no-arms-rig/best.pt" \
     --report docs/results/input-subsets-rigs --title "Input subsets on the other rigs" > /dev/null
 fi
 stride bench --json docs/results/bench.json
