@@ -14,6 +14,22 @@ metrics = json.loads(Path(sys.argv[1]).read_text()) if len(sys.argv) > 1 else {"
 manifest_note = ("Bandai Namco Research Motion datasets 1 and 2 (3,076 clips, 30 fps resampled to 100 Hz), "
                  "split by clip, stratified by content, 80/10/10 by a hash of the file name "
                  "(`stride prepare`; 2,456 train / 310 validation / 310 test clips).")
+def convergence(name: str, h: list[dict]) -> str:
+    """The convergence line: a check run continuing the shipped weights (docs/results/
+    convergence_NAME.json) when there is one, else the training curve's own end."""
+    check = root / "docs" / "results" / f"convergence_{name}.json"
+    if check.exists() and h:
+        c = json.loads(check.read_text())
+        spread = max(abs(v / h[-1]["val_loss"] - 1) for v in c["val_loss"])
+        verdict = "flat" if spread <= 0.03 else "NOT flat"
+        return (f"{verdict}: {len(c['val_loss'])} further epochs from the shipped weights at a low learning rate gave "
+                f"{', '.join(format(v, '.4f') for v in c['val_loss'])} (within {100 * spread:.1f} % of "
+                f"{h[-1]['val_loss']:.4f}; `{c['command']}`)")
+    if len(h) > 2 and h[-1]["val_loss"] < min(r["val_loss"] for r in h[:-2]):
+        return "NOT demonstrated, the validation loss was still falling when the time ran out"
+    return "validation loss flat over the last epochs"
+
+
 lines = ["# Shipped models", "", "Each model is a `.pt` checkpoint (architecture, normalisation, training history) "
          "and its verified ONNX export (`stride export`, max |ONNX − PyTorch| ≤ 1e-4 on real windows).", "",
          f"Data: {manifest_note} Licence of the weights: CC BY-NC 4.0 (derived from the data).", ""]
@@ -50,8 +66,7 @@ for name in ("unet", "cnn", "unet-rwi"):
               f"- best validation loss (MSE, normalised targets): {best.get('val_loss', float('nan')):.4f} at epoch "
               f"{best.get('epoch')}; last: {h[-1]['val_loss']:.4f}" if h else "- no history",
               "- loss per epoch (validation): " + ", ".join(format(r["val_loss"], ".4f") for r in h),
-              f"- convergence: {'NOT converged, the validation loss was still falling when the time ran out' if len(h) > 2 and h[-1]['val_loss'] < min(r['val_loss'] for r in h[:-2]) else 'validation loss flat over the last epochs'}; "
-              f"loss curve: docs/results/loss_{name}.png", ""]
+              f"- convergence: {convergence(name, h)}; loss curve: docs/results/loss_{name}.png", ""]
     m = metrics.get("methods", {}).get(name)
     if m:
         t, c = m["overall"]["table1_pooled_frames"], m["overall"]["clip_mean"]
