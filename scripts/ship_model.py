@@ -26,6 +26,15 @@ while init and Path(init).exists():
         chain[:0] = start["init_chain"]
         break
     init = start["config"].get("train", {}).get("init")
+# A run started from an already shipped copy of the previous stage lists that stage twice
+# (the shipped copy and its run): keep one.
+dedup = []
+for c in chain:
+    if dedup and dedup[-1]["history"] == c["history"]:
+        dedup[-1] = c
+    else:
+        dedup.append(c)
+chain = dedup
 if chain:
     ckpt["init_chain"] = chain
 torch.save(ckpt, out / f"{name}.pt")
