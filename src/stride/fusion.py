@@ -37,16 +37,16 @@ from .skeleton import LEFT_ANKLE, LEFT_TOE, RIGHT_ANKLE, RIGHT_TOE
 STANCE_WEIGHT = 0.9
 """Default w during single stance (TransPose's upper clamp).  The settings below were chosen with
 ``scripts/fusion_sweep.py`` on 80 Bandai validation clips and the 7 other-rig clips that travel
-≥ 1 m (docs/results.md: the table and what each setting costs).  They favour other rigs over
-Bandai: with the shipped u-net, the network alone reaches 6.2 cm cumulative error at 5 m on the
-validation clips and the default fusion 18.1 cm, but on the other rigs 11.8 % vs 2.3 % end drift
-(foot locking: 58.3 cm, 5.5 %); guiding the still point by the raw network velocity instead gives
-10.8 cm and 3.0 %, with one clip level with foot locking."""
+≥ 1 m (docs/results.md: the table and what each setting costs).  With the shipped u-net the network alone
+reaches 6.2 cm cumulative error at 5 m on the validation clips and the default fusion 10.8 cm, but
+on the other rigs 11.8 % vs 3.0 % end drift (foot locking: 58.3 cm, 5.5 %); guiding the still
+point by the speed-calibrated velocity instead ("calibrated") favours the rigs further (2.3 %)
+at a Bandai cost (18.1 cm)."""
 FLIGHT_WEIGHT = 0.0  # flights are bridged (BRIDGE_FLIGHTS), not dead-reckoned from take-off
 CALIBRATE_S = 1.0  # speed calibration window (±s); 0 off, < 0 the whole clip
 LOCK_BIAS = 1.0  # the feet's speed is taken as it is (Bandai's feet under-read by ~7 %, others' less)
 TOLERANCE = 0.0
-STILL_POINT = "calibrated"  # lock the stillest point of the supporting foot as the calibrated network sees it
+STILL_POINT = "network"  # lock the stillest point of the supporting foot as the network velocity sees it
 BRIDGE_FLIGHTS = True
 SMOOTH_FRAMES = 5  # at 100 Hz
 STANDING_FRAMES = 30  # both feet down this long (at 100 Hz): standing, the feet alone decide
