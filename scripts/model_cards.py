@@ -25,7 +25,9 @@ def convergence(name: str, h: list[dict]) -> str:
         return (f"{verdict}: {len(c['val_loss'])} further epochs from the shipped weights at a low learning rate gave "
                 f"{', '.join(format(v, '.4f') for v in c['val_loss'])} (within {100 * spread:.1f} % of "
                 f"{h[-1]['val_loss']:.4f}; `{c['command']}`)")
-    if len(h) > 2 and h[-1]["val_loss"] < min(r["val_loss"] for r in h[:-2]):
+    if len(h) < 3:
+        return f"NOT demonstrated: only {len(h)} epochs in the last stage"
+    if h[-1]["val_loss"] < min(r["val_loss"] for r in h[:-2]):
         return "NOT demonstrated, the validation loss was still falling when the time ran out"
     return "validation loss flat over the last epochs"
 
