@@ -3,6 +3,7 @@
     python scripts/ship_model.py runs/unet-all/best.pt unet
 writes src/stride/models/unet.pt and unet.onnx.
 """
+import json
 import sys
 from pathlib import Path
 
@@ -26,15 +27,10 @@ while init and Path(init).exists():
         chain[:0] = start["init_chain"]
         break
     init = start["config"].get("train", {}).get("init")
-# A run started from an already shipped copy of the previous stage lists that stage twice
-# (the shipped copy and its run): keep one.
-dedup = []
-for c in chain:
-    if dedup and dedup[-1]["history"] == c["history"]:
-        dedup[-1] = c
-    else:
-        dedup.append(c)
-chain = dedup
+# A run started from a shipped file that has since been replaced by a later stage lists stages
+# twice (the shipped copies and their runs): keep each stage once, at its last place.
+last = {json.dumps(c["history"], sort_keys=True): i for i, c in enumerate(chain)}
+chain = [c for i, c in enumerate(chain) if last[json.dumps(c["history"], sort_keys=True)] == i]
 if chain:
     ckpt["init_chain"] = chain
 torch.save(ckpt, out / f"{name}.pt")
