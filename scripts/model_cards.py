@@ -25,6 +25,9 @@ def convergence(name: str, h: list[dict]) -> str:
         return (f"{verdict}: {len(c['val_loss'])} further epochs from the shipped weights at a low learning rate gave "
                 f"{', '.join(format(v, '.4f') for v in c['val_loss'])} (within {100 * spread:.1f} % of "
                 f"{h[-1]['val_loss']:.4f}; `{c['command']}`)")
+    if len(h) == 2 and abs(h[1]["val_loss"] / h[0]["val_loss"] - 1) <= 0.02:
+        return (f"flat: the last stage's 2 epochs (lr {h[-1]['lr']:g}) gave {h[0]['val_loss']:.4f}, "
+                f"{h[1]['val_loss']:.4f} (within {100 * abs(h[1]['val_loss'] / h[0]['val_loss'] - 1):.1f} %)")
     if len(h) < 3:
         return f"NOT demonstrated: only {len(h)} epochs in the last stage"
     if h[-1]["val_loss"] < min(r["val_loss"] for r in h[:-2]):
