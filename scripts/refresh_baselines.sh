@@ -15,3 +15,6 @@ STRIDE_THREADS=1 $STRIDE train --arch cnn "${COMMON[@]}" --out runs/cnn-v3 --ini
   --time-limit 7 --anneal 7 >> runs/cnn-v3.log 2>&1
 STRIDE_THREADS=1 $STRIDE train --width 16 --subset RWI --rig 1 --contacts "${COMMON[@]}" --out runs/unet16-rwi-v3 \
   --init runs/unet16-rwi-v2/best.pt --time-limit 7 --anneal 7 >> runs/unet16-rwi-v3.log 2>&1
+# and the u-net RWI two more epochs at a low fixed rate (its annealed stage had time for two epochs)
+STRIDE_THREADS=1 $STRIDE train --width 16 --subset RWI --rig 1 --contacts "${COMMON[@]}" \
+  --epochs 2 --lr 0.00005 --out runs/unet16-rwi-flat --init runs/unet16-rwi-v3/best.pt >> runs/unet16-rwi-flat.log 2>&1
