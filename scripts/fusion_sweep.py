@@ -20,10 +20,8 @@ from stride import metrics as M
 from stride.evaluation import STATIONARY
 from stride.dataset import labels_from_name
 from stride.features import load_clip
-from stride.contacts import clean_contacts
-from stride.footlock import (CONTACT_HEIGHT_CM, HYSTERESIS_CM, LANDING_SPEED_CM_S, SPEED_THRESHOLD_CM_S, _lock,
-                             foot_locking)
-from stride.fusion import fuse
+from stride.footlock import foot_locking
+from stride.fusion import foot_support, fuse
 from stride.reconstruction import Runner, Trajectory, predict_clip
 
 OFF = {"calibrate_s": 0, "still_point": None, "bridge_flights": False}
@@ -56,11 +54,7 @@ def lock_bias(files, runner) -> float:
     num = den = 0.0
     for f in files:
         clip = load_clip(f)
-        base = predict_clip(clip, runner, step=8)
-        rel = clip.joints - clip.joints[:, :1]
-        contacts = None if base.contact_prob is None else clean_contacts(base.contact_prob > 0.5, fps=clip.fps)
-        support, step, _, _ = _lock(rel, clip.fps, None, CONTACT_HEIGHT_CM, HYSTERESIS_CM, SPEED_THRESHOLD_CM_S,
-                                    LANDING_SPEED_CM_S, contacts=contacts)
+        support, step, _, _ = foot_support(predict_clip(clip, runner, step=8))
         ref = np.diff(clip.joints[:, 0, [0, 2]], axis=0, prepend=clip.joints[:1, 0, [0, 2]])
         m = support >= 0
         num += np.linalg.norm(ref[m], axis=1).sum()

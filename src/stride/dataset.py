@@ -175,11 +175,12 @@ class Cache:
             raise FileNotFoundError(f"{path}: not a stride cache (no manifest.json); make one with "
                                     "`stride prepare SOURCE -o CACHE`")
         manifest = json.loads((path / "manifest.json").read_text())
-        if check and manifest.get("features_signature") != features_signature(float(manifest["fps"])):
+        expected = features_signature(float(manifest["fps"])) if check else None
+        if check and manifest.get("features_signature") != expected:
             raise StaleCacheError(
                 f"{path}: this cache was prepared by another version of stride's feature code "
                 f"(signature {manifest.get('features_signature', 'none')}, this version computes "
-                f"{features_signature(float(manifest['fps']))}); a network trained on it would see inputs that "
+                f"{expected}); a network trained on it would see inputs that "
                 "inference never produces. Prepare it again: `stride prepare SOURCE -o CACHE`")
         with np.load(path / "frames.npz") as z:
             arrays = {k: z[k] for k in ARRAYS}

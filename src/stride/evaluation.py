@@ -61,8 +61,8 @@ def method_trajectory(clip, method: str, model=None, step: int = 1, memo: dict |
     from .reconstruction import method_model, predict_clip, predict_method, shared_runner
 
     key = method_model(method, model)
-    if key is None or method not in ("fusion", "unet", "cnn", "unet-rwi"):
-        traj = predict_method(clip, method, None if key is None else shared_runner(str(key)), step=step)
+    if key is None:  # foot locking: no network
+        traj = predict_method(clip, method, step=step)
     else:
         memo = {} if memo is None else memo
         if str(key) not in memo:

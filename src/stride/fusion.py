@@ -149,6 +149,20 @@ def bridge_flight_steps(step: np.ndarray, flight: np.ndarray, cm_offset: np.ndar
     return out
 
 
+def foot_support(traj, learned: bool = True):
+    """The foot-locking state machine on a trajectory's clip, fed its learned contacts.
+
+    Contacts: ``traj.contact_prob`` > 0.5, cleaned, when ``learned`` and the network has a
+    contact head; else the state machine's own height-based contacts.
+    Returns ``(support, lock_step, lowest, contacts)`` as :func:`stride.footlock._lock`.
+    """
+    clip = traj.clip
+    prob = traj.contact_prob if learned else None
+    contacts = None if prob is None else clean_contacts(prob > 0.5, fps=clip.fps)
+    return _lock(clip.joints - clip.joints[:, :1], clip.fps, None, CONTACT_HEIGHT_CM, HYSTERESIS_CM,
+                 SPEED_THRESHOLD_CM_S, LANDING_SPEED_CM_S, contacts=contacts)
+
+
 def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIGHT_WEIGHT,
          smooth_frames: int = SMOOTH_FRAMES, standing_frames: int = STANDING_FRAMES, learned: bool = True,
          calibrate_s: float | None = CALIBRATE_S, lock_bias: float = LOCK_BIAS, tolerance: float = TOLERANCE,
@@ -170,16 +184,14 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
         bridge_flights: in flight (no foot down, at most 0.5 s) the centre of mass moves
             ballistically, its horizontal velocity constant: replace the steps of each flight
             by the CM velocity interpolated between the 5 fused frames before take-off and
-            after landing (:func:`bridge_flights`).
+            after landing (:func:`bridge_flight_steps`).
     Returns a new Trajectory (pelvis and CM replaced; uncertainty and contacts kept).
     """
     w_stance, w_flight = float(np.clip(stance_weight, 0.0, 1.0)), float(np.clip(flight_weight, 0.0, 1.0))
     clip = traj.clip
     rel = clip.joints - clip.joints[:, :1]
     prob = traj.contact_prob if learned else None
-    contacts = None if prob is None else clean_contacts(prob > 0.5, fps=clip.fps)
-    support, lock_step, lowest, contacts = _lock(rel, clip.fps, None, CONTACT_HEIGHT_CM, HYSTERESIS_CM,
-                                                 SPEED_THRESHOLD_CM_S, LANDING_SPEED_CM_S, contacts=contacts)
+    support, lock_step, lowest, contacts = foot_support(traj, learned)
     standing = _long_runs(contacts.all(axis=1) & (support >= 0), max(1, round(standing_frames * clip.fps / 100)))
     if prob is None:
         confidence = np.ones(clip.n_frames)
