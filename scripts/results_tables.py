@@ -179,10 +179,13 @@ def cleanup(d: dict) -> str:
 HISTORIES = RESULTS / "ablations" / "histories.json"
 
 
-def histories(runs: Path) -> dict[str, list[dict]]:
+def histories(runs: Path, save: bool = True) -> dict[str, list[dict]]:
     """Training histories of the ablation runs: read from ``runs/ablations/*/history.json`` when
-    the runs are here (and copied to docs/results/ablations/histories.json), else that copy."""
+    the runs are here (and, with ``save``, copied to docs/results/ablations/histories.json), else
+    that copy."""
     found = {p.parent.name: json.loads(p.read_text()) for p in sorted(runs.glob("*/history.json"))}
+    if found and not save:
+        return found
     if found:
         HISTORIES.parent.mkdir(parents=True, exist_ok=True)
         HISTORIES.write_text(json.dumps(found, indent=0))
@@ -245,7 +248,7 @@ def subsets(bandai: dict, rigs: dict) -> str:
                   "other rigs ≥ 1 m: end drift %", "all 10 other-rig clips: end drift %"], rows)
 
 
-def render() -> dict[str, str]:
+def render(save: bool = True) -> dict[str, str]:
     out = {}
     bt, rigs = load("bandai-test/metrics.json"), load("other-rigs/metrics.json")
     if bt:
@@ -262,7 +265,7 @@ def render() -> dict[str, str]:
         out["bench"] = bench(load("bench.json"))
     if load("flight_cleanup.json"):
         out["cleanup"] = cleanup(load("flight_cleanup.json"))
-    hist = histories(ROOT / "runs" / "ablations")
+    hist = histories(ROOT / "runs" / "ablations", save)
     if load("ablations/metrics.json"):
         out["ablations"] = ablations(load("ablations/metrics.json"), hist)
     if "base" in hist:
@@ -284,7 +287,7 @@ def main() -> int:
     doc = args.doc
     text = doc.read_text()
     new = text
-    tables = render()
+    tables = render(save=not args.check)  # --check only reads
     for name in re.findall(r"<!-- BEGIN (\S+) -->", text):
         if name not in tables:
             print(f"results_tables: no data for table {name!r}; left as it is", file=sys.stderr)
