@@ -144,7 +144,7 @@ def test_euler_near_keeps_the_branch_and_rotation():
     rng = np.random.default_rng(3)
     ref = rng.uniform(-170, 170, (50, 3))
     ref[:, 1] = rng.uniform(95, 170, 50)  # the file's branch has |middle| > 90
-    rot = Rotation.from_euler("ZXY", ref, degrees=True)
+    rot = Rotation.from_euler("ZXY", ref, degrees=True).as_matrix()
     out = euler_near(rot, "ZXY", ref)
     np.testing.assert_allclose(out, ref, atol=1e-8)
     out = euler_near(rot, "ZXY", ref + 360.0)

@@ -105,8 +105,8 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
+from . import geometry
 from . import skeleton as sk
 from .contacts import _rest_heights, foot_contacts
 from .skeleton import FEET
@@ -364,11 +364,11 @@ def _rotation_columns(motion, j: int) -> tuple[str, np.ndarray]:
     return "".join(a for _, a in rot), np.array([c for c, _ in rot])
 
 
-def euler_near(rot: Rotation, order: str, ref_deg: np.ndarray) -> np.ndarray:
-    """Intrinsic Euler angles (F, 3) in degrees of ``rot`` for a 3-axis ``order`` (e.g.
-    "ZXY"), on the branch (a, b, c) or (a + 180, 180 - b, c + 180), each angle shifted by a
-    multiple of 360, that is nearest to ``ref_deg`` (F, 3)."""
-    a = rot.as_euler(order.upper(), degrees=True)
+def euler_near(mat: np.ndarray, order: str, ref_deg: np.ndarray) -> np.ndarray:
+    """Intrinsic Euler angles (F, 3) in degrees of the rotation matrices ``mat`` (F, 3, 3) for a
+    3-axis ``order`` (e.g. "ZXY"), on the branch (a, b, c) or (a + 180, 180 - b, c + 180), each
+    angle shifted by a multiple of 360, that is nearest to ``ref_deg`` (F, 3)."""
+    a = geometry.matrix_to_euler(mat, order.upper())
     alt = a + [180.0, 0.0, 180.0]
     alt[:, 1] = 180.0 - a[:, 1]
     best, cost = None, None
@@ -441,8 +441,7 @@ def clean_feet(motion, contacts=None, floor: float = 0.0, blend_frames: float = 
         rest = tuple(float(x) for x in rest_heights)
 
     g_pos = motion.global_positions()
-    g_rot = Rotation.from_quat(motion.global_rotations().reshape(-1, 4)).as_matrix()
-    g_rot = g_rot.reshape(motion.n_frames, motion.n_joints, 3, 3)
+    g_rot = geometry.quat_to_matrix(motion.global_rotations())  # (F, J, 3, 3)
     values = motion.channel_values.copy()
     info = {"contacts": contacts, "targets": np.full((motion.n_frames, 2, 3), np.nan),
             "corrections": np.zeros((motion.n_frames, 2, 3)), "rest_heights": rest,
@@ -477,7 +476,7 @@ def clean_feet(motion, contacts=None, floor: float = 0.0, blend_frames: float = 
         }
         for j, mat in new_local.items():
             order, cols = _rotation_columns(motion, j)
-            values[frames[:, None], cols] = euler_near(Rotation.from_matrix(mat), order, values[frames][:, cols])
+            values[frames[:, None], cols] = euler_near(mat, order, values[frames][:, cols])
     out = dataclasses.replace(motion, channel_values=values)
     return (out, info) if return_info else out
 

@@ -11,8 +11,8 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
+from . import geometry
 from .io import Motion
 
 
@@ -51,10 +51,10 @@ def move_joint(m: Motion, name: str, delta) -> Motion:
     if len(pos) != 3:
         raise ValueError(f"joint {name} has no X/Y/Z position channels to move")
     v, offsets = m.channel_values.copy(), m.offsets.copy()
-    rot = Rotation.from_quat(m.global_rotations()[:, j])
-    parent = m.parents[j]
-    parent_rot = Rotation.from_quat(m.global_rotations()[:, parent]) if parent >= 0 else Rotation.identity(m.n_frames)
-    v[:, col[j] + np.array(pos)] += parent_rot.inv().apply(rot.apply(delta))
+    q, parent = m.global_rotations(), m.parents[j]
+    parent_q = q[:, parent] if parent >= 0 else geometry.identity(m.n_frames)
+    world = geometry.quat_apply(q[:, j], delta)
+    v[:, col[j] + np.array(pos)] += geometry.quat_apply(geometry.quat_inverse(parent_q), world)
     for c in np.flatnonzero(m.parents == j):
         offsets[c] -= delta
         cpos = [k for k, ch in enumerate(m.channels[c]) if ch.endswith("position")]
