@@ -83,11 +83,26 @@ def test_mixamo_prefix(other_rigs):
 
 
 def test_unmappable_rig_lists_missing_and_names(samples):
-    m = renamed(read_bvh(samples["bandai_walk"]), {"LowerLeg_L": "Thingy", "Hand_R": "Paw"})
+    """Meaningless names on a hierarchy that is no biped (the right leg hung below the left
+    foot): neither names nor topology map it, and the error lists what is missing and the names."""
+    m = read_bvh(samples["bandai_walk"])
+    parents = m.parents.copy()
+    parents[m.joint_names.index("UpperLeg_R")] = m.joint_names.index("Foot_L")
+    m = dataclasses.replace(m, parents=parents, joint_names=["Thingy"] + [f"j{i}" for i in range(1, m.n_joints)])
     with pytest.raises(sk.MappingError) as e:
         sk.map_rig(m)
     msg = str(e.value)
     assert "left_knee" in msg and "right_wrist" in msg and "Thingy" in msg and "bandai_walk.bvh" in msg
+    assert "topology" in msg
+
+
+def test_names_that_miss_joints_are_completed_by_topology(samples):
+    m = read_bvh(samples["bandai_walk"])
+    odd = renamed(m, {"LowerLeg_L": "Thingy", "Hand_R": "Paw"})
+    got = sk.map_rig(odd)
+    assert got.joints == sk.map_rig(m).joints
+    assert got.rules["left_knee"] == got.rules["right_wrist"] == "topology"
+    assert got.rules["left_hip"] == "name: Bandai"
 
 
 def test_user_mapping_file(samples, tmp_path):
@@ -138,3 +153,99 @@ def test_resampling_rates(other_rigs):
     assert clip.fps == 100.0
     src = read_bvh(other_rigs / CMU)
     assert clip.n_frames == int(np.floor((src.n_frames - 1) * src.frame_time * 100 + 1e-9)) + 1
+
+
+# --- issue 13: more naming schemes, the topology fallback, mapping warnings ----------------
+
+BANDAI_LEFT = ("UpperLeg_L", "LowerLeg_L", "Foot_L", "Toes_L", "Shoulder_L", "UpperArm_L", "LowerArm_L", "Hand_L")
+SCHEMES = {  # Bandai's left-side joints (and Head) in each naming scheme; the right side mirrors it
+    "side prefix l/r": (["lHip", "lKnee", "lAnkle", "lToeJoint", "lCollar", "lShoulder", "lElbow", "lWrist"],
+                        "torso_head", lambda n: "r" + n[1:]),
+    "side prefix L_/R_": (["L_Thigh", "L_Calf", "L_Foot", "L_ToeBase", "L_Clavicle", "L_UpperArm", "L_Forearm",
+                           "L_Hand"], "Head", lambda n: "R_" + n[2:]),
+    "side suffix _l/_r": (["thigh_l", "calf_l", "foot_l", "ball_l", "clavicle_l", "upperarm_l", "lowerarm_l", "hand_l"],
+                          "head", lambda n: n[:-1] + "r"),
+    "CC_Base_": (["CC_Base_L_Thigh", "CC_Base_L_Calf", "CC_Base_L_Foot", "CC_Base_L_ToeBase", "CC_Base_L_Clavicle",
+                  "CC_Base_L_Upperarm", "CC_Base_L_Forearm", "CC_Base_L_Hand"], "CC_Base_Head",
+                 lambda n: n.replace("_L_", "_R_")),
+    "mixamorig": (["mixamorig:LeftUpLeg", "mixamorig:LeftLeg", "mixamorig:LeftFoot", "mixamorig:LeftToeBase",
+                   "mixamorig:LeftShoulder", "mixamorig:LeftArm", "mixamorig:LeftForeArm", "mixamorig:LeftHand"],
+                  "mixamorig:Head", lambda n: n.replace("Left", "Right")),
+    "Unity humanoid": (["LeftUpperLeg", "LeftLowerLeg", "LeftFoot", "LeftToes", "LeftShoulder", "LeftUpperArm",
+                        "LeftLowerArm", "LeftHand"], "Head", lambda n: n.replace("Left", "Right")),
+    "Blender .L": (["thigh.L", "shin.L", "foot.L", "toe.L", "shoulder.L", "upper_arm.L", "forearm.L", "hand.L"],
+                   "head", lambda n: n[:-1] + "R"),
+    "3ds Max Bip01": (["Bip01 L Thigh", "Bip01 L Calf", "Bip01 L Foot", "Bip01 L Toe0", "Bip01 L Clavicle",
+                       "Bip01 L UpperArm", "Bip01 L Forearm", "Bip01 L Hand"], "Bip01 Head",
+                      lambda n: n.replace(" L ", " R ")),
+}
+
+
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+def test_naming_schemes_map_to_same_joints(samples, scheme):
+    """The bundled walk renamed to each scheme maps onto the same joints, with the rule shown."""
+    m = read_bvh(samples["bandai_walk"])
+    left, head, to_right = SCHEMES[scheme]
+    names = dict(zip(BANDAI_LEFT, left))
+    names.update({k.replace("_L", "_R"): to_right(v) for k, v in zip(BANDAI_LEFT, left)})
+    names.update({"Head": head, "Hips": "pelvis_root", "Spine": "spine_01", "Chest": "spine_02", "Neck": "neck_01"})
+    got = sk.map_rig(renamed(m, names))
+    assert got.joints == sk.map_rig(m).joints
+    assert got.spine_chain == sk.map_rig(m).spine_chain
+    assert all(r.startswith("name") or r == "parent of the elbow" for r in got.rules.values())
+    assert "topology" not in got.rules.values()
+
+
+@pytest.mark.parametrize("clip", ["bandai_walk", CMU, NEURON])
+def test_meaningless_names_mapped_by_topology(samples, other_rigs, clip):
+    """joint0 .. jointN: the hierarchy and bone lengths alone give the same mapping as the names
+    (CMU: a hip-offset bone above each thigh, a clavicle and fingers on each arm; Neuron: no toe
+    joints, 59 joints with fingers)."""
+    m = read_bvh(samples[clip] if clip in samples else other_rigs / clip)
+    anon = renamed(m, {n: f"joint{i}" for i, n in enumerate(m.joint_names)})
+    ref, got = sk.map_rig(m), sk.map_rig(anon)
+    assert got.joints == ref.joints and got.spine_chain == ref.spine_chain
+    assert got.rig == "topology"
+    assert {got.rules[c] for c in sk.MAPPED_JOINTS if got.joints[c] >= 0} == {"topology"}
+
+
+def test_topology_left_right_from_geometry(samples):
+    """Mirror the joint order (right leg and arm first in the file): left is still left."""
+    m = read_bvh(samples["bandai_walk"])
+    swap = {n: n.replace("_L", "@").replace("_R", "_L").replace("@", "_R") for n in m.joint_names}
+    mirrored = renamed(m, swap)  # now "UpperLeg_L" names the body's right thigh
+    anon = renamed(m, {n: f"joint{i}" for i, n in enumerate(m.joint_names)})
+    got = sk.map_rig(anon)
+    assert m.joint_names[got.joints["left_hip"]] == "UpperLeg_L"
+    assert mirrored.joint_names[got.joints["left_hip"]] == "UpperLeg_R"
+
+
+def test_mapping_warnings(samples, other_rigs):
+    from stride.rigs import scale_bones
+
+    m = read_bvh(samples["bandai_walk"])
+    assert sk.mapping_warnings(load_clip(m, fps=None).joints) == []
+    assert sk.mapping_warnings(load_clip(other_rigs / CMU, fps=None).joints) == []
+    longer = scale_bones(m, ["LowerLeg_L"], 1.3)  # the left thigh 30 % longer
+    w = sk.mapping_warnings(load_clip(longer, fps=None).joints)
+    assert any("thigh" in x for x in w)
+    swapped = {f"{s}_{a}": f"{o}_{a}" for a in ("hip", "knee", "ankle", "toe")
+               for s, o in (("left", "right"), ("right", "left"))}  # the legs' sides swapped
+    names = sk.map_rig(m).describe(m)
+    user = {k: names[swapped.get(k, k)] for k in sk.MAPPED_JOINTS}
+    w = sk.mapping_warnings(load_clip(m, fps=None, mapping=user).joints)
+    assert any("swapped" in x for x in w)
+    arms_for_legs = {k: names[k.replace("hip", "shoulder").replace("knee", "elbow").replace("ankle", "wrist")]
+                     if k.split("_")[-1] in ("hip", "knee", "ankle") else names[k] for k in sk.MAPPED_JOINTS}
+    arms_for_legs.update({k: names[k.replace("shoulder", "hip").replace("elbow", "knee").replace("wrist", "ankle")]
+                          for k in sk.MAPPED_JOINTS if k.split("_")[-1] in ("shoulder", "elbow", "wrist")})
+    arms_for_legs.update({"left_toe": "Toes_L", "right_toe": "Toes_R"})
+    w = sk.mapping_warnings(load_clip(m, fps=None, mapping=arms_for_legs).joints)
+    assert any("legs shorter than arms" in x for x in w)
+
+
+def test_inspect_shows_rules_and_warnings(samples):
+    from stride.inspect import inspect_clip
+
+    info = inspect_clip(samples["bandai_walk"])
+    assert info["mapping_rules"]["left_hip"] == "name: Bandai" and info["warnings"] == []

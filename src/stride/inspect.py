@@ -7,7 +7,7 @@ import numpy as np
 
 from . import skeleton as sk
 from .features import load_clip
-from .io import read_bvh
+from .io import read_motion
 
 
 def inspect_clip(path, mapping=None, units: str | None = None, up: str | None = None) -> dict:
@@ -15,7 +15,7 @@ def inspect_clip(path, mapping=None, units: str | None = None, up: str | None = 
 
     Returns a JSON-ready dict; lengths are given in cm and in the file's units.
     """
-    motion = read_bvh(path)
+    motion = read_motion(path)
     info = {"file": str(path), "frames": motion.n_frames, "fps": round(motion.fps, 6),
             "duration_s": round(max(motion.n_frames - 1, 0) / motion.fps, 4),
             "joints": motion.n_joints, "channels": int(motion.channel_values.shape[1])}
@@ -31,7 +31,16 @@ def inspect_clip(path, mapping=None, units: str | None = None, up: str | None = 
         "root_path_length_file_units": round(path_cm / clip.scale_cm, 4),
         "lowest_foot_height_cm": round(float(np.percentile(feet.min(axis=1), 5)), 2),
         "mapping": clip.mapping.describe(motion),
+        # which rule picked each joint (name scheme, parent of the elbow, End Site, topology, user file)
+        "mapping_rules": {k: clip.mapping.rules.get(k) or "derived (spine curve / hip midpoint)"
+                          for k in sk.CANONICAL_JOINTS},
+        "warnings": sk.mapping_warnings(clip.joints),
     })
+    if hasattr(motion, "fbx_settings"):  # FBX: what the file states and whether stride used it
+        from .fbx import settings_report
+
+        info["fbx"], warning = settings_report(motion, clip, units)
+        info["warnings"] += [warning] if warning else []
     return info
 
 
@@ -49,11 +58,13 @@ def register_cli(sub) -> None:
             print(json.dumps(info, indent=1))
             return 0
         for k, v in info.items():
-            if k != "mapping":
+            if k not in ("mapping", "mapping_rules", "warnings"):
                 print(f"{k:28s} {v}")
-        print("mapping (canonical <- rig):")
+        print("mapping (canonical <- rig)  [rule]:")
         for k, v in info["mapping"].items():
-            print(f"  {k:15s} {v}")
+            print(f"  {k:15s} {v}  [{info['mapping_rules'][k]}]")
+        for w in info["warnings"]:
+            print(f"WARNING: {w}")
         return 0
 
     p.set_defaults(func=run)
