@@ -25,7 +25,7 @@ STEP = 32
 
 def reference_windows(window: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(x, clip_index, starts)``: windows every :data:`STEP` frames of each bundled clip."""
-    from stride.export import SAMPLE_DIR
+    from stride.io import SAMPLE_DIR
     from stride.features import frame_arrays, load_clip, window_inputs
 
     xs, clip, starts = [], [], []
@@ -43,7 +43,7 @@ def sha256(path: Path) -> str:
 
 
 def main() -> int:
-    from stride.export import SAMPLE_DIR
+    from stride.io import SAMPLE_DIR
     from stride.model import MODELS_DIR, SHIPPED, load_network
 
     x, clip, starts = reference_windows()

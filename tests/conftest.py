@@ -25,6 +25,18 @@ def other_rigs() -> Path:
 
 
 @pytest.fixture(scope="session")
+def fbx_dir() -> Path:
+    """``../shared/data/fbx`` (6 binary FBX CMU clips); skips the test when it is missing, fails it on CI."""
+    folder = SHARED / "data" / "fbx"
+    if not folder.is_dir() or not any(folder.glob("*.fbx")):
+        message = "../shared/data/fbx not found: these tests need the shared FBX clips beside the repo"
+        if os.environ.get("CI", "").lower() not in ("", "0", "false"):
+            pytest.fail(message)
+        pytest.skip(message)
+    return folder
+
+
+@pytest.fixture(scope="session")
 def samples() -> dict[str, Path]:
     """Bundled sample clips: name (e.g. ``"bandai_walk"``) -> path."""
     return {name: sample_path(name) for name in sample_names()}
@@ -50,3 +62,18 @@ def tiny_network_checkpoint(path):
     # ~1 cm/frame forward at leg 80 cm, height ~1.1 leg
     net.set_normalisation(np.zeros(57), np.full(57, 0.3), [0.012, 0.0, 1.1], [0.004, 0.002, 0.02])
     return save_checkpoint(path, net)
+
+
+def pytest_terminal_summary(terminalreporter):
+    """End the run by saying how many tests skipped and why (only ../shared may be missing)."""
+    skipped = terminalreporter.stats.get("skipped", [])
+    if not skipped:
+        return
+    reasons: dict[str, int] = {}
+    for report in skipped:
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
+        reason = reason.removeprefix("Skipped: ")
+        reasons[reason] = reasons.get(reason, 0) + 1
+    terminalreporter.section("skipped")
+    for reason, n in sorted(reasons.items(), key=lambda kv: -kv[1]):
+        terminalreporter.write_line(f"{n} test{'s' if n > 1 else ''} skipped: {reason}")

@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 
 from stride import metrics
+from stride.io import read_bvh
 from stride.contacts import clean_contacts, detect_contacts, foot_contacts
-from stride.footlock import foot_locking, resting_heights, support_joints
+from stride.footlock import foot_locking, foot_locking_v1, lowest_joint_locking, resting_heights, support_joints
 from stride.skeleton import LEFT_ANKLE, LEFT_TOE, PELVIS, RIGHT_ANKLE, RIGHT_TOE
 
 FPS = 100
@@ -16,11 +17,7 @@ DATA = Path(__file__).resolve().parents[1] / "src" / "stride" / "data"
 def bandai_canonical(name: str, fps=FPS) -> np.ndarray:
     """Canonical joints (F, 20, 3) cm of a bundled Bandai clip, positions linearly
     interpolated from 30 fps to ``fps``."""
-    path = DATA / name
-    if not path.exists():
-        pytest.skip(f"bundled clip {name} missing")
-    io = pytest.importorskip("stride.io")
-    motion = io.read_bvh(path)
+    motion = read_bvh(DATA / name)
     pos = motion.global_positions()
     g = {n: pos[:, i] for i, n in enumerate(motion.joint_names)}
     cols = [(g["UpperLeg_L"] + g["UpperLeg_R"]) / 2, g["Spine"], g["Chest"],
@@ -152,3 +149,111 @@ def test_foot_locking_stationary_clip_stays_put(wave):
     assert away.max() < 10.0                                        # measured: 1.4 cm
     assert metrics.end_drift(root, ref)[0] < 5.0
     assert np.abs(root[:, 1] - ref[:, 1]).mean() < 5.0
+
+
+# --- issue 13: lowest-joint locking and the rig-relative foot lock, on real clips ---------
+
+def _stripped(motion):
+    """The clip with its root translation frozen at frame 0: pose-only input."""
+    import dataclasses
+
+    v = motion.channel_values.copy()
+    j = motion.joint_names.index("Hips")
+    col = sum(len(c) for c in motion.channels[:j])
+    for k, ch in enumerate(motion.channels[j]):
+        if ch.endswith("position"):
+            v[:, col + k] = v[0, col + k]
+    return dataclasses.replace(motion, channel_values=v)
+
+
+@pytest.fixture(scope="module")
+def walk_motion():
+    from stride.io import read_bvh, sample_path
+
+    return read_bvh(sample_path("bandai_walk"))
+
+
+@pytest.mark.parametrize("method,limit", [("lowest-joint", 5.0), ("foot-locking", 12.0)])
+def test_pose_only_walk_end_drift(walk_motion, method, limit):
+    """stride.predict on the bundled walk with its root stripped, against the real root."""
+    import stride
+    from stride.features import load_clip
+
+    ref = load_clip(walk_motion)
+    traj = stride.predict(_stripped(walk_motion), method=method)
+    cm, pct = metrics.end_drift(traj.cm, ref.cm)
+    assert metrics.path_length(ref.cm)[-1] > 700
+    assert pct < limit  # measured: lowest-joint 2.7 %, foot-locking 9.0 % (v1: 5.1 %)
+    assert np.abs(traj.pelvis[:, 1] - ref.joints[:, PELVIS, 1]).mean() < 6.0  # the toe joint put on the floor: 4.4 cm low
+
+
+def test_lowest_joint_locking_is_the_lowest_joint(walk):
+    rel = walk - walk[:, PELVIS:PELVIS + 1]
+    root = lowest_joint_locking(rel, FPS, floor=2.0, start=walk[0, PELVIS])
+    feet = rel[:, [LEFT_ANKLE, LEFT_TOE, RIGHT_ANKLE, RIGHT_TOE]]
+    low = feet[:, :, 1].argmin(axis=1)
+    rows = np.arange(1, len(rel))
+    expect = -(feet[rows, low[1:]] - feet[rows - 1, low[1:]])[:, [0, 2]]
+    np.testing.assert_allclose(np.diff(root[:, [0, 2]], axis=0), expect, atol=1e-9)
+    np.testing.assert_allclose(root[:, 1], 2.0 - feet[:, :, 1].min(axis=1))
+    np.testing.assert_allclose(root[0, [0, 2]], walk[0, PELVIS, [0, 2]])
+
+
+@pytest.mark.parametrize("lock", [foot_locking, lowest_joint_locking])
+def test_rig_relative_locks_scale_with_the_body(walk, lock):
+    """No threshold in cm: a body 0.8x the size walks the same path 0.8x as long, exactly."""
+    rel = walk - walk[:, PELVIS:PELVIS + 1]
+    np.testing.assert_allclose(lock(0.8 * rel, FPS), 0.8 * lock(rel, FPS), atol=1e-9)
+
+
+def test_v1_lock_kept_unchanged(walk):
+    """foot_locking_v1 is the state machine before issue 13 (the fusion's), numbers as measured then."""
+    ref = walk[:, PELVIS]
+    root = foot_locking_v1(walk - walk[:, :1], FPS, start=ref[0])
+    assert metrics.end_drift(root, ref)[1] == pytest.approx(5.2, abs=0.3)
+
+
+@pytest.mark.parametrize("method", ["lowest-joint", "foot-locking"])
+def test_locks_on_synthetic_rigs(walk_motion, method):
+    """The same walk replayed on other rigs (stride.rigs): the end point, in leg lengths, moves by
+    under 3 % of the path (measured at most 1.4 %)."""
+    import stride
+    from stride import rigs
+    from stride.features import load_clip
+
+    ref = load_clip(walk_motion)
+    base = stride.predict(_stripped(walk_motion), method=method)
+    path = metrics.path_length(ref.cm)[-1]
+    for alt in (rigs.scale_bones(walk_motion, ["LowerLeg", "Foot"], 1.15),
+                rigs.scale_bones(walk_motion, ["UpperLeg_"], 1.4),
+                rigs.move_joint(walk_motion, "Hips", [0.0, 8.0, 0.0])):
+        clip = load_clip(alt)
+        t = stride.predict(_stripped(alt), method=method)
+        d = (t.pelvis[-1] - t.pelvis[0])[[0, 2]] / clip.leg - (base.pelvis[-1] - base.pelvis[0])[[0, 2]] / ref.leg
+        assert 100 * np.linalg.norm(d) * ref.leg / path < 3.0
+
+
+def test_rig_relative_lock_bridges_run_flights_and_stands_still():
+    """On the bundled run the flights are bridged (22 % end drift; lowest-joint locking, which
+    locks a swinging foot in flight, 53 %); on the wave clip the body stays within 1.5 cm."""
+    import stride
+    from stride.features import load_clip
+    from stride.io import read_bvh, sample_path
+
+    run = read_bvh(sample_path("bandai_run"))
+    ref = load_clip(run)
+    new = metrics.end_drift(stride.predict(_stripped(run), method="foot-locking").cm, ref.cm)[1]
+    low = metrics.end_drift(stride.predict(_stripped(run), method="lowest-joint").cm, ref.cm)[1]
+    assert new < 30.0 and low > 40.0
+    wave = read_bvh(sample_path("bandai_wave"))
+    for method in ("foot-locking", "lowest-joint"):
+        p = stride.predict(_stripped(wave), method=method).pelvis
+        assert np.linalg.norm((p - p[0])[:, [0, 2]], axis=1).max() < 3.0  # measured 1.4 cm
+
+
+def test_evaluate_knows_the_foot_methods():
+    from stride.evaluation import parse_methods
+
+    labels, table = parse_methods("fusion,lowest-joint,foot-locking,foot-locking-v1")
+    assert labels == ["fusion", "lowest-joint", "foot-locking", "foot-locking-v1"]
+    assert table["lowest-joint"] == ("lowest-joint", None)

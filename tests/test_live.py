@@ -2,15 +2,16 @@
 
 A small deterministic network (as in test_reconstruction.py, exported to ONNX beside its
 checkpoint like the shipped models) so that the tests check the live pipeline whatever the
-shipped weights.  Streams are sent faster than real time: the relay works on the senders' time
-tags (/VMC/Ext/T), not on arrival times.
+shipped weights.  Most relay tests run without a network and on an injected clock: packets go
+in through ``VMCRelay.handle_packet(data, t)`` and ``poll(t)``, and forwarded datagrams come out
+through the relay's ``sink``, so nothing depends on how fast the machine is.  One test runs the
+real sockets on loopback.  Latency is measured by ``stride bench`` / benchmarks/, never asserted.
 """
 from __future__ import annotations
 
 import contextlib
 import dataclasses
 import io
-import os
 import socket
 import threading
 import time
@@ -42,24 +43,22 @@ def runner(tmp_path_factory):
     return Runner(path, threads=1)
 
 
-class Receiver:
-    """A python-osc server standing in for the receiving app (VSeeFace, Warudo, ...)."""
+class Decoder:
+    """Decodes forwarded VMC datagrams into frames, as the receiving app (VSeeFace, Warudo, ...) would."""
 
     def __init__(self):
         self.frames: list[dict] = []
         self.other: list[tuple] = []
         self._cur: dict = {}
-        d = dispatcher.Dispatcher()
-        d.map(live.ROOT_ADDRESS, self._root)
-        d.map(live.BONE_ADDRESS, self._bone)
-        d.map(live.TIME_ADDRESS, self._time)
-        d.map(live.OK_ADDRESS, lambda *a: None)
-        d.set_default_handler(self._other)
-        self.server = osc_server.BlockingOSCUDPServer(("127.0.0.1", 0), d)
-        self.server.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
-        self.address = self.server.server_address
-        self.thread = threading.Thread(target=self.server.serve_forever, kwargs={"poll_interval": 0.02}, daemon=True)
-        self.thread.start()
+        self.dispatcher = dispatcher.Dispatcher()
+        self.dispatcher.map(live.ROOT_ADDRESS, self._root)
+        self.dispatcher.map(live.BONE_ADDRESS, self._bone)
+        self.dispatcher.map(live.TIME_ADDRESS, self._time)
+        self.dispatcher.map(live.OK_ADDRESS, lambda *a: None)
+        self.dispatcher.set_default_handler(self._other)
+
+    def feed(self, data: bytes) -> None:
+        self.dispatcher.call_handlers_for_packet(data, ("127.0.0.1", 0))
 
     def _root(self, address, *args):
         self._cur = {"root": args, "bones": [], "extra": []}
@@ -75,18 +74,49 @@ class Receiver:
     def _other(self, address, *args):
         (self._cur["extra"] if self._cur else self.other).append((address, args))
 
-    def wait(self, n: int, timeout: float = 10.0) -> None:
-        end = time.monotonic() + timeout
-        while len(self.frames) < n and time.monotonic() < end:
-            time.sleep(0.01)
-
     def roots_cm(self) -> np.ndarray:
         """Received root positions, canonical cm."""
         return live.unity_to_canonical(np.array([f["root"][1:4] for f in self.frames]))
 
+
+class Receiver(Decoder):
+    """A python-osc UDP server on loopback standing in for the receiving app."""
+
+    def __init__(self):
+        super().__init__()
+        self.server = osc_server.BlockingOSCUDPServer(("127.0.0.1", 0), self.dispatcher)
+        # room for a burst (a stream's first window releases T - D frames at once)
+        self.server.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        self.address = self.server.server_address
+        self.thread = threading.Thread(target=self.server.serve_forever, kwargs={"poll_interval": 0.02}, daemon=True)
+        self.thread.start()
+
+    def wait(self, n: int, timeout: float = 60.0) -> None:
+        """Until ``n`` frames arrived (the timeout only stops a broken test from hanging)."""
+        end = time.monotonic() + timeout
+        while len(self.frames) < n and time.monotonic() < end:
+            time.sleep(0.01)
+
     def close(self):
         self.server.shutdown()
         self.server.server_close()
+
+
+def simulated_relay(runner, delay: int, **kw) -> tuple[live.VMCRelay, Decoder]:
+    """A relay whose output goes to a :class:`Decoder` instead of the network."""
+    out = Decoder()
+    kw.setdefault("status_every", None)
+    return live.VMCRelay("127.0.0.1:0", "127.0.0.1:9", runner, delay, sink=out.feed, **kw), out
+
+
+def feed(relay: live.VMCRelay, packets, hz: float = 100.0, t0: float = 1000.0) -> float:
+    """Deliver ``packets`` to the relay at ``hz`` on a simulated clock; returns the last time."""
+    t = t0
+    for i, data in enumerate(packets):
+        t = t0 + i / hz
+        relay.handle_packet(data, t)
+        relay.poll(t)
+    return t
 
 
 @contextlib.contextmanager
@@ -235,56 +265,56 @@ def test_missing_optional_bones():
 # End to end.
 
 @pytest.mark.parametrize("delay", [64, 8])
-def test_end_to_end_matches_offline(runner, receiver, delay):
-    """Replay the walk with its root stripped through the relay: every frame arrives, with the
+def test_end_to_end_matches_offline(runner, delay):
+    """Replay the walk with its root stripped through the relay: every frame comes out, with the
     root of offline streaming prediction (= `stride predict` at D = T) to 1e-3 cm."""
     rep = live.VMCReplayer(WALK, strip_root=True)
     joints, lumbar = rep.canonical_frames()
     packets = [rep.bundle(i) for i in range(rep.n_frames)]
-    relay = live.VMCRelay("127.0.0.1:0", receiver.address, runner, delay, status_every=None)
-    rep.to = relay.listen_address
-    with running(relay):
-        send_paced(rep.send, packets)
-        receiver.wait(rep.n_frames)
-    assert len(receiver.frames) == rep.n_frames == relay.stats["frames_out"]
-    assert [f["t"] for f in receiver.frames] == [np.float32(i / 100) for i in range(rep.n_frames)]
+    relay, out = simulated_relay(runner, delay)
+    feed(relay, packets)
+    relay.flush()
+    assert len(out.frames) == rep.n_frames == relay.stats["frames_out"]
+    assert [f["t"] for f in out.frames] == [np.float32(i / 100) for i in range(rep.n_frames)]
     assert relay.stats["errors"] == 0 and relay.stats["sessions"] == 1
     # the pose is passed through unchanged, the root replaced: pelvis on the estimate
-    assert receiver.frames[10]["bones"] == [tuple(m.params) for m in OscBundle(packets[10])
-                                            if m.address == live.BONE_ADDRESS]
-    got = receiver.roots_cm()
+    assert out.frames[10]["bones"] == [tuple(m.params) for m in OscBundle(packets[10])
+                                       if m.address == live.BONE_ADDRESS]
+    got = out.roots_cm()
     want = offline(runner, joints, lumbar, delay) - joints[:, sk.PELVIS]  # relay sends pelvis - its offset from root
-    err = np.abs(got - want).max()
+    assert np.abs(got - want).max() < 1e-3
     if delay == runner.window:  # equals offline `predict` (full ensemble) on the clip as sent
-        traj = predict(dataclasses.replace(rep.clip, joints=joints, lumbar=lumbar), model=runner, method="unet", step=1)
+        traj = predict(dataclasses.replace(rep.clip, joints=joints, lumbar=lumbar), model=runner, method="unet",
+                       step=relay.predictor.stride)
         np.testing.assert_allclose(traj.pelvis - joints[:, sk.PELVIS], want, atol=1e-6)
-    lat = relay.latency_summary()
-    print(f"\nD={delay}: max |root - offline| = {err:.2e} cm; added latency (receive -> forward): steady p50 "
-          f"{lat['latency_steady_p50_ms']:.2f} ms p99 {lat['latency_steady_p99_ms']:.2f} ms max "
-          f"{lat['latency_steady_max_ms']:.2f} ms; all frames incl. first-window batch p99 "
-          f"{lat['latency_p99_ms']:.2f} ms max {lat['latency_max_ms']:.2f} ms; hold p50 {lat['hold_p50_ms']:.0f} ms")
-    assert err < 1e-3
-    # p99 < 5 ms is the target; on a machine whose cores are all taken by other jobs (load average
-    # above the core count) the scheduler's time slices dominate the tail, so only a loose bound
-    busy = os.getloadavg()[0] > (os.cpu_count() or 1)
-    limit = 25.0 if busy else 5.0
-    if busy:
-        print(f"  (machine oversubscribed: load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; "
-              f"asserting p99 < {limit:g} ms instead of 5 ms)")
-    assert lat["latency_steady_p99_ms"] < limit
 
 
-def test_resamples_a_60_hz_stream(runner, receiver):
+def test_relay_over_udp_on_loopback(runner, receiver):
+    """The real sockets: a replayer sends, the relay forwards, a python-osc server receives."""
+    rep = live.VMCReplayer(WALK, strip_root=True)
+    joints, lumbar = rep.canonical_frames()
+    n = 150
+    relay = live.VMCRelay("127.0.0.1:0", receiver.address, runner, 8, status_every=None)
+    rep.to = relay.listen_address
+    with running(relay):
+        send_paced(rep.send, [rep.bundle(i) for i in range(n)], hz=100.0)
+        receiver.wait(n - 8)  # the last D frames are held until the stream ends
+    receiver.wait(n)
+    assert [f["t"] for f in receiver.frames] == [np.float32(i / 100) for i in range(n)]
+    assert relay.stats["errors"] == 0 and relay.stats["send_errors"] == 0
+    want = offline(runner, joints[:n], lumbar[:n], 8) - joints[:n, sk.PELVIS]
+    assert np.abs(receiver.roots_cm() - want).max() < 1e-3
+
+
+def test_resamples_a_60_hz_stream(runner):
     """A 60 Hz sender: the pose is linearly resampled to 100 Hz by the time tags, and each frame
     gets the estimate interpolated at its own time."""
     rep = live.VMCReplayer(WALK, rate=60.0, strip_root=True)
     joints, lumbar = rep.canonical_frames()
     n = rep.n_frames
-    relay = live.VMCRelay("127.0.0.1:0", receiver.address, runner, 16, status_every=None)
-    rep.to = relay.listen_address
-    with running(relay):
-        send_paced(rep.send, [rep.bundle(i) for i in range(n)])
-        receiver.wait(n)
+    relay, receiver = simulated_relay(runner, 16)
+    feed(relay, [rep.bundle(i) for i in range(n)], hz=60.0)
+    relay.flush()
     assert len(receiver.frames) == n and relay.stats["errors"] == 0
     # reference: the same resampling offline
     t_in = np.array([np.float32(i / 60.0) for i in range(n)], dtype=np.float64)
@@ -336,12 +366,11 @@ def _without(data: bytes, bone: str) -> bytes:
     return b.build().dgram
 
 
-def test_faults_are_counted_and_well_formed_frames_forwarded(runner, receiver):
+def test_faults_are_counted_and_well_formed_frames_forwarded(runner):
     rep = live.VMCReplayer(WALK, strip_root=True)
     status = io.StringIO()
-    relay = live.VMCRelay("127.0.0.1:0", receiver.address, runner, 4, max_gap=25, idle_flush=2.0,
-                          status_every=0.05, status_stream=status)
-    rep.to = relay.listen_address
+    relay, receiver = simulated_relay(runner, 4, max_gap=25, idle_flush=2.0, status_every=0.05,
+                                      status_stream=status)
     frame = lambda i, t=None: rep.bundle(i, i / 100 if t is None else t)  # noqa: E731
     sent, expected = [], []
 
@@ -368,12 +397,8 @@ def test_faults_are_counted_and_well_formed_frames_forwarded(runner, receiver):
         good(i)
     for i in range(0, 100):                                                # sender restart: time from 0
         good(300 + i, i / 100)
-    with running(relay):
-        send_paced(rep.send, sent, hz=500.0)
-        deadline = time.monotonic() + 10
-        while relay.stats["packets"] < len(sent) and time.monotonic() < deadline:
-            time.sleep(0.01)
-    receiver.wait(len(expected))
+    feed(relay, sent, hz=500.0)
+    relay.flush()
     s = relay.stats
     print("\nrelay stats:", {k: v for k, v in s.items() if v})
     assert s["errors"] == 0 and s["send_errors"] == 0
@@ -397,23 +422,20 @@ def test_faults_are_counted_and_well_formed_frames_forwarded(runner, receiver):
     assert lines and all(line.startswith("stride relay: in ") for line in lines) and "latency" in lines[-1]
 
 
-def test_reorder_buffer_puts_swapped_frames_back(runner, receiver):
+def test_reorder_buffer_puts_swapped_frames_back(runner):
     rep = live.VMCReplayer(WALK, strip_root=True)
-    relay = live.VMCRelay("127.0.0.1:0", receiver.address, runner, 4, reorder=1, status_every=None)
-    rep.to = relay.listen_address
+    relay, receiver = simulated_relay(runner, 4, reorder=1)
     order = list(range(80))
     order[40], order[41] = 41, 40
-    with running(relay):
-        send_paced(rep.send, [rep.bundle(i) for i in order], hz=500.0)
-        receiver.wait(80)
+    feed(relay, [rep.bundle(i) for i in order], hz=500.0)
+    relay.flush()
     assert [f["t"] for f in receiver.frames] == [np.float32(i / 100) for i in range(80)]
     assert relay.stats["reordered"] == 1 and relay.stats["late"] == 0
 
 
-def test_stream_without_time_tags_uses_arrival_times(runner, receiver):
+def test_stream_without_time_tags_uses_arrival_times(runner):
     rep = live.VMCReplayer(WALK, strip_root=True)
-    relay = live.VMCRelay("127.0.0.1:0", receiver.address, runner, 4, status_every=None)
-    rep.to = relay.listen_address
+    relay, receiver = simulated_relay(runner, 4)
 
     def untimed(i):
         b = OscBundleBuilder(IMMEDIATELY)
@@ -424,11 +446,8 @@ def test_stream_without_time_tags_uses_arrival_times(runner, receiver):
         return b.build().dgram
 
     packets = [untimed(i) for i in range(70)]
-    with running(relay):
-        send_paced(rep.send, packets + [packets[-1]], hz=100.0)
-        end = time.monotonic() + 5
-        while relay.stats["frames_out"] < 70 and time.monotonic() < end:
-            time.sleep(0.01)
+    last = feed(relay, packets + [packets[-1]], hz=100.0)
+    relay.poll(last + 10.0)  # idle: the stream has ended, what it held is forwarded
     assert relay.stats["frames_out"] == 70 and relay.stats["duplicates"] == 1
     assert relay.stats["errors"] == 0
 
@@ -436,13 +455,23 @@ def test_stream_without_time_tags_uses_arrival_times(runner, receiver):
 # ----------------------------------------------------------------------------------------
 # Replayer and command line.
 
-def test_replayer_runs_in_real_time(receiver):
+def test_replayer_paces_frames_at_its_rate(receiver):
+    """On a simulated clock: frame n leaves at n / rate after the start, whatever the machine's speed."""
     rep = live.VMCReplayer(WALK, to=receiver.address, rate=200.0, strip_root=True)
-    t = time.perf_counter()
-    assert rep.run(frames=40) == 40
-    elapsed = time.perf_counter() - t
+    now = [50.0]
+    sent_at = []
+    send = rep.send
+    rep.send = lambda data: (sent_at.append(now[0]), send(data))
+
+    def sleep(dt):
+        assert dt > 0
+        now[0] += dt
+
+    assert rep.run(frames=40, clock=lambda: now[0], sleep=sleep) == 40
+    np.testing.assert_allclose(np.diff(sent_at), 1 / 200.0, atol=1e-9)
     receiver.wait(40)
-    assert 0.18 <= elapsed < 1.0 and len(receiver.frames) == 40
+    assert len(receiver.frames) == 40
+    assert [f["t"] for f in receiver.frames] == [np.float32(i / 200.0) for i in range(40)]
     f = receiver.frames[5]
     assert f["root"] == ("root", 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
     assert {b[0] for b in f["bones"]} >= set(live.REQUIRED_BONES)

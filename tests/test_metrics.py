@@ -153,7 +153,6 @@ def test_evaluate_and_summarise_overall_and_per_class():
     assert ov["clip_mean"]["disp_err_10s"] == pytest.approx(100.0)
 
 
-@pytest.mark.skipif(not BANDAI_WALK.exists(), reason="bundled Bandai walk clip missing")
 def test_real_clip_prediction_equal_to_reference_gives_zero_errors():
     ref = hips_trajectory(BANDAI_WALK)
     assert len(ref) > 500 and m.path_length(ref)[-1] > 500  # a real walk of several metres

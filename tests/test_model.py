@@ -6,6 +6,7 @@ validation, one test clip), with small widths and a few dozen steps, to stay fas
 from __future__ import annotations
 
 import hashlib
+import itertools
 import importlib.util
 import json
 import os
@@ -222,8 +223,9 @@ def test_input_subset_hides_joints(cache, tmp_path):
 
 
 def test_anneal_lowers_the_learning_rate_on_the_clock(cache, tmp_path):
-    # time limit 1000 s, anneal over the last 2000 s: half-way through the cosine from the start
-    train(cache, tmp_path, epochs=1, time_limit_s=1000.0, anneal_s=2000.0, **FAST)
+    # time limit 1000 s, anneal over the last 2000 s: half-way through the cosine from the start;
+    # a clock that stands still, so the result does not depend on how fast the machine trains
+    train(cache, tmp_path, epochs=1, time_limit_s=1000.0, anneal_s=2000.0, clock=lambda: 1e6, **FAST)
     lr = json.loads((tmp_path / "history.json").read_text())[-1]["lr"]
     assert lr == pytest.approx(1e-3 * (0.05 + 0.95 * 0.5), rel=0.01)
 
@@ -248,7 +250,8 @@ def test_resume_continues(cache, tiny_run, tmp_path):
 
 
 def test_time_limit_saves_mid_epoch_and_resumes(cache, tmp_path):
-    train(cache, tmp_path, epochs=1, time_limit_s=0.0, **FAST)  # stops after the first batch
+    ticks = itertools.count()  # a clock that moves 1 s per reading: the limit is passed at the first check
+    train(cache, tmp_path, epochs=1, time_limit_s=0.5, clock=lambda: float(next(ticks)), **FAST)  # stops after the first batch
     ckpt = load_checkpoint(tmp_path / "last.pt")
     assert ckpt["epoch"] == 0 and ckpt["step"] == 1 and ckpt["partial"]["steps"] == 1
     assert not (tmp_path / "best.pt").exists()
@@ -337,14 +340,11 @@ def _reference_script():
 @pytest.mark.parametrize("name", SHIPPED)
 def test_shipped_model_matches_reference(name):
     path = MODELS_DIR / f"{name}.pt"
-    if not path.exists():
-        pytest.skip(f"shipped model {path.name} is not in {MODELS_DIR} yet (trained later by the lead)")
-    if not REFERENCE.exists():
-        pytest.skip(f"{REFERENCE} missing: run `python benchmarks/make_reference_predictions.py`")
+    assert path.is_file(), f"shipped model {path.name} missing from {MODELS_DIR}"
+    assert REFERENCE.is_file(), f"{REFERENCE} missing: run `python benchmarks/make_reference_predictions.py`"
     ref = np.load(REFERENCE)
-    if name not in ref:
-        pytest.skip(f"{REFERENCE.name} has no predictions for {name}: run "
-                    "`python benchmarks/make_reference_predictions.py`")
+    assert name in ref, (f"{REFERENCE.name} has no predictions for {name}: run "
+                         "`python benchmarks/make_reference_predictions.py`")
     sha = hashlib.sha256(path.read_bytes()).hexdigest()
     assert str(ref[f"{name}__sha256"]) == sha, (
         f"{path.name} changed since {REFERENCE.name} was made; if it was retrained on purpose, rerun "

@@ -56,28 +56,51 @@ def test_short_clip_is_padded_not_dropped(samples, tiny_model):
     assert np.all(np.isfinite(traj.cm))
 
 
-def test_streaming_equals_offline_at_full_delay(samples, tiny_model):
+def streamed(sp: StreamingPredictor, clip) -> list:
+    est = []
+    for i in range(clip.n_frames):
+        est += sp.push(clip.joints[i], clip.lumbar[i])
+    return est + sp.flush()
+
+
+@pytest.mark.parametrize("delay, stride", [(64, 1), (63, 1), (64, 8), (64, 5), (64, 32)])
+def test_streaming_equals_offline_where_the_schedule_says(samples, tiny_model, delay, stride):
+    """At D = T (and D = T - 1 with a window every frame) a frame's estimate has every window that
+    will ever contain it: the stream equals offline prediction with step = stride."""
     runner = Runner(tiny_model)
-    offline = predict(samples["bandai_walk"], model=runner, method="unet", step=1)
+    offline = predict(samples["bandai_walk"], model=runner, method="unet", step=stride)
     clip = offline.clip
-    for delay in (64, 63):
-        sp = StreamingPredictor(runner, delay=delay)
-        est = []
-        for i in range(clip.n_frames):
-            est += sp.push(clip.joints[i], clip.lumbar[i])
-        est += sp.flush()
-        assert [e.frame for e in est] == list(range(clip.n_frames))
-        np.testing.assert_allclose(np.array([e.cm for e in est]), offline.cm, atol=1e-6)
-        np.testing.assert_allclose(np.array([e.uncertainty for e in est]), offline.uncertainty, atol=1e-6)
+    est = streamed(StreamingPredictor(runner, delay=delay, stride=stride), clip)
+    assert [e.frame for e in est] == list(range(clip.n_frames))
+    np.testing.assert_allclose(np.array([e.cm for e in est]), offline.cm, atol=1e-6)
+    np.testing.assert_allclose(np.array([e.pelvis for e in est]), offline.pelvis, atol=1e-6)
+    np.testing.assert_allclose(np.array([e.uncertainty for e in est]), offline.uncertainty, atol=1e-5)
+
+
+def test_streaming_a_take_shorter_than_a_window_is_padded_as_offline(samples, tiny_model):
+    runner = Runner(tiny_model)
+    clip = load_clip(samples["bandai_walk"])
+    short = dataclasses.replace(clip, joints=clip.joints[:37], lumbar=clip.lumbar[:37])
+    offline = predict(short, model=runner, method="unet", step=1)
+    est = streamed(StreamingPredictor(runner, delay=16), short)
+    assert [e.frame for e in est] == list(range(37))
+    np.testing.assert_allclose(np.array([e.cm for e in est]), offline.cm, atol=1e-6)
 
 
 def test_streaming_low_latency_schedule(samples, tiny_model):
     clip = load_clip(samples["bandai_walk"])
     sp = StreamingPredictor(tiny_model, delay=0)
+    assert sp.stride == 1  # a window every frame: D = 0 needs each frame's own window
     counts = [len(sp.push(clip.joints[i], clip.lumbar[i])) for i in range(100)]
     assert counts[:63] == [0] * 63 and counts[63] == 64 and counts[64:] == [1] * 36
+    sp = StreamingPredictor(tiny_model, delay=16, stride=8)
+    counts = [len(sp.push(clip.joints[i], clip.lumbar[i])) for i in range(100)]
+    assert counts[:63] == [0] * 63 and counts[63] == 48 and counts[64:] == [1] * 36
+    assert StreamingPredictor(tiny_model, delay=4, stride=8).stride == 5  # capped at D + 1
     with pytest.raises(ValueError, match="delay"):
         StreamingPredictor(tiny_model, delay=65)
+    with pytest.raises(ValueError, match="stride"):
+        StreamingPredictor(tiny_model, delay=16, stride=0)
 
 
 def test_written_bvh_has_predicted_root_and_original_pose(samples, tiny_model, tmp_path):

@@ -2,8 +2,9 @@
 
 Measures, in one run and on the same clip:
 
-* streaming: one :class:`~stride.streaming.StreamingPredictor` on one core, one push per
-  frame (one network call per frame), per-frame latency p50 / p99 and frames/s;
+* streaming: one :class:`~stride.streaming.StreamingPredictor` on one core at the default delay
+  and window stride, one push per frame: per-push latency p50 / p99 / max, frames/s, and how
+  many 100 Hz streams one core sustains;
 * offline: :func:`~stride.reconstruction.predict_clip` on all cores (batched windows);
 * the paper-style baseline: plain PyTorch eager inference with batch 1, one window per frame;
 * FLOPs per window (analytic, 2 × conv MACs) and the fraction of one core's measured peak
@@ -17,6 +18,7 @@ import time
 
 import numpy as np
 
+from .extras import MissingDependencyError, require
 from .features import load_clip, window_inputs
 from .io import sample_path
 
@@ -47,49 +49,80 @@ def _demo_clip():
 
 
 def bench(model: str = "unet", step: int | None = None, repeats: int = 3) -> dict:
-    """Run every measurement; returns one JSON-ready dict."""
-    import torch
+    """Run every measurement; returns one JSON-ready dict.
 
-    from .model import conv_macs
-    from .reconstruction import DEFAULT_STEP, Runner, predict_clip
-    from .streaming import StreamingPredictor
+    The eager-PyTorch baseline (and the FLOP count, from the PyTorch model) needs the
+    ``train`` extra; without it those entries are absent and ``"eager_skipped"`` says why.
+    """
+    from .reconstruction import DEFAULT_STEP, Runner
 
     step = step or DEFAULT_STEP
     clip = _demo_clip()
-    n = clip.n_frames
     cores = os.cpu_count() or 1
-    res: dict = {"model": model, "frames": n, "cores": cores, "step": step}
-
-    # streaming, one core
+    res: dict = {"model": model, "frames": clip.n_frames, "cores": cores, "step": step}
     one = Runner(model, threads=1)
     res["backend"] = one.backend
+    res["streaming"] = _bench_streaming(clip, one, repeats)
+    res["offline"] = _bench_offline(clip, Runner(model, threads=cores), step, repeats)
+    res["offline"]["threads"] = cores
+    try:
+        require("torch", "the eager-PyTorch baseline of stride bench")
+    except MissingDependencyError as e:
+        res["eager_skipped"] = str(e)
+        return res
+    res.update(_bench_eager(clip, Runner(model, backend="torch", threads=1), cores))
+    res["streaming"]["fraction_of_core_peak"] = float(
+        res["flops_per_window"] * res["streaming"]["frames_per_s"] / (res["core_peak_gflops_measured"] * 1e9))
+    res["speedup_streaming_vs_eager_batch1"] = res["streaming"]["frames_per_s"] / res["eager_batch1"]["frames_per_s"]
+    res["speedup_offline_vs_eager_batch1"] = res["offline"]["frames_per_s"] / res["eager_batch1"]["frames_per_s"]
+    return res
+
+
+def _bench_streaming(clip, runner, repeats: int) -> dict:
+    """One :class:`~stride.streaming.StreamingPredictor` at the default delay and stride, one push
+    per frame: per-push latency (p50, p99, max), frames/s, and the 100 Hz streams one core sustains."""
+    from .streaming import DEFAULT_DELAY, StreamingPredictor
+
     lat = []
     for _ in range(repeats):
-        sp = StreamingPredictor(one, delay=one.window)
-        for i in range(n):
+        sp = StreamingPredictor(runner, delay=DEFAULT_DELAY)
+        run = []
+        for i in range(clip.n_frames):
             t = time.perf_counter()
             sp.push(clip.joints[i], clip.lumbar[i])
-            lat.append(time.perf_counter() - t)
-    lat_ms = np.array(lat[one.window:]) * 1e3  # frames that run the network
-    res["streaming"] = {"frames_per_s": float(1e3 / lat_ms.mean()), "latency_p50_ms": float(np.percentile(lat_ms, 50)),
-                        "latency_p99_ms": float(np.percentile(lat_ms, 99))}
+            run.append(time.perf_counter() - t)
+        lat += run[runner.window:]  # from the first window on (before it, pushes only store)
+    lat_ms = np.array(lat) * 1e3
+    fps = float(1e3 / lat_ms.mean())
+    return {"delay": sp.delay, "stride": sp.stride, "frames_per_s": fps, "streams_100hz_per_core": fps / 100.0,
+            "latency_p50_ms": float(np.percentile(lat_ms, 50)), "latency_p99_ms": float(np.percentile(lat_ms, 99)),
+            "latency_max_ms": float(lat_ms.max())}
 
-    # offline, all cores
-    allc = Runner(model, threads=cores)
-    predict_clip(clip, allc, step=step)
+
+def _bench_offline(clip, runner, step: int, repeats: int) -> dict:
+    """:func:`~stride.reconstruction.predict_clip` on all cores: frames/s."""
+    from .reconstruction import predict_clip
+
+    predict_clip(clip, runner, step=step)
     t = time.perf_counter()
     for _ in range(repeats):
-        predict_clip(clip, allc, step=step)
-    res["offline"] = {"frames_per_s": float(repeats * n / (time.perf_counter() - t)), "threads": cores}
+        predict_clip(clip, runner, step=step)
+    return {"frames_per_s": float(repeats * clip.n_frames / (time.perf_counter() - t))}
 
-    # eager PyTorch, batch 1 (paper-style): one window per frame
-    eager = Runner(model, backend="torch", threads=1)
-    a_pose = (clip.joints[:, 1:] - clip.joints[:, :1]) / clip.leg
+
+def _bench_eager(clip, eager, cores: int) -> dict:
+    """Plain PyTorch eager inference (paper-style): batch 1, one window per frame; then batched."""
+    import torch
+
     from .features import heading_angles
+    from .model import conv_macs
 
+    n = clip.n_frames
+    a_pose = (clip.joints[:, 1:] - clip.joints[:, :1]) / clip.leg
     heading = heading_angles(clip.joints)
     starts = np.arange(0, n - eager.window)
     x = window_inputs(a_pose.astype(np.float32), heading.astype(np.float32), starts, eager.window)
+    res: dict = {}
     torch.set_num_threads(1)
     with torch.inference_mode():
         for i in range(10):
@@ -105,14 +138,8 @@ def bench(model: str = "unet", step: int | None = None, repeats: int = 3) -> dic
         for b in range(0, len(x), 512):
             eager.network(torch.from_numpy(x[b:b + 512]))
         res["eager_batched_all_cores"] = {"frames_per_s": float(len(x) / (time.perf_counter() - t))}
-
-    flops = 2 * conv_macs(one.network, one.window)
-    peak = _gemm_peak_flops(1)
-    res["flops_per_window"] = int(flops)
-    res["core_peak_gflops_measured"] = peak / 1e9
-    res["streaming"]["fraction_of_core_peak"] = float(flops * res["streaming"]["frames_per_s"] / peak)
-    res["speedup_streaming_vs_eager_batch1"] = res["streaming"]["frames_per_s"] / res["eager_batch1"]["frames_per_s"]
-    res["speedup_offline_vs_eager_batch1"] = res["offline"]["frames_per_s"] / res["eager_batch1"]["frames_per_s"]
+    res["flops_per_window"] = int(2 * conv_macs(eager.network, eager.window))
+    res["core_peak_gflops_measured"] = _gemm_peak_flops(1) / 1e9
     return res
 
 
@@ -120,22 +147,23 @@ def register_cli(sub) -> None:
     p = sub.add_parser("bench", help="inference speed: streaming, offline, eager PyTorch baseline")
     p.add_argument("--model", default="unet")
     p.add_argument("--step", type=int, default=None, help="offline window step (default: the predict default)")
+    p.add_argument("--repeats", type=int, default=3, help="passes over the clip per measurement (default 3)")
     p.add_argument("--json", nargs="?", const="-", default=None, metavar="FILE",
                    help="write the results as one JSON object (to FILE, or stdout without one)")
 
     def run(args) -> int:
-        r = bench(args.model, args.step)
-        s, o, e = r["streaming"], r["offline"], r["eager_batch1"]
+        r = bench(args.model, args.step, repeats=args.repeats)
+        s, o = r["streaming"], r["offline"]
         print(f"model {r['model']} ({r['backend']}), {r['frames']} frames, {r['cores']} cores")
-        print(f"streaming (1 core):   {s['frames_per_s']:9.0f} frames/s  p50 {s['latency_p50_ms']:.3f} ms  "
-              f"p99 {s['latency_p99_ms']:.3f} ms  ({100 * s['fraction_of_core_peak']:.1f}% of core peak)")
+        peak = f"  ({100 * s['fraction_of_core_peak']:.1f}% of core peak)" if "fraction_of_core_peak" in s else ""
+        print(f"streaming (1 core):   {s['frames_per_s']:9.0f} frames/s = {s['streams_100hz_per_core']:.0f} streams "
+              f"at 100 Hz (delay {s['delay']}, a window every {s['stride']} frames); per push p50 "
+              f"{s['latency_p50_ms']:.3f} ms, p99 {s['latency_p99_ms']:.3f} ms, max {s['latency_max_ms']:.3f} ms{peak}")
         print(f"offline ({o['threads']} cores):  {o['frames_per_s']:9.0f} frames/s  (step {r['step']})")
-        print(f"eager torch batch 1:  {e['frames_per_s']:9.0f} frames/s  ({e['latency_ms']:.3f} ms/window)")
-        print(f"eager torch batched:  {r['eager_batched_all_cores']['frames_per_s']:9.0f} frames/s")
-        print(f"FLOPs/window {r['flops_per_window'] / 1e6:.2f} M; core peak (1-thread GEMM) "
-              f"{r['core_peak_gflops_measured']:.1f} GFLOP/s")
-        print(f"speed-up vs eager batch 1: streaming {r['speedup_streaming_vs_eager_batch1']:.1f}x, "
-              f"offline {r['speedup_offline_vs_eager_batch1']:.1f}x")
+        if "eager_skipped" in r:
+            print(f"eager PyTorch baseline skipped: {r['eager_skipped']}")
+        else:
+            _print_eager(r)
         if args.json:
             text = json.dumps(r, indent=1)
             if args.json == "-":
@@ -146,3 +174,13 @@ def register_cli(sub) -> None:
         return 0
 
     p.set_defaults(func=run)
+
+
+def _print_eager(r: dict) -> None:
+    e = r["eager_batch1"]
+    print(f"eager torch batch 1:  {e['frames_per_s']:9.0f} frames/s  ({e['latency_ms']:.3f} ms/window)")
+    print(f"eager torch batched:  {r['eager_batched_all_cores']['frames_per_s']:9.0f} frames/s")
+    print(f"FLOPs/window {r['flops_per_window'] / 1e6:.2f} M; core peak (1-thread GEMM) "
+          f"{r['core_peak_gflops_measured']:.1f} GFLOP/s")
+    print(f"speed-up vs eager batch 1: streaming {r['speedup_streaming_vs_eager_batch1']:.1f}x, "
+          f"offline {r['speedup_offline_vs_eager_batch1']:.1f}x")

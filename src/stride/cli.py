@@ -10,7 +10,9 @@ import argparse
 import importlib
 import sys
 
-COMMAND_MODULES = ("dataset", "inspect", "train", "export", "reconstruction", "evaluation", "bench", "live")
+COMMAND_MODULES = ("dataset", "inspect", "train_config", "export", "reconstruction", "evaluation", "bench", "live", "viewer")
+"""Modules contributing sub-commands; none of them needs PyTorch to be imported (``--help`` works
+on the core install), and the commands that need it say which extra to install."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -20,25 +22,19 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"stride {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMAND_MODULES:
-        try:
-            mod = importlib.import_module(f"stride.{name}")
-        except ModuleNotFoundError as e:
-            if e.name == f"stride.{name}":
-                continue  # command not built yet
-            raise
-        if hasattr(mod, "register_cli"):
-            mod.register_cli(sub)
+        importlib.import_module(f"stride.{name}").register_cli(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    from .extras import MissingDependencyError
     from .io import BVHError
     from .skeleton import MappingError
 
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (BVHError, MappingError, FileNotFoundError, FileExistsError, ValueError) as e:
+    except (BVHError, MappingError, MissingDependencyError, FileNotFoundError, FileExistsError, ValueError) as e:
         print(f"stride {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

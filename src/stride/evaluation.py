@@ -18,7 +18,7 @@ import numpy as np
 from . import metrics as M
 from .dataset import labels_from_name
 from .features import DEFAULT_FPS, load_clip
-from .io import read_bvh
+from .io import read_motion
 from .skeleton import FEET
 
 from .reconstruction import METHODS
@@ -82,7 +82,7 @@ def rig_label(motion, clip) -> str:
 def _evaluate_file(job) -> dict:
     path, methods, models, step = job
     try:
-        motion = read_bvh(path)
+        motion = read_motion(path)
         clip = load_clip(motion, fps=DEFAULT_FPS)
     except Exception as e:
         return {"file": str(path), "error": f"{type(e).__name__}: {e}"}
@@ -203,8 +203,9 @@ def _fmt(v, nd=2) -> str:
 
 
 def write_report(records: list[dict], methods, report: str | os.PathLike, title: str = "stride evaluation",
-                 command: str = "", figure_clips: int = 4) -> dict:
-    """Write ``report.md``, ``metrics.json`` and figures into ``report``; returns the summary."""
+                 command: str = "", figure_clips: int = 4, viewers: bool = True) -> dict:
+    """Write ``report.md``, ``metrics.json`` and figures into ``report``; returns the summary.
+    ``viewers``: also one ``stride view`` page per clip in ``report/viewer/`` (linked from report.md)."""
     from .plots import cumulative_error_figure, error_density_figure, trajectory_figure
 
     report = Path(report)
@@ -270,6 +271,10 @@ def write_report(records: list[dict], methods, report: str | os.PathLike, title:
                           rec["pred_cm"],
                           reference=rec["reference_cm"], title=rec["file"])
         lines += [f"![{rec['file']}]({name})", ""]
+    if viewers:
+        from .viewer import report_pages
+
+        lines += report_pages(good, methods, report)
     (report / "report.md").write_text("\n".join(lines) + "\n")
     return summary
 
@@ -298,7 +303,7 @@ def cleanup_section(records: list[dict], model: str, report, workers: int | None
 
 def register_cli(sub) -> None:
     p = sub.add_parser("evaluate", help="compare methods on clips that have a real global root")
-    p.add_argument("inputs", nargs="+", help="BVH files, folders or globs (with a real global root)")
+    p.add_argument("inputs", nargs="+", help="BVH or FBX files, folders or globs (with a real global root)")
     p.add_argument("--methods", default="fusion,unet,cnn,foot-locking",
                    help=f"comma-separated, from {','.join(METHODS)}; LABEL=CHECKPOINT adds a u-net checkpoint, "
                         "LABEL=METHOD:CHECKPOINT a method run with that checkpoint")

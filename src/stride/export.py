@@ -20,12 +20,10 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-import torch
 
-from .model import load_network
+from .extras import require
 
 OPSET = 17
-SAMPLE_DIR = Path(__file__).parent / "data"
 
 
 def sample_windows(window: int, n_features: int, count: int = 32, seed: int = 0) -> tuple[np.ndarray, str]:
@@ -35,6 +33,7 @@ def sample_windows(window: int, n_features: int, count: int = 32, seed: int = 0)
     """
     try:
         from .features import frame_arrays, load_clip, window_inputs
+        from .io import SAMPLE_DIR
 
         xs, names = [], []
         for path in sorted(SAMPLE_DIR.glob("*.bvh")):
@@ -68,8 +67,13 @@ def export_onnx(checkpoint_or_name: str | os.PathLike, out_path: str | os.PathLi
     Raises:
         RuntimeError: when ONNX Runtime and PyTorch disagree by more than ``atol``.
     """
+    require("torch", "stride export")
+    require("onnx", "stride export")
     import onnx
     import onnxruntime as ort
+    import torch
+
+    from .model import load_network
 
     network, config = load_network(checkpoint_or_name)
     window, n = network.window, int(network.x_mean.numel())

@@ -116,9 +116,9 @@ def load_clip(source, fps: float | None = DEFAULT_FPS, mapping=None, units: str 
     Raises:
         stride.io.BVHError, stride.skeleton.MappingError, ValueError: with the file named.
     """
-    from .io import Motion, read_bvh
+    from .io import Motion, read_motion
 
-    motion = source if isinstance(source, Motion) else read_bvh(source)
+    motion = source if isinstance(source, Motion) else read_motion(source)
     name = Path(motion.path).name if motion.path else "motion"
     if motion.n_frames == 0:
         raise ValueError(f"{motion.path or name}: the clip has no frames")
@@ -127,8 +127,10 @@ def load_clip(source, fps: float | None = DEFAULT_FPS, mapping=None, units: str 
         motion = motion.resampled(fps)
     raw, lumbar = sk.canonical_joints(motion, rig)
     try:
-        up = up or sk.detect_up_axis(raw)
-        units = units or sk.detect_units(leg_length(raw))
+        # FBX states its up axis and unit (stride.fbx.FBXMotion); a stated unit is used when plausible
+        up = up or getattr(motion, "up_axis", None) or sk.detect_up_axis(raw)
+        units = units or (motion.units_for(leg_length(raw)) if hasattr(motion, "units_for") else None) \
+            or sk.detect_units(leg_length(raw))
     except ValueError as e:
         raise ValueError(f"{motion.path or name}: {e}") from None
     if up not in ("y", "z") or units not in sk.UNITS_CM:
@@ -147,6 +149,8 @@ def load_clip(source, fps: float | None = DEFAULT_FPS, mapping=None, units: str 
 
 TARGETS = ("cm", "root")
 VERTICALS = ("absolute", "displacement")
+N_CONTACTS = 2
+"""Extra outputs of a network trained with contacts: (left, right) foot contact probability."""
 
 
 def frame_arrays(clip: Clip) -> dict[str, np.ndarray]:

@@ -24,7 +24,8 @@ from itertools import chain
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+
+from . import geometry
 
 SAMPLE_DIR = Path(__file__).resolve().parent / "data"
 CHANNEL_NAMES = tuple(axis + kind for kind in ("position", "rotation") for axis in "XYZ")
@@ -163,20 +164,14 @@ class Motion:
         q = np.zeros((self.n_frames, self.n_joints, 4))
         q[..., 3] = 1.0
         for order, (joints, cols) in self._rot_groups.items():
-            r = Rotation.from_euler(order, self.channel_values[:, cols].reshape(-1, len(order)), degrees=True)
-            q[:, joints] = r.as_quat().reshape(self.n_frames, len(joints), 4)
+            q[:, joints] = geometry.euler_to_quat(self.channel_values[:, cols], order)
         return q
 
     def _local_matrices(self) -> np.ndarray:
-        """``(F, J, 3, 3)`` local rotation matrices (numpy products of the per-axis rotations,
-        several times faster than scipy's ``from_euler``)."""
+        """``(F, J, 3, 3)`` local rotation matrices (products of the per-axis rotations)."""
         out = np.broadcast_to(np.eye(3), (self.n_frames, self.n_joints, 3, 3)).copy()
         for order, (joints, cols) in self._rot_groups.items():
-            rad = np.radians(self.channel_values[:, cols])  # (F, Jg, len(order))
-            mat = _axis_rotation(order[0], rad[..., 0])
-            for k in range(1, len(order)):
-                mat = mat @ _axis_rotation(order[k], rad[..., k])
-            out[:, joints] = mat
+            out[:, joints] = geometry.euler_to_matrix(self.channel_values[:, cols], order)
         return out
 
     # ---------------------------------------------------- forward kinematics
@@ -212,7 +207,7 @@ class Motion:
     def global_rotations(self) -> np.ndarray:
         """``(F, J, 4)`` world rotation of every joint, quaternions (x, y, z, w)."""
         rot, _ = self._forward_kinematics()
-        return Rotation.from_matrix(rot.reshape(-1, 3, 3)).as_quat().reshape(self.n_frames, self.n_joints, 4)
+        return geometry.matrix_to_quat(rot)
 
     # ----------------------------------------------------------- new motions
     def with_root_positions(self, root_positions: np.ndarray) -> Motion:
@@ -254,8 +249,7 @@ class Motion:
             if full_only and len(order) < 3:
                 continue
             full = order + "".join(a for a in "XYZ" if a not in order)
-            angles = Rotation.from_quat(quats[:, joints].reshape(-1, 4)).as_euler(full, degrees=True)
-            angles = angles.reshape(len(values), len(joints), 3)
+            angles = geometry.quat_to_euler(quats[:, joints], full)  # (F, Jg, 3)
             if len(order) < 3 and angles.size and np.abs(angles[..., len(order):]).max() > 1e-6:
                 names = [self.joint_names[j] for j in joints]
                 raise ValueError(f"joints {names} have only {order} rotation channels, which cannot "
@@ -288,7 +282,7 @@ class Motion:
                 v[:, cols] = np.unwrap(v[:, cols], period=360.0, axis=0)
         values = v[i] + w[:, None] * (v[i + 1] - v[i])
         q = self.local_rotations
-        values = self._euler_values(_slerp(q[i], q[i + 1], w[:, None]), values, full_only=True)
+        values = self._euler_values(geometry.slerp(q[i], q[i + 1], w[:, None]), values, full_only=True)
         return replace(self, channel_values=values, frame_time=1.0 / fps)
 
     def crop(self, start: int, stop: int | None = None) -> Motion:
@@ -296,34 +290,14 @@ class Motion:
         return replace(self, channel_values=self.channel_values[start:stop].copy())
 
 
-def _axis_rotation(axis: str, rad: np.ndarray) -> np.ndarray:
-    """``(..., 3, 3)`` matrices of rotations by ``rad`` (radians, shape ``...``) about axis "X", "Y" or "Z"."""
-    a = _AXIS[axis]
-    i, j = (a + 1) % 3, (a + 2) % 3
-    c, s = np.cos(rad), np.sin(rad)
-    m = np.zeros(rad.shape + (3, 3))
-    m[..., a, a] = 1.0
-    m[..., i, i] = m[..., j, j] = c
-    m[..., i, j] = -s
-    m[..., j, i] = s
-    return m
-
-
-def _slerp(q0: np.ndarray, q1: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Spherical interpolation of unit quaternions ``(..., 4)`` with weights ``w`` (broadcast to ``...``)."""
-    dot = np.sum(q0 * q1, axis=-1)
-    q1 = np.where(dot[..., None] < 0, -q1, q1)
-    theta = np.arccos(np.clip(np.abs(dot), 0.0, 1.0))
-    s = np.sin(theta)
-    small = s < 1e-9
-    s = np.where(small, 1.0, s)
-    a = np.where(small, 1.0 - w, np.sin((1.0 - w) * theta) / s)
-    b = np.where(small, w, np.sin(w * theta) / s)
-    q = a[..., None] * q0 + b[..., None] * q1
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
-
-
 # ----------------------------------------------------------------- reading
+MAX_ABS_VALUE = 1e12
+"""Largest magnitude read for an OFFSET or channel value (file units or degrees); larger ones are
+refused as implausible (near 1e308 they would overflow forward kinematics to inf)."""
+_MAX_DEPTH = 256
+"""Deepest joint nesting read (real rigs: under 40); deeper is refused before Python's recursion limit."""
+
+
 class _Tokens:
     """Whitespace tokens of the HIERARCHY text with their 1-based line numbers."""
 
@@ -365,6 +339,9 @@ class _Tokens:
             raise self.error(line, f"OFFSET of {what}: expected 3 numbers, found {' '.join(toks)!r}") from None
         if not np.isfinite(xyz).all():
             raise self.error(line, f"OFFSET of {what} is not finite: {' '.join(toks)!r}")
+        if np.abs(xyz).max() > MAX_ABS_VALUE:
+            raise self.error(line, f"OFFSET of {what} is out of range: {' '.join(toks)!r} "
+                                   f"(expected magnitudes up to {MAX_ABS_VALUE:g})")
         return xyz
 
 
@@ -377,10 +354,13 @@ class _Skeleton:
     end_sites: dict[int, np.ndarray] = field(default_factory=dict)
 
 
-def _parse_joint(toks: _Tokens, sk: _Skeleton, parent: int, keyword: str, line: int) -> None:
+def _parse_joint(toks: _Tokens, sk: _Skeleton, parent: int, keyword: str, line: int, depth: int = 0) -> None:
     name = " ".join(toks.rest_of_line(line, stop_at_brace=True))
     if not name:
         raise toks.error(line, f"expected a joint name after {keyword}")
+    if depth > _MAX_DEPTH:
+        raise toks.error(line, f"joint {_quote(name)} is nested more than {_MAX_DEPTH} joints deep: "
+                               f"expected '}}' to close the joints above it")
     j = len(sk.names)
     sk.names.append(name)
     sk.parents.append(parent)
@@ -399,7 +379,8 @@ def _parse_joint(toks: _Tokens, sk: _Skeleton, parent: int, keyword: str, line: 
         if not words or not words[0].isdecimal():
             raise toks.error(line, f"expected 'CHANNELS <count> <names...>' in joint {name!r}, "
                                    f"found {' '.join(['CHANNELS'] + words)!r}")
-        count, chans = int(words[0]), tuple(words[1:])
+        # a count of over 18 digits (int() refuses over 4300) cannot match the names listed
+        count, chans = int(words[0]) if len(words[0]) <= 18 else _quote(words[0], 20), tuple(words[1:])
         if count != len(chans):
             raise toks.error(line, f"CHANNELS of joint {name!r} declares {count} channels but lists "
                                    f"{len(chans)} ({' '.join(chans) or 'none'})")
@@ -413,7 +394,7 @@ def _parse_joint(toks: _Tokens, sk: _Skeleton, parent: int, keyword: str, line: 
     while True:
         tok, line = toks.next(f"'}}' to close joint {name!r} (opened at line {opened})")
         if tok == "JOINT":
-            _parse_joint(toks, sk, j, "JOINT", line)
+            _parse_joint(toks, sk, j, "JOINT", line, depth + 1)
         elif tok == "End" and toks.rest_of_line(line, stop_at_brace=True) == ["Site"]:
             if j in sk.end_sites:
                 raise toks.error(line, f"joint {name!r} has a second End Site")
@@ -496,6 +477,8 @@ def read_bvh(path: str | os.PathLike) -> Motion:
                              + (_quote(frames_line) if frames_line else "end of file"), line_no)
     if not m[1].isdecimal():
         raise BVHError(name, f"Frames must be a non-negative integer, found {m[1]!r}", line_no)
+    if len(m[1]) > 18:  # int() refuses over 4300 digits; no file holds 10**18 frames
+        raise BVHError(name, f"Frames count {_quote(m[1], 20)} is too large", line_no)
     n_frames, frames_at = int(m[1]), line_no
     time_line, line_no, pos = _next_line(text, pos, line_no + 1)
     m = re.fullmatch(r"Frame\s+Time\s*:\s*(\S+)", time_line or "")
@@ -514,6 +497,20 @@ def read_bvh(path: str | os.PathLike) -> Motion:
     return Motion(joint_names=sk.names, parents=np.array(sk.parents, dtype=np.int64),
                   offsets=np.array(sk.offsets, dtype=np.float64).reshape(-1, 3), channels=sk.channels,
                   channel_values=values, frame_time=frame_time, end_sites=sk.end_sites, path=name)
+
+
+MOTION_SUFFIXES = (".bvh", ".fbx")
+"""File suffixes :func:`read_motion` reads (case-insensitive)."""
+
+
+def read_motion(path: str | os.PathLike) -> Motion:
+    """Read a motion file by its suffix: ``.fbx`` with :func:`stride.fbx.read_fbx` (ufbx), any
+    other with :func:`read_bvh`.  Raises :class:`BVHError` (``FBXError`` for FBX, a subclass)."""
+    if Path(path).suffix.lower() == ".fbx":
+        from .fbx import read_fbx
+
+        return read_fbx(path)
+    return read_bvh(path)
 
 
 def _parse_frames(name: str, block: str, first_line: int, n_frames: int, n_channels: int,
@@ -553,6 +550,12 @@ def _parse_frames(name: str, block: str, first_line: int, n_frames: int, n_chann
         f, c = divmod(int(bad[0]), n_channels)
         raise BVHError(name, f"non-finite value {flat[bad[0]]!r} in frame {f} (counting from 0), value "
                              f"{c + 1} of {n_channels}: expected a finite number", first_line + data[f])
+    big = np.flatnonzero(np.abs(values) > MAX_ABS_VALUE)
+    if big.size:
+        f, c = divmod(int(big[0]), n_channels)
+        raise BVHError(name, f"value {flat[big[0]]!r} in frame {f} (counting from 0), value {c + 1} of "
+                             f"{n_channels} is out of range: expected magnitudes up to {MAX_ABS_VALUE:g}",
+                       first_line + data[f])
     return values.reshape(n_frames, n_channels)
 
 

@@ -59,9 +59,9 @@ from pythonosc.osc_message_builder import OscMessageBuilder
 from pythonosc.parsing import osc_types
 
 from . import skeleton as sk
-from .body import LUMBAR_FRACTION
+from .body import LUMBAR_FRACTION, leg_length
 from .skeleton import _points_on_curve
-from .streaming import DEFAULT_DELAY, StreamingPredictor
+from .streaming import DEFAULT_DELAY, DEFAULT_STRIDE, StreamingPredictor
 
 log = logging.getLogger("stride.live")
 
@@ -80,6 +80,14 @@ DEFAULT_IDLE_FLUSH = 0.25
 """Seconds without any packet after which held frames are flushed and the stream ends."""
 RESTART_AFTER_S = 1.0
 """A frame whose time is this much before the newest one means the sender restarted."""
+MAX_POSITION_M = 1e6
+"""Largest bone or root position coordinate accepted (m); beyond it a packet is malformed (float32's
+3e38 m would overflow the model's float32 inputs and the forwarded root)."""
+MIN_LEG_CM = 0.1
+"""A frame whose legs are shorter (e.g. every bone at 0) is incomplete: it has no body size."""
+MAX_TIME_S = 1e9
+"""Largest ``/VMC/Ext/T`` magnitude accepted (s, ~30 years); a larger one is malformed (near 1e17 s
+and beyond, a model frame's 10 ms vanishes in float rounding and the resampling would never end)."""
 SNAP = 0.05
 """An input frame within this fraction of a model frame of a model frame's time *is* that frame."""
 TOE_FORWARD, TOE_DOWN = 0.16, 0.06
@@ -372,6 +380,28 @@ def _messages(bundle: OscBundle):
             yield c
 
 
+MAX_BUNDLE_DEPTH = 16
+"""Bundles nested deeper are malformed (python-osc parses nested bundles recursively)."""
+
+
+def _bundle_framed(dgram: bytes, depth: int = 0) -> bool:
+    """Whether the element sizes of the bundle ``dgram`` (and of the bundles in it) are non-negative
+    and tile it exactly, at most :data:`MAX_BUNDLE_DEPTH` deep.  Checked before python-osc parses
+    it: a negative size makes python-osc loop forever, deep nesting exhausts the recursion limit."""
+    if depth > MAX_BUNDLE_DEPTH:
+        return False
+    i = 16
+    while i < len(dgram):
+        size = int.from_bytes(dgram[i:i + 4], "big", signed=True)
+        end = i + 4 + size
+        if i + 4 > len(dgram) or size < 0 or end > len(dgram):
+            return False
+        if dgram.startswith(b"#bundle\x00", i + 4) and not _bundle_framed(dgram[i + 4:end], depth + 1):
+            return False
+        i = end
+    return True
+
+
 def _bundle_consistent(bundle: OscBundle) -> bool:
     """Every byte accounted for (python-osc skips unidentifiable elements with a warning)."""
     total = 16
@@ -482,12 +512,17 @@ class VMCRelay:
         leg: leg length in cm (default: measured on each stream's first frame).
         status_every: seconds between status lines (None or 0: none); ``status_stream``: where.
         allow_remote: allow a non-loopback ``listen`` address.
+        stride: frames between network windows (default and cap: see
+            :class:`~stride.streaming.StreamingPredictor`).
+        sink: where forwarded datagrams go, a callable taking ``bytes``; default: sent over UDP
+            to ``forward``.  With a sink and :meth:`handle_packet` / :meth:`poll` called with
+            explicit times, the relay runs without a network and on an injected clock (tests).
     """
 
     def __init__(self, listen=DEFAULT_LISTEN, forward=DEFAULT_FORWARD, model="unet", delay: int = DEFAULT_DELAY,
                  *, max_gap: int = DEFAULT_MAX_GAP, reorder: int = 0, idle_flush: float = DEFAULT_IDLE_FLUSH,
                  leg: float | None = None, status_every: float | None = 1.0, status_stream=None,
-                 allow_remote: bool = False, recv_buffer: int = 4 << 20):
+                 allow_remote: bool = False, recv_buffer: int = 4 << 20, sink=None, stride: int | None = None):
         host, port = parse_address(listen)
         if not allow_remote and not is_loopback(host):
             raise ValueError(f"--listen {host}:{port} is not a loopback address; stride relay only listens "
@@ -499,7 +534,7 @@ class VMCRelay:
         from .reconstruction import Runner
 
         runner = model if isinstance(model, Runner) else Runner(model, threads=1)
-        self.predictor = StreamingPredictor(runner, delay=delay, leg=leg)
+        self.predictor = StreamingPredictor(runner, delay=delay, leg=leg, stride=stride)
         from .features import N_FEATURES
 
         runner(np.zeros((1, runner.window, N_FEATURES), dtype=np.float32))  # first call is slow: not on a frame
@@ -520,6 +555,7 @@ class VMCRelay:
         self.sock.bind((host, port))
         self.listen_address = self.sock.getsockname()[:2]
         self.out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sink = sink
         self._stop = threading.Event()
         self._closed = False
 
@@ -549,7 +585,7 @@ class VMCRelay:
         self._dts: deque = deque(maxlen=16)
         self._last_data: bytes | None = None
         self._last_packet = time.perf_counter()
-        self._next_status = self._last_packet + (status_every or 0)
+        self._next_status: float | None = None  # set by the first poll, on the caller's clock
         self._status_prev = (0, 0, self._last_packet)
 
     # ------------------------------------------------------------------ running
@@ -619,7 +655,10 @@ class VMCRelay:
                 self.flush()
         except Exception as e:
             self._event("errors", f"internal error while flushing: {type(e).__name__}: {e}", exc=True)
-        if self.status_every and now >= self._next_status:
+        if self.status_every and self._next_status is None:
+            self._next_status = now + self.status_every
+            self._status_prev = (self.stats["frames_in"], self.stats["frames_out"], now)
+        elif self.status_every and now >= self._next_status:
             self._next_status = now + self.status_every
             self._print_status(now)
 
@@ -696,6 +735,8 @@ class VMCRelay:
     def _parse(self, data: bytes, recv: float) -> _Frame | None:
         try:
             if OscBundle.dgram_is_bundle(data):
+                if not _bundle_framed(data):
+                    raise _Malformed("bundle element sizes do not tile the packet (or bundles nested too deep)")
                 bundle = OscBundle(data)
                 if not _bundle_consistent(bundle):
                     raise _Malformed("bundle with unparseable elements")
@@ -740,6 +781,8 @@ class VMCRelay:
                     raise _Malformed(f"bad {TIME_ADDRESS} arguments {p!r:.80}")
                 if not math.isfinite(p[0]):
                     raise _Drop("nan", "non-finite time")
+                if abs(p[0]) > MAX_TIME_S:
+                    raise _Malformed(f"{TIME_ADDRESS} time {p[0]:.6g} s out of range (|t| > {MAX_TIME_S:g} s)")
                 t = float(p[0])
         try:
             vals = np.array([p[1:] for p in bone_params], dtype=np.float64).reshape(len(bone_params), 7)
@@ -748,12 +791,16 @@ class VMCRelay:
         if not np.isfinite(vals).all():
             bad = sorted({bone_params[i][0] for i in np.flatnonzero(~np.isfinite(vals).all(axis=1))})
             raise _Drop("nan", f"non-finite values in bones {bad}")
+        if np.abs(vals[:, :3]).max(initial=0.0) > MAX_POSITION_M or max(map(abs, root_p)) > MAX_POSITION_M:
+            raise _Malformed(f"bone or root position beyond {MAX_POSITION_M:g} m")
         if self._stream_time is None:
             self._stream_time = t is not None
         if self._stream_time and t is None:
             raise _Drop("incomplete", f"frame without {TIME_ADDRESS} in a stream that has it")
         try:
             joints, lumbar, root = _fk({p[0]: i for i, p in enumerate(bone_params)}, vals, root_p, root_q)
+            if not leg_length(joints[None]) >= MIN_LEG_CM:
+                raise IncompleteFrame(f"legs shorter than {MIN_LEG_CM} cm (no body size)")
         except IncompleteFrame as e:
             if self._session is None and not self._heap and not self._pending:
                 self.stats["incomplete"] += 1
@@ -939,6 +986,9 @@ class VMCRelay:
             self._batch += 1
 
     def _send(self, data: bytes) -> None:
+        if self.sink is not None:
+            self.sink(data)
+            return
         try:
             self.out.sendto(data, self.forward_address)
         except OSError as e:
@@ -1063,18 +1113,20 @@ class VMCReplayer:
         self.sent += 1
         return data
 
-    def run(self, frames: int | None = None, duration: float | None = None) -> int:
+    def run(self, frames: int | None = None, duration: float | None = None, *,
+            clock=time.perf_counter, sleep=time.sleep) -> int:
         """Send in real time at :attr:`rate` until the clip ends (or, with ``loop``, until
-        ``frames``/``duration``/:meth:`stop`); the time tag is ``n / rate`` for the n-th frame."""
+        ``frames``/``duration``/:meth:`stop`); the time tag is ``n / rate`` for the n-th frame.
+        ``clock`` (seconds) and ``sleep`` can be replaced, e.g. by a simulated clock in tests."""
         total = frames if frames is not None else (None if self.loop else self.n_frames)
         if duration is not None:
             total = min(total, int(duration * self.rate)) if total is not None else int(duration * self.rate)
-        start = time.perf_counter()
+        start = clock()
         n = 0
         while (total is None or n < total) and not self._stop.is_set():
-            wait = start + n / self.rate - time.perf_counter()
+            wait = start + n / self.rate - clock()
             if wait > 0:
-                time.sleep(wait)
+                sleep(wait)
             self.send_frame(n % self.n_frames, n / self.rate)
             n += 1
         return n
@@ -1096,6 +1148,8 @@ def register_cli(sub) -> None:
     p.add_argument("--model", default="unet", help="shipped model (unet, cnn, unet-rwi) or checkpoint path")
     p.add_argument("--delay", type=int, default=DEFAULT_DELAY,
                    help=f"frames (100 Hz) each frame is held back for a better estimate (default {DEFAULT_DELAY})")
+    p.add_argument("--stride", type=int, default=None,
+                   help=f"frames between network windows (default {DEFAULT_STRIDE}, at most delay + 1)")
     p.add_argument("--status-every", type=float, default=1.0, help="seconds between status lines (0: none)")
     p.add_argument("--max-gap", type=int, default=DEFAULT_MAX_GAP,
                    help=f"reset after a hole longer than this many frames (default {DEFAULT_MAX_GAP})")
@@ -1111,7 +1165,8 @@ def register_cli(sub) -> None:
                             format="%(asctime)s %(name)s %(levelname)s %(message)s")
         relay = VMCRelay(args.listen, args.forward, args.model, args.delay, max_gap=args.max_gap,
                          reorder=args.reorder, idle_flush=args.idle_flush, leg=args.leg,
-                         status_every=args.status_every or None, allow_remote=args.allow_remote)
+                         status_every=args.status_every or None, allow_remote=args.allow_remote,
+                         stride=args.stride)
         h, port = relay.listen_address
         print(f"stride relay: listening on {h}:{port}, forwarding to {args.forward}, delay {relay.delay} frames "
               f"({relay.delay / relay.fps * 1e3:.0f} ms held back); Ctrl-C to stop", file=sys.stderr)

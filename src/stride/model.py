@@ -32,20 +32,16 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from .features import N_FEATURES, WINDOW
+from .features import N_CONTACTS, N_FEATURES, WINDOW
+from .model_files import MODELS_DIR, SHIPPED, resolve_model_path  # noqa: F401  (re-exported)
+from .train_config import ARCHS  # noqa: F401  (re-exported)
 
-ARCHS = ("unet", "cnn")
-N_CONTACTS = 2
-"""Extra outputs of a network trained with contacts: (left, right) foot contact probability."""
 ARCH_ARGS: dict[str, tuple[str, ...]] = {
     "unet": ("n_features", "width", "kernel", "depth", "out"),
     "cnn": ("n_features", "out", "kernel"),
 }
 """Constructor arguments of each architecture (the keys of ``config`` that build it)."""
 
-MODELS_DIR = Path(__file__).parent / "models"
-SHIPPED = ("unet", "cnn", "unet-rwi")
-"""Names of the models shipped in ``stride/models/{name}.pt`` (trained on Bandai: ALL and RWI)."""
 
 
 def _check_input(x: torch.Tensor, n_features: int) -> None:
@@ -264,32 +260,12 @@ def save_checkpoint(path: str | os.PathLike, network: Network, epoch: int = 0, h
     return path
 
 
-def resolve_model_path(path_or_name: str | os.PathLike) -> Path:
-    """A checkpoint path, or a shipped model's file for a name in :data:`SHIPPED`.
-
-    Raises:
-        FileNotFoundError: naming the shipped models (and which of them are installed).
-    """
-    p = Path(path_or_name)
-    if p.is_file():
-        return p
-    name = str(path_or_name)
-    if name in SHIPPED:
-        p = MODELS_DIR / f"{name}.pt"
-        if p.is_file():
-            return p
-    present = [n for n in SHIPPED if (MODELS_DIR / f"{n}.pt").is_file()]
-    raise FileNotFoundError(
-        f"{name}: no such checkpoint file, and not an installed model; stride ships the models "
-        f"{', '.join(SHIPPED)} (installed here: {', '.join(present) or 'none'}, in {MODELS_DIR})")
-
-
-resolve_model = resolve_model_path
-
-
 def load_checkpoint(path_or_name: str | os.PathLike, map_location="cpu") -> dict:
     """The raw checkpoint dict (see the module docstring) of a file or shipped model name."""
-    return torch.load(resolve_model_path(path_or_name), map_location=map_location, weights_only=True)
+    path = resolve_model_path(path_or_name)
+    if path.suffix == ".onnx":
+        raise ValueError(f"{path}: an ONNX export; PyTorch needs the checkpoint (.pt) it was exported from")
+    return torch.load(path, map_location=map_location, weights_only=True)
 
 
 def load_network(path_or_name: str | os.PathLike, device: str | torch.device = "cpu") -> tuple[Network, dict]:

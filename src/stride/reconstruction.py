@@ -30,7 +30,9 @@ from pathlib import Path
 import numpy as np
 
 from . import skeleton as sk
-from .features import WINDOW, Clip, frame_arrays, load_clip, retarget_pose, targets_to_world, window_inputs
+from .extras import require
+from .features import N_CONTACTS, WINDOW, Clip, frame_arrays, load_clip, retarget_pose, targets_to_world, window_inputs
+from .model_files import resolve_model_path
 
 DEFAULT_STEP = 8
 """Offline window step: accuracy is flat from step 1 to 32 on 60 test clips (docs/results.md);
@@ -45,39 +47,56 @@ class Runner:
     ``(B, T, 5)`` with the (left, right) foot contact probabilities of a network trained with
     contacts (``n_contacts`` = 2).
 
-    Uses ONNX Runtime when an ``.onnx`` export sits beside the checkpoint (the shipped models
-    have one) and PyTorch otherwise or when ``backend="torch"``.
+    Uses ONNX Runtime when the model is an ``.onnx`` file or has one beside its checkpoint
+    (the shipped models do); PyTorch (the ``train`` extra) otherwise or when
+    ``backend="torch"``.  ``config`` is the model's configuration (window, fps, target,
+    vertical, ...), read from the ONNX metadata or the checkpoint.
     """
 
     def __init__(self, model: str | os.PathLike = "unet", backend: str = "auto", threads: int | None = None):
-        from .model import load_network, resolve_model_path
-
+        if backend not in ("auto", "onnx", "torch"):
+            raise ValueError(f"backend {backend!r}: expected 'auto', 'onnx' or 'torch'")
         self.path = resolve_model_path(model)
-        self.network, self.config = load_network(self.path)
-        self.window = int(self.config.get("window", WINDOW))
-        self.fps = float(self.config.get("fps", 100.0))
-        self.vertical = self.config.get("vertical", "absolute")
-        self.target = self.config.get("target", "cm")
-        self.n_contacts = self.network.n_contacts
         onnx_path = self.path.with_suffix(".onnx")
         self.backend = "onnx" if backend in ("auto", "onnx") and onnx_path.exists() else "torch"
         if backend == "onnx" and self.backend != "onnx":
             raise FileNotFoundError(f"{onnx_path}: no ONNX export; run `stride export {model} -o {onnx_path}`")
         if self.backend == "onnx":
-            import onnxruntime as ort
-
-            opts = ort.SessionOptions()
-            if threads:
-                opts.intra_op_num_threads = threads
-                opts.inter_op_num_threads = 1
-            self.session = ort.InferenceSession(str(onnx_path), opts, providers=["CPUExecutionProvider"])
-            self._input = self.session.get_inputs()[0].name
+            self._init_onnx(onnx_path, threads)
         else:
-            import torch
+            self._init_torch(threads)
+        self.window = int(self.config.get("window", WINDOW))
+        self.fps = float(self.config.get("fps", 100.0))
+        self.vertical = self.config.get("vertical", "absolute")
+        self.target = self.config.get("target", "cm")
+        self.n_contacts = N_CONTACTS if self.config.get("contacts") else 0
 
-            if threads:
-                torch.set_num_threads(threads)
-            self.network.eval()
+    def _init_onnx(self, onnx_path: Path, threads: int | None) -> None:
+        import onnxruntime as ort
+
+        opts = ort.SessionOptions()
+        if threads:
+            opts.intra_op_num_threads = threads
+            opts.inter_op_num_threads = 1
+        self.session = ort.InferenceSession(str(onnx_path), opts, providers=["CPUExecutionProvider"])
+        self._input = self.session.get_inputs()[0].name
+        meta = self.session.get_modelmeta().custom_metadata_map
+        if "stride_config" not in meta:
+            raise ValueError(f"{onnx_path}: not a stride model (no 'stride_config' metadata); "
+                             f"export it with `stride export CHECKPOINT -o {onnx_path.name}`")
+        self.config = json.loads(meta["stride_config"])
+        self.network = None
+
+    def _init_torch(self, threads: int | None) -> None:
+        require("torch", "the PyTorch backend (a model without an .onnx export, or --backend torch)")
+        import torch
+
+        from .model import load_network
+
+        self.network, self.config = load_network(self.path)
+        if threads:
+            torch.set_num_threads(threads)
+        self.network.eval()
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         x = np.ascontiguousarray(x, dtype=np.float32)
@@ -228,7 +247,12 @@ def predict_clip(clip: Clip, model="unet", step: int = DEFAULT_STEP, start: np.n
                       method=Path(str(runner.path)).stem, contact_prob=None if contact is None else contact[keep])
 
 
-METHODS = ("fusion", "unet", "cnn", "unet-rwi", "foot-locking")
+METHODS = ("fusion", "unet", "cnn", "unet-rwi", "foot-locking", "lowest-joint", "foot-locking-v1")
+FOOT_METHODS = ("foot-locking", "lowest-joint", "foot-locking-v1")
+"""Methods without a network: the rig-relative foot lock (:func:`stride.footlock.foot_locking`),
+lowest-joint locking (:func:`stride.footlock.lowest_joint_locking`, the simplest dead reckoning)
+and the cm-threshold state machine before issue 13 (:func:`stride.footlock.foot_locking_v1`, still
+the fusion's standing lock)."""
 DEFAULT_METHOD = "fusion"
 """The default: the u-net's velocity calibrated by and blended with the planted feet (stride.fusion)."""
 
@@ -238,7 +262,7 @@ def method_model(method: str, model=None):
     (the u-net for fusion); ``None`` for foot locking.  Raises ValueError for unknown methods."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
-    if method == "foot-locking":
+    if method in FOOT_METHODS:
         return None
     return model or ("unet" if method == "fusion" else method)
 
@@ -255,14 +279,17 @@ def predict_method(clip: Clip, method: str = DEFAULT_METHOD, model=None, step: i
 
     Methods: ``unet``, ``cnn``, ``unet-rwi`` (a network alone; ``model`` overrides which
     checkpoint), ``fusion`` (the network — ``model``, default the u-net — blended with the feet,
-    :func:`stride.fusion.fuse`) and ``foot-locking`` (no network, :mod:`stride.footlock`).
+    :func:`stride.fusion.fuse`) and the methods without a network (:data:`FOOT_METHODS`,
+    :mod:`stride.footlock`): ``foot-locking``, ``lowest-joint``, ``foot-locking-v1``.
     """
     model = method_model(method, model)
-    if method == "foot-locking":
-        from .footlock import foot_locking
+    if method in FOOT_METHODS:
+        from . import footlock
 
+        lock = {"foot-locking": footlock.foot_locking, "lowest-joint": footlock.lowest_joint_locking,
+                "foot-locking-v1": footlock.foot_locking_v1}[method]
         origin = clip.joints[0, sk.PELVIS] if start is None else np.asarray(start, dtype=np.float64)
-        pelvis = foot_locking(clip.joints - clip.joints[:, :1], clip.fps, floor=clip.floor, start=origin)
+        pelvis = lock(clip.joints - clip.joints[:, :1], clip.fps, floor=clip.floor, start=origin)
         return Trajectory(cm=pelvis + clip.cm_offset, pelvis=pelvis, uncertainty=np.zeros((clip.n_frames, 3)),
                           fps=clip.fps, clip=clip, method=method)
     traj = predict_clip(clip, model, step=step, start=start)
@@ -345,7 +372,7 @@ def apply_to_motion(traj: Trajectory, motion):
     Returns:
         A new :class:`~stride.io.Motion`.
     """
-    from scipy.spatial.transform import Rotation
+    from . import geometry
 
     clip = traj.clip
     mapping = clip.mapping or sk.map_rig(motion)
@@ -358,8 +385,8 @@ def apply_to_motion(traj: Trajectory, motion):
     target = pelvis_new + (g[:, tj] - pelvis_in)
     parent = int(motion.parents[tj])
     if parent >= 0:
-        rot = Rotation.from_quat(motion.global_rotations()[:, parent].reshape(-1, 4))
-        target = rot.inv().apply(target - g[:, parent])
+        inv = geometry.quat_inverse(motion.global_rotations()[:, parent])
+        target = geometry.quat_apply(inv, target - g[:, parent])
     values = motion.channel_values.copy()
     col = int(sum(len(c) for c in motion.channels[:tj]))
     for k, name in enumerate(motion.channels[tj]):
@@ -418,24 +445,26 @@ def save_trajectory(traj: Trajectory, path: str | os.PathLike) -> Path:
 # ----------------------------------------------------------------------------------------
 # Many files: `stride predict`.
 
-FORMATS = ("bvh", "csv", "npz", "json", "png")
+FORMATS = ("bvh", "csv", "npz", "json", "png", "glb")
 _WORKER: dict = {}
 
 
 def _expand_inputs(inputs: list[str]) -> list[Path]:
     import glob
 
+    from .io import MOTION_SUFFIXES
+
     files: list[Path] = []
     for item in inputs:
         p = Path(item)
         if p.is_dir():
-            files += sorted(p.rglob("*.bvh"))
+            files += sorted(f for f in p.rglob("*") if f.suffix.lower() in MOTION_SUFFIXES and f.is_file())
         elif any(ch in item for ch in "*?["):
             files += sorted(Path(f) for f in glob.glob(item, recursive=True))
         else:
             files.append(p)
     if not files:
-        raise FileNotFoundError(f"no .bvh files found in {' '.join(inputs)}")
+        raise FileNotFoundError(f"no .bvh or .fbx files found in {' '.join(inputs)}")
     return files
 
 
@@ -446,10 +475,10 @@ def predict_file(path: Path, out: Path, formats: tuple[str, ...], model=None, st
     when it ends in ``.bvh`` and only one input is given).  ``clean_feet``: plant the feet of the
     output BVH with :func:`stride.cleanup.clean_feet` (leg rotations only); ``flight``: ballistic
     flight phases (:func:`stride.cleanup.apply_flight`)."""
-    from .io import read_bvh, write_bvh
+    from .io import read_motion, write_bvh
     from .plots import trajectory_figure
 
-    motion = read_bvh(path)
+    motion = read_motion(path)
     traj = predict(motion, model=model, method=method, step=step, **load)
     if flight:
         from .cleanup import apply_flight
@@ -462,14 +491,19 @@ def predict_file(path: Path, out: Path, formats: tuple[str, ...], model=None, st
         target = stem_path.with_suffix(f".{fmt}")
         if target.resolve() == Path(path).resolve():
             raise FileExistsError(f"{target}: refusing to overwrite the input file; choose another -o")
-        if fmt == "bvh":
+        if fmt in ("bvh", "glb"):  # glb: stride.gltf, the whole skeleton and animation with the new root
             result = apply_to_motion(traj, motion)
             if clean_feet:
                 from .cleanup import clean_feet as plant
 
                 result = plant(result, floor=load.get("floor", 0.0), mapping=load.get("mapping"),
                                units=load.get("units"), up=load.get("up"))
-            write_bvh(result, target)
+            if fmt == "glb":
+                from .gltf import write_glb
+
+                write_glb(result, target, scale_cm=traj.clip.scale_cm, up=traj.clip.up)
+            else:
+                write_bvh(result, target)
         elif fmt == "png":
             trajectory_figure(target, traj.fps, traj.clip.heading, {traj.method: traj.cm},
                               reference=traj.reference_cm, title=f"{path.name} — {traj.method}")
@@ -534,10 +568,11 @@ def predict_files(inputs: list[str], out: str | os.PathLike, formats=("bvh", "cs
 
 def register_cli(sub) -> None:
     p = sub.add_parser("predict", help="predict the global trajectory of clips and write it into them")
-    p.add_argument("inputs", nargs="+", help="BVH files, folders or globs")
+    p.add_argument("inputs", nargs="+", help="BVH or FBX files, folders or globs")
     p.add_argument("-o", "--out", required=True, help="output folder (or a .bvh file for one input)")
     p.add_argument("--method", default=DEFAULT_METHOD, choices=METHODS,
-                   help="fusion (default: u-net + feet), unet, cnn, unet-rwi, foot-locking")
+                   help="fusion (default: u-net + feet), unet, cnn, unet-rwi, foot-locking, lowest-joint, "
+                        "foot-locking-v1 (the pre-issue-13 state machine)")
     p.add_argument("--model", default=None, help="checkpoint (or shipped name) for the learned method")
     p.add_argument("--formats", default="bvh,csv,png", help=f"comma-separated, from {','.join(FORMATS)}")
     p.add_argument("--step", type=int, default=DEFAULT_STEP, help="frames between window starts")

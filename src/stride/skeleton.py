@@ -54,7 +54,7 @@ MIRROR: tuple[int, ...] = tuple(
 import json
 import re
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -179,12 +179,16 @@ class RigMapping:
             :data:`TOE_ON_END_SITE` of the ankle → End Site segment.
         spine_chain: rig joint indices strictly between the hips' common ancestor and the
             head, bottom to top; with the pelvis point and the head they define the spine curve.
-        rig: a short description of what was recognised (``"auto"``, ``"smpl"``, ``"user"``).
+        rig: a short description of what was recognised (``"auto"``, ``"smpl"``, ``"user"``,
+            ``"topology"``).
+        rules: canonical name → the rule that picked its joint (``"name: Bandai"``,
+            ``"name: side prefix l/r"``, ``"parent of the elbow"``, ``"topology"``, ...).
     """
 
     joints: dict[str, int]
     spine_chain: tuple[int, ...]
     rig: str = "auto"
+    rules: dict[str, str] = field(default_factory=dict, compare=False)
 
     def describe(self, motion: "Motion") -> dict[str, str]:
         """Canonical name → rig joint name (or a note for derived points)."""
@@ -232,6 +236,266 @@ def ancestors_of(parents: np.ndarray, joint: int) -> list[int]:
     return out
 
 
+# ----------------------------------------------------------------------------------------
+# Naming schemes beyond the exact candidates, and the topology fallback (issue 13).
+
+_SCHEME_PREFIX = re.compile(r"^(?:(?P<mixamo>mixamorig\d*_?)|(?P<cc>CC_Base_)|(?P<biped>bip0?\d?[ _])|"
+                            r"(?P<mb>character\d*_)|(?P<rigify>(?:DEF|ORG)[-_.])|(?P<ns>[^:|]*[:|]))", re.I)
+_PREFIX_LABEL = {"ns": "namespace", "mixamo": "mixamorig", "cc": "CC_Base_", "biped": "Bip01",
+                 "mb": "Character1_", "rigify": "DEF-"}
+_SIDE_FORMS = (  # (pattern on the prefix-stripped name, regex flags, label)
+    (r"^(?P<side>left|right)[\s_.\-]*(?P<part>.+)$", re.I, "Left/Right words"),
+    (r"^(?P<part>.+?)[\s_.\-]*(?P<side>left|right)$", re.I, "Left/Right suffix words"),
+    (r"^(?P<side>[LR])[\s_.\-](?P<part>.+)$", 0, "side prefix L_/R_"),
+    (r"^(?P<part>.+?)[\s_.\-](?P<side>[LR])$", 0, "side suffix _L/_R"),
+    (r"^(?P<side>[lr])[\s_.\-](?P<part>.+)$", 0, "side prefix l_/r_"),
+    (r"^(?P<part>.+?)[\s_.\-](?P<side>[lr])$", 0, "side suffix _l/_r"),
+    (r"^(?P<side>[lr])(?P<part>[A-Z].+)$", 0, "side prefix l/r"),
+    (r"^(?P<side>[LR])(?P<part>[A-Z][a-z].+)$", 0, "side prefix L/R"),
+)
+_PART_WORDS: dict[str, tuple[str, ...]] = {  # most specific first; "shoulder" is absent on purpose
+    "hip": ("upleg", "upperleg", "thigh", "legupper", "femur", "hip"),  # (a clavicle in many rigs):
+    "knee": ("lowerleg", "lowleg", "leglower", "shin", "calf", "tibia", "knee", "leg"),  # the shoulder is
+    "ankle": ("foot", "ankle"),                                            # the elbow's parent
+    "toe": ("toebase", "toe", "toes", "toe0", "toejoint", "foottoe", "ball"),
+    "elbow": ("forearm", "lowerarm", "lowarm", "armlower", "elbow"),
+    "wrist": ("hand", "wrist"),
+    "shoulder": ("upperarm", "uparm", "armupper", "humerus", "shldr", "arm"),
+}
+_HEAD_EXCLUDE = ("top", "end", "nub", "site", "tip", "twist", "jaw", "eye")
+
+
+def parse_joint_name(name: str) -> tuple[str | None, str, str, str]:
+    """``(side, part, form, prefix)`` of a rig joint name: side ``"left"``/``"right"`` (``None``
+    when the name has no side marker), the body-part word lower-cased without separators, the
+    naming form that matched (``"side prefix l/r"``, ...) and the vendor prefix that was removed
+    (``"mixamorig"``, ``"CC_Base_"``, ...; ``""`` when none)."""
+    raw, prefix = name.strip(), ""
+    while (m := _SCHEME_PREFIX.match(raw)) and m.end() < len(raw):
+        prefix = prefix or _PREFIX_LABEL[m.lastgroup]
+        raw = raw[m.end():]
+    for pattern, flags, label in _SIDE_FORMS:
+        m = re.match(pattern, raw, flags)
+        if m:
+            side = "left" if m.group("side").lower().startswith("l") else "right"
+            return side, re.sub(r"[\s_.\-]", "", m.group("part")).lower(), label, prefix
+    return None, re.sub(r"[\s_.\-]", "", raw).lower(), "", prefix
+
+
+def _rig_vendor(names: list[str], smpl: bool) -> str:
+    """A vendor name for the rule column when the whole rig uses a known naming."""
+    if smpl:
+        return "SMPL"
+    have = {normalise_name(n) for n in names}
+    if any(n.lower().startswith("mixamorig") for n in names):
+        return "Mixamo"
+    for key, vendor in (("upperlegl", "Bandai"), ("leftupleg", "MotionBuilder/CMU"),
+                        ("leftupperleg", "Xsens/Unity humanoid"), ("leftthigh", "Rokoko"),
+                        ("lthigh", "cgspeed/Daz"), ("lefthip", "3ds Max Biped")):
+        if key in have:
+            return vendor
+    return "known names"
+
+
+def _map_by_scheme(names: list[str], joints: dict[str, int], rules: dict[str, str]) -> None:
+    """Fill the canonical joints still missing from ``joints`` by side marker and body-part word
+    (``lHip``, ``L_Thigh``, ``thigh_l``, ``CC_Base_L_Calf``, ``Bip01 L Forearm``, ...)."""
+    parsed = [parse_joint_name(n) for n in names]
+    used = set(joints.values())
+    for side in ("left", "right"):
+        for part, words in _PART_WORDS.items():
+            canon = f"{side}_{part}"
+            if canon in joints:
+                continue
+            for word in words:
+                hit = next((i for i, (s, w, _, _) in enumerate(parsed) if s == side and w == word and i not in used), None)
+                if hit is not None:
+                    joints[canon] = hit
+                    used.add(hit)
+                    form, prefix = parsed[hit][2], parsed[hit][3]
+                    rules[canon] = f"name: {prefix + ' + ' if prefix else ''}{form}"
+                    break
+    if "head" not in joints:
+        heads = [i for i, (s, w, _, _) in enumerate(parsed) if s is None and w.endswith("head")
+                 and not any(x in w for x in _HEAD_EXCLUDE) and i not in used]
+        if heads:
+            hit = min(heads, key=lambda i: (parsed[i][1] != "head", i))
+            joints["head"] = hit
+            rules["head"] = f"name: {parsed[hit][3] + ' + ' if parsed[hit][3] else ''}head"
+
+
+def _longest_chain(start: int, children: list[list[int]], bone: np.ndarray) -> list[int]:
+    """``start`` and the joints below it along the longest path (sum of bone lengths) to a leaf."""
+    memo: dict[int, float] = {}
+
+    def depth(j: int) -> float:
+        if j not in memo:
+            memo[j] = max((bone[c] + depth(c) for c in children[j]), default=0.0)
+        return memo[j]
+
+    chain = [start]
+    while children[chain[-1]]:
+        chain.append(max(children[chain[-1]], key=lambda c: bone[c] + depth(c)))
+    return chain
+
+
+def _two_long_bones(chain: list[int], bone: np.ndarray) -> int:
+    """Index k in ``chain`` of the middle joint of its two longest consecutive bones (knee,
+    elbow): maximises bone[chain[k]] + bone[chain[k + 1]]."""
+    if len(chain) < 3:
+        raise MappingError("a limb chain has fewer than three joints")
+    return max(range(1, len(chain) - 1), key=lambda k: bone[chain[k]] + bone[chain[k + 1]])
+
+
+def map_by_topology(motion: "Motion") -> dict[str, int]:
+    """Canonical joints from the hierarchy and the bone lengths alone (names are not read).
+
+    The body splits at the first joint below the root with three long branches, or with two of
+    which one splits again into two (a separate pelvis joint): the branch with the most joints
+    is the spine, the other two the legs.  Along each leg's longest chain the two longest
+    consecutive bones are thigh and shin (hip, knee, ankle; the next joint is the toe, or the
+    ankle's End Site).  Up the spine, the first joint with two long side branches is the chest:
+    the two longest are the arms (shoulder, elbow, wrist: again the two longest consecutive
+    bones), the next one carries the neck, and the end of its longest chain is the head.  Left
+    and right come from the geometry: forward (ankle → toe) = (left hip − right hip) × up.
+
+    Raises:
+        MappingError: when the hierarchy does not look like a biped.
+    """
+    parents = np.asarray(motion.parents)
+    J = len(parents)
+    children: list[list[int]] = [[] for _ in range(J)]
+    for j, p in enumerate(parents):
+        if p >= 0:
+            children[p].append(j)
+    n = motion.n_frames
+    frames = np.unique(np.linspace(0, max(n - 1, 0), min(max(n, 1), 8)).astype(int))
+    import dataclasses as _dc
+
+    g = _dc.replace(motion, channel_values=motion.channel_values[frames]).global_positions()  # (k, J, 3)
+    bone = np.linalg.norm(g - g[:, np.maximum(parents, 0)], axis=-1).mean(axis=0)
+    bone[parents < 0] = 0.0
+    size, leaves = np.ones(J, int), np.array([0 if c else 1 for c in children])
+    for j in range(J - 1, -1, -1):  # BVH order: parents before children
+        if parents[j] >= 0:
+            size[parents[j]] += size[j]
+            leaves[parents[j]] += leaves[j]
+    reach = np.zeros(J)  # longest path length below each joint
+    for j in range(J - 1, -1, -1):
+        for c in children[j]:
+            reach[j] = max(reach[j], bone[c] + reach[c])
+    scale = max(reach[0], 1e-9)
+    long = lambda j: bone[j] + reach[j] >= 0.2 * scale  # noqa: E731
+    fail = lambda why: MappingError(f"topology: {why}")  # noqa: E731
+
+    hub = 0
+    while True:
+        majors = [c for c in children[hub] if long(c)]
+        if len(majors) == 1:
+            hub = majors[0]
+            continue
+        if len(majors) >= 3:
+            spine = max(majors, key=lambda c: size[c])
+            legs = sorted((c for c in majors if c != spine), key=lambda c: -(bone[c] + reach[c]))[:2]
+        elif len(majors) == 2:
+            spine, pelvis = sorted(majors, key=lambda c: -size[c])
+            legs = [c for c in children[pelvis] if long(c)]
+            if len(legs) != 2:
+                raise fail("no joint splits into two legs and a spine")
+        else:
+            raise fail("no joint splits into two legs and a spine")
+        break
+
+    out: dict[str, int] = {}
+    limbs = []
+    for leg in legs:
+        chain = _longest_chain(leg, children, bone)
+        k = _two_long_bones(chain, bone)
+        toe = chain[k + 2] if k + 2 < len(chain) else -1
+        if toe < 0 and chain[k + 1] not in motion.end_sites:
+            raise fail("a leg ends at its ankle without an End Site")
+        limbs.append((chain[k - 1], chain[k], chain[k + 1], toe))
+    j = spine
+    while True:
+        side = sorted(children[j], key=lambda c: -(bone[c] + reach[c]))
+        arms = [c for c in side if bone[c] + reach[c] >= 0.3 * reach[spine]][:2]
+        if len(arms) == 2 and len(side) >= 3:
+            neck = side[2]
+            break
+        if not side:
+            raise fail("no joint of the spine carries two arms and a neck")
+        j = side[0]
+    arm_joints = []
+    for arm in arms:  # the wrist: the last joint above several fingers; without fingers, two long bones
+        chain = _longest_chain(arm, children, bone)
+        k = next((i - 1 for i in range(len(chain) - 1, 1, -1) if leaves[chain[i]] >= 2), None)
+        k = _two_long_bones(chain, bone) if k is None else k
+        arm_joints.append((chain[k - 1], chain[k], chain[k + 1]))
+    chain = _longest_chain(neck, children, bone)  # the head: where a face rig branches, else the end
+    h = next((i for i in range(1, len(chain)) if len(children[chain[i]]) >= 2), len(chain) - 1)
+    if h > 1 and h < len(chain) - 1 and bone[chain[h]] < 0.02 * scale:  # a face hub on the head joint
+        h -= 1
+    head = chain[h]
+
+    # left and right: forward = (left hip - right hip) x up, forward from the feet
+    (h1, _, a1, t1), (h2, _, a2, t2) = limbs
+    pelvis_pt = 0.5 * (g[:, h1] + g[:, h2])
+    up = (g[:, head] - pelvis_pt).mean(axis=0)
+    up /= max(np.linalg.norm(up), 1e-12)
+
+    def toe_point(ankle, toe):
+        if toe >= 0:
+            return g[:, toe]
+        sub = _dc.replace(motion, channel_values=motion.channel_values[frames])
+        return g[:, ankle] + _end_site_offsets(sub, ankle)
+
+    fwd = (toe_point(a1, t1) - g[:, a1] + toe_point(a2, t2) - g[:, a2]).mean(axis=0)
+    fwd -= up * np.dot(fwd, up)
+    lat = (g[:, h1] - g[:, h2]).mean(axis=0)
+    if np.dot(np.cross(lat, up), fwd) < 0:
+        limbs.reverse()
+        lat = -lat
+    sh = [g[:, a[0]].mean(axis=0) for a in arm_joints]
+    if np.dot(sh[0] - sh[1], lat) < 0:
+        arm_joints.reverse()
+    out["head"] = head
+    for side, (hip, knee, ankle, toe), (shoulder, elbow, wrist) in zip(("left", "right"), limbs, arm_joints):
+        out.update({f"{side}_hip": hip, f"{side}_knee": knee, f"{side}_ankle": ankle, f"{side}_toe": toe,
+                    f"{side}_shoulder": shoulder, f"{side}_elbow": elbow, f"{side}_wrist": wrist})
+    return out
+
+
+def mapping_warnings(joints: np.ndarray) -> list[str]:
+    """Signs that a rig mapping is wrong, from canonical joints ``(frames, 20, 3)`` (cm, Y up):
+    left/right bone lengths that disagree by more than 10 %, legs shorter than arms, a head
+    below the hips, left and right swapped (the feet point backwards in the hip-line frame)."""
+    j = np.asarray(joints, float)
+    length = lambda a, b: float(np.median(np.linalg.norm(j[:, a] - j[:, b], axis=-1)))  # noqa: E731
+    out = []
+    for name, (la, lb), (ra, rb) in (("thigh", (LEFT_HIP, LEFT_KNEE), (RIGHT_HIP, RIGHT_KNEE)),
+                                     ("shin", (LEFT_KNEE, LEFT_ANKLE), (RIGHT_KNEE, RIGHT_ANKLE)),
+                                     ("foot", (LEFT_ANKLE, LEFT_TOE), (RIGHT_ANKLE, RIGHT_TOE)),
+                                     ("upper arm", (LEFT_SHOULDER, LEFT_ELBOW), (RIGHT_SHOULDER, RIGHT_ELBOW)),
+                                     ("forearm", (LEFT_ELBOW, LEFT_WRIST), (RIGHT_ELBOW, RIGHT_WRIST))):
+        left, right = length(la, lb), length(ra, rb)
+        if max(left, right) > 0 and abs(left - right) > 0.1 * max(left, right):
+            out.append(f"left and right {name} lengths disagree: {left:.1f} vs {right:.1f} cm")
+    legs = np.mean([length(LEFT_HIP, LEFT_KNEE) + length(LEFT_KNEE, LEFT_ANKLE),
+                    length(RIGHT_HIP, RIGHT_KNEE) + length(RIGHT_KNEE, RIGHT_ANKLE)])
+    arms = np.mean([length(LEFT_SHOULDER, LEFT_ELBOW) + length(LEFT_ELBOW, LEFT_WRIST),
+                    length(RIGHT_SHOULDER, RIGHT_ELBOW) + length(RIGHT_ELBOW, RIGHT_WRIST)])
+    if legs < arms:
+        out.append(f"legs shorter than arms ({legs:.1f} vs {arms:.1f} cm): are legs and arms swapped?")
+    if np.median(j[:, HEAD, 1] - j[:, PELVIS, 1]) <= 0:
+        out.append("the head is below the pelvis: wrong up axis or head joint")
+    lat = j[:, LEFT_HIP] - j[:, RIGHT_HIP]
+    fwd = np.stack([-lat[:, 2], lat[:, 0]], axis=1)
+    foot = (j[:, LEFT_TOE] - j[:, LEFT_ANKLE] + j[:, RIGHT_TOE] - j[:, RIGHT_ANKLE])[:, [0, 2]]
+    if np.median((fwd * foot).sum(axis=1)) < 0:
+        out.append("the feet point backwards in the hip-line frame: left and right may be swapped")
+    return out
+
+
 def map_rig(motion: "Motion", user: dict[str, str] | str | Path | None = None) -> RigMapping:
     """Map a rig onto the canonical skeleton.
 
@@ -274,19 +538,40 @@ def map_rig(motion: "Motion", user: dict[str, str] | str | Path | None = None) -
         hit = next((norm[normalise_name(c)] for c in cands if normalise_name(c) in norm), None)
         if hit is not None:
             joints[canon] = hit
+    vendor = _rig_vendor(names, smpl is not None)
+    rules = {c: ("user mapping" if c in user else f"name: {vendor}") for c in joints}
+    _map_by_scheme(names, joints, rules)  # other naming schemes: lHip, L_Thigh, thigh_l, CC_Base_L_Calf, ...
     for side in ("left", "right"):  # 3ds Max Biped naming: LeftCollar → LeftShoulder (upper arm) → LeftElbow
         shoulder, elbow = f"{side}_shoulder", joints.get(f"{side}_elbow")
         if shoulder not in joints and elbow is not None and motion.parents[elbow] >= 0:
             joints[shoulder] = int(motion.parents[elbow])
+            rules[shoulder] = "parent of the elbow"
     for toe in OPTIONAL_JOINTS:
         ankle = joints.get(toe.replace("toe", "ankle"))
         if toe not in joints and ankle is not None and ankle in motion.end_sites:
             joints[toe] = -1
+            rules[toe] = "End Site of the ankle"
     missing = [c for c in MAPPED_JOINTS if c not in joints]
+    topology_note = ""
+    if missing:  # names say nothing (or not enough): the hierarchy decides, where it agrees with the names
+        try:
+            topo = map_by_topology(motion)
+            clash = [c for c, i in joints.items() if topo[c] != i]
+        except MappingError as e:
+            topo, clash, topology_note = None, [], f" (topology fallback: {e})"
+        if clash:
+            topology_note = (" (topology fallback disagrees with the names for "
+                             f"{', '.join(clash)})")
+        elif topo is not None:
+            rig = "topology" if not joints else rig
+            for c in missing:
+                joints[c] = topo[c]
+                rules[c] = "topology"
+            missing = []
     if missing:
         raise MappingError(
             f"{where}cannot map this rig onto stride's canonical skeleton: no joint found for "
-            f"{', '.join(missing)}. The file's joints are: {', '.join(names)}. Write a mapping "
+            f"{', '.join(missing)}{topology_note}. The file's joints are: {', '.join(names)}. Write a mapping "
             "file (TOML or JSON, canonical name = rig joint name, e.g. left_knee = \"Shin_L\") "
             "and pass it with --mapping.")
 
@@ -301,13 +586,15 @@ def map_rig(motion: "Motion", user: dict[str, str] | str | Path | None = None) -
                 raise MappingError(f"{where}{side}_{a} ({names[ia]}) is not an ancestor of "
                                    f"{side}_{b} ({names[ib]}); check the joint mapping")
     left_up, right_up = ancestors(joints["left_hip"]), set(ancestors(joints["right_hip"]))
-    base = next(i for i in left_up if i in right_up)  # lowest common ancestor of the hips
     head_up = ancestors(joints["head"])
-    if base not in head_up:
-        raise MappingError(f"{where}the head ({names[joints['head']]}) does not descend from the hips' "
-                           f"common ancestor ({names[base]}); check the joint mapping")
+    # lowest common ancestor of the hips and the head (the hips' own one on most rigs; on the
+    # Reallusion CC rig the legs hang from CC_Base_Pelvis, the spine from its parent CC_Base_Hip)
+    base = next(i for i in left_up if i in right_up and i in head_up)
+    if base == joints["head"]:
+        raise MappingError(f"{where}the head ({names[joints['head']]}) is an ancestor of the hips; "
+                           "check the joint mapping")
     chain = tuple(reversed(head_up[1:head_up.index(base)]))
-    return RigMapping(joints=joints, spine_chain=chain, rig=rig)
+    return RigMapping(joints=joints, spine_chain=chain, rig=rig, rules={c: rules.get(c, "") for c in MAPPED_JOINTS})
 
 
 def _points_on_curve(curve: np.ndarray, fractions: tuple[float, ...]) -> np.ndarray:
@@ -366,10 +653,9 @@ def canonical_joints(motion: "Motion", mapping: RigMapping,
 
 def _end_site_offsets(motion: "Motion", joint: int) -> np.ndarray:
     """``(frames, 3)`` world-space vector from a joint to its End Site."""
-    from scipy.spatial.transform import Rotation
+    from .geometry import quat_apply
 
-    q = motion.global_rotations()[:, joint]
-    return Rotation.from_quat(q).apply(np.asarray(motion.end_sites[joint], dtype=np.float64))
+    return quat_apply(motion.global_rotations()[:, joint], motion.end_sites[joint])
 
 
 # ----------------------------------------------------------------------------------------

@@ -50,23 +50,16 @@ from . import skeleton as sk
 from .dataset import SUBSETS, Cache
 from .skeleton import BONES_OF_JOINTS, JOINTS_OF_BONES, PARENTS
 from .features import N_FEATURES, TARGETS, VERTICALS, WINDOW, window_batch
-from .model import ARCHS, ARCH_ARGS, N_CONTACTS, Network, load_matching, save_checkpoint
+from .model import ARCH_ARGS, N_CONTACTS, Network, load_matching, save_checkpoint
+from .train_config import ARCHS, CONTACT_WEIGHT, DEFAULT_AUGMENT, DROP_JOINTS, add_arguments
 
-DEFAULT_AUGMENT = {"mirror": True, "yaw_deg": 5.0, "proportions": 0.15, "rotation_noise_deg": 0.0, "rig": 0.0}
 RIG_RANGES = {"hips": (0.75, 1.5), "shoulders": (0.8, 1.9), "head": (0.8, 2.2)}
 """Synthetic-rig factors (``rig`` = 1): log-uniform per window.  What the rigs we know differ in,
 relative to Bandai's (bone / leg length, canonical skeleton): shoulder girdle (upper chest →
 shoulder) 0.179 vs CMU-type 0.247 (1.38×) and Perception Neuron 0.228 (1.28×); neck → head 0.124
 vs 0.132 / 0.156 (1.26×); hip width 0.162 vs 0.14 (0.86×) / 0.22 (1.36×).  The ranges are wider
 than that, for rigs not seen yet.  Spine, arms and legs vary with ``proportions``."""
-DROP_JOINTS = {
-    "arms": (sk.LEFT_SHOULDER, sk.LEFT_ELBOW, sk.LEFT_WRIST, sk.RIGHT_SHOULDER, sk.RIGHT_ELBOW, sk.RIGHT_WRIST),
-    "upper-body": (*sk.SPINE_POINTS, sk.LEFT_SHOULDER, sk.LEFT_ELBOW, sk.LEFT_WRIST, sk.RIGHT_SHOULDER,
-                   sk.RIGHT_ELBOW, sk.RIGHT_WRIST),
-}
-"""Input subsets (issue 8: drop the joints rigs disagree on most); ``upper-body`` keeps legs and head."""
 ANNEAL_TO = 0.05  # the learning rate at the end of an annealed run, as a fraction of lr
-CONTACT_WEIGHT = 0.2  # contact BCE against the normalised displacement MSE (contacts=True)
 STATS_WINDOWS = 50_000
 CHECKPOINT_EVERY_S = 300.0
 MIN_STD = 1e-3  # leg lengths: floor on normalisation std (features that barely vary)
@@ -282,7 +275,7 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
           restart_optimizer_every: int | None = None, device: str = "auto", time_limit_s: float | None = None,
           progress: bool = True, checkpoint_every_s: float = CHECKPOINT_EVERY_S, workers: int = 2,
           contacts: bool = False, contact_weight: float = CONTACT_WEIGHT, init: str | os.PathLike | None = None,
-          drop_joints: str | None = None, anneal_s: float | None = None) -> Path:
+          drop_joints: str | None = None, anneal_s: float | None = None, clock=time.time) -> Path:
     """Train a network on a prepared cache; returns the path of the best checkpoint.
 
     Args:
@@ -319,12 +312,13 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
             from the wall time, so a resumed run continues the schedule of its own time limit.
         drop_joints: an input subset, :data:`DROP_JOINTS` key (``"arms"``, ``"upper-body"``):
             those joints' features are zeroed, in training and in every later use of the model.
+        clock: seconds, for ``time_limit_s`` and ``anneal_s`` (default the wall clock; tests inject one).
     Returns:
         ``out_dir/best.pt`` (``out_dir/last.pt`` if no epoch has finished yet).
     Raises:
         ValueError: bad settings, no training windows, or a ``last.pt`` from different settings.
     """
-    t_start = time.time()
+    t_start = clock()
     if arch not in ARCHS:
         raise ValueError(f"arch must be one of {ARCHS}, got {arch!r}")
     if target not in TARGETS or vertical not in VERTICALS or subset not in SUBSETS:
@@ -502,7 +496,7 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
                 yield step, arrs[0], arrs[1], (arrs[2] if len(arrs) > 2 else None)
 
     stop = False
-    last_save = time.time()
+    last_save = clock()
     for epoch in range(start_epoch, epochs):
         restart = bool(restart_optimizer_every and epoch > 0 and epoch % restart_optimizer_every == 0)
         if restart and start_step == 0:
@@ -515,7 +509,7 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
             raise ValueError(f"fewer training windows ({len(train_starts)}) than processes ({dist.world})")
         shard = perm[dist.rank::dist.world]
         n_steps = math.ceil(len(shard) / batch_size)
-        t_epoch = time.time() - partial["seconds"]
+        t_epoch = clock() - partial["seconds"]
         loss_sum = torch.tensor(partial["loss_sum"], dtype=torch.float64, device=dev)
         steps_done = int(partial["steps"])
         bar = tqdm(total=n_steps, initial=start_step, desc=f"epoch {epoch + 1}/{epochs}", unit="batch",
@@ -523,7 +517,7 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
         step = start_step - 1
         for step, x, y, c in batches(epoch, shard, start_step):
             if anneal_s and time_limit_s:
-                left = max(0.0, time_limit_s - (time.time() - t_start))
+                left = max(0.0, time_limit_s - (clock() - t_start))
                 frac = min(1.0, max(0.0, 1.0 - left / anneal_s))  # 0 before the anneal, 1 at the end
                 for group in optimizer.param_groups:
                     group["lr"] = lr * (ANNEAL_TO + (1 - ANNEAL_TO) * 0.5 * (1 + math.cos(math.pi * frac)))
@@ -538,15 +532,15 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
             if step % 10 == 0 or step == n_steps - 1:
                 bar.set_postfix(loss=f"{loss_sum.item() / steps_done:.4f}",
                                 val=f"{history[-1]['val_loss']:.4f}" if history else "-")
-            part = lambda: {"loss_sum": float(loss_sum), "steps": steps_done, "seconds": time.time() - t_epoch}  # noqa: E731
-            if time_limit_s is not None and dist.any(time.time() - t_start > time_limit_s, dev):
+            part = lambda: {"loss_sum": float(loss_sum), "steps": steps_done, "seconds": clock() - t_epoch}  # noqa: E731
+            if time_limit_s is not None and dist.any(clock() - t_start > time_limit_s, dev):
                 stop = True
                 if step + 1 < n_steps:
                     save_last(epoch, step + 1, part())
                 break
-            if is_main and time.time() - last_save > checkpoint_every_s and step + 1 < n_steps:
+            if is_main and clock() - last_save > checkpoint_every_s and step + 1 < n_steps:
                 save_last(epoch, step + 1, part())
-                last_save = time.time()
+                last_save = clock()
         bar.close()
         if stop and step + 1 < n_steps:
             break
@@ -556,12 +550,12 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
         val = evaluate()
         val_loss = val["val_loss"]
         history.append({"epoch": epoch + 1, "train_loss": train_loss, **val,
-                        "lr": optimizer.param_groups[0]["lr"], "seconds": time.time() - t_epoch,
+                        "lr": optimizer.param_groups[0]["lr"], "seconds": clock() - t_epoch,
                         "windows": int(len(perm)), "optimizer_restart": restart})
         start_step, partial = 0, {"loss_sum": 0.0, "steps": 0, "seconds": 0.0}
         if is_main:
             save_last(epoch + 1, 0, partial)
-            last_save = time.time()
+            last_save = clock()
             if val_loss < best_val:
                 best_val = val_loss
                 save_checkpoint(best_path, network, epoch + 1, history, rng=rng_state())
@@ -576,48 +570,6 @@ def train(cache_dir, out_dir, arch: str = "unet", width: int = 16, kernel: int =
         torch.distributed.barrier()
     dist.close()
     return best_path if best_path.exists() else last_path
-
-
-# ----------------------------------------------------------------------------------------
-# Command line.
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--cache", required=True, help="cache folder made by `stride prepare`")
-    p.add_argument("--out", required=True, help="run folder (checkpoints, history, loss plot); resumes if it holds last.pt")
-    p.add_argument("--arch", choices=ARCHS, default="unet")
-    p.add_argument("--width", type=int, default=16, help="u-net channels at the first scale (default 16: as accurate as 32 per training window, 3.9x fewer FLOPs; docs/results.md)")
-    p.add_argument("--kernel", type=int, default=5, choices=(3, 5), help="temporal kernel size (default 5)")
-    p.add_argument("--window", type=int, default=WINDOW, help="frames per window (default 64)")
-    p.add_argument("--subset", choices=SUBSETS, default="ALL")
-    p.add_argument("--target", choices=TARGETS, default="cm")
-    p.add_argument("--vertical", choices=VERTICALS, default="absolute")
-    p.add_argument("--batch-size", type=int, default=256)
-    p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--weight-decay", type=float, default=1e-5)
-    p.add_argument("--epochs", type=int, default=100, help="total epochs (default 100)")
-    p.add_argument("--windows-per-epoch", type=int, default=None, help="default: every training window")
-    p.add_argument("--val-windows", type=int, default=20_000)
-    p.add_argument("--mirror", action=argparse.BooleanOptionalAction, default=DEFAULT_AUGMENT["mirror"],
-                   help="mirror half the windows left/right (default on)")
-    p.add_argument("--yaw-deg", type=float, default=0.0, help="uniform heading noise ± this many degrees")
-    p.add_argument("--proportions", type=float, default=0.0, help="random torso/arm/leg scale ± this fraction (e.g. 0.15)")
-    p.add_argument("--rotation-noise-deg", type=float, default=0.0, help="per-bone rotation noise, std in degrees")
-    p.add_argument("--rig", type=float, default=0.0, help="synthetic rigs: hip width, shoulder girdle and neck scaled "
-                   "within RIG_RANGES (1 = the full ranges, 0 = off)")
-    p.add_argument("--contacts", action="store_true", help="also learn per-foot contact probabilities (for the fusion)")
-    p.add_argument("--contact-weight", type=float, default=CONTACT_WEIGHT, help="contact loss weight (default 0.2)")
-    p.add_argument("--init", default=None, metavar="CHECKPOINT", help="start from this checkpoint's weights (fine-tune)")
-    p.add_argument("--drop-joints", choices=sorted(DROP_JOINTS), default=None,
-                   help="input subset: hide the arms, or the arms and spine (legs and head only)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--restart-optimizer-every", type=int, default=None, metavar="K", help="fresh Adam state every K epochs")
-    p.add_argument("--time-limit", type=float, default=None, metavar="MINUTES", help="stop cleanly after this long")
-    p.add_argument("--anneal", type=float, default=None, metavar="MINUTES",
-                   help="with --time-limit: cosine-anneal the learning rate to 5 %% over the last MINUTES")
-    p.add_argument("--device", default="auto", help="auto (CUDA when available), cpu, cuda, cuda:N")
-    p.add_argument("--workers", type=int, default=2, help="threads preparing batches ahead (default 2; more on a GPU)")
-    p.add_argument("--no-resume", dest="resume", action="store_false", help="ignore an existing last.pt")
-    p.add_argument("--no-progress", dest="progress", action="store_false")
 
 
 def run_from_args(args: argparse.Namespace) -> int:
@@ -635,12 +587,6 @@ def run_from_args(args: argparse.Namespace) -> int:
     if int(os.environ.get("RANK", "0")) == 0:
         print(f"best checkpoint: {path}")
     return 0
-
-
-def register_cli(sub) -> None:
-    p = sub.add_parser("train", help="train a u-net or CNN on a prepared cache (resumes; DDP under torchrun)")
-    add_arguments(p)
-    p.set_defaults(func=run_from_args)
 
 
 def main(argv: list[str] | None = None) -> int:
