@@ -5,7 +5,7 @@
 For the u-net at widths 16, 32, 64 and the CNN baseline it prints
 
 * parameters and MFLOPs per window (T = 64; Conv1d multiply-accumulates counted
-  analytically by :func:`stride.model.conv_macs`, FLOPs = 2 × MACs);
+  analytically by :func:`stride.nn.model.conv_macs`, FLOPs = 2 × MACs);
 * training throughput in windows/s at batch 256 and 16: a full step (window gathering with
   mirror augmentation, normalisation, forward, MSE, backward, Adam), single process;
 * inference throughput in windows/s, forward only (``torch.inference_mode``), at batch 1 and 256.
@@ -28,9 +28,9 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from stride.dataset import Cache, prepare
-from stride.model import Network, conv_macs, count_parameters
-from stride.train import make_batch, normalisation_stats
+from stride.nn.dataset import Cache, prepare
+from stride.nn.model import Network, conv_macs, count_parameters
+from stride.nn.train import make_batch, normalisation_stats
 
 MODELS = (("unet", 16), ("unet", 32), ("unet", 64), ("cnn", None))
 WINDOW = 64

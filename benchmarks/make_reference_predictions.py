@@ -44,7 +44,7 @@ def sha256(path: Path) -> str:
 
 def main() -> int:
     from stride.io import SAMPLE_DIR
-    from stride.model import MODELS_DIR, SHIPPED, load_network
+    from stride.nn.model import MODELS_DIR, SHIPPED, load_network
 
     x, clip, starts = reference_windows()
     data = {"x": x, "clip_index": clip, "starts": starts,

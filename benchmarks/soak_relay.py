@@ -44,7 +44,7 @@ def make_model(folder: Path) -> str:
     beside it like the shipped models: the relay's cost does not depend on the weights."""
     import torch
 
-    from stride.model import Network, save_checkpoint
+    from stride.nn.model import Network, save_checkpoint
 
     torch.manual_seed(0)
     net = Network("unet", {"width": 32, "window": 64, "fps": 100.0, "target": "cm", "vertical": "absolute"})
@@ -195,7 +195,7 @@ def main(argv=None) -> int:
 
     from stride import live
     from stride.io import sample_path
-    from stride.model import MODELS_DIR
+    from stride.nn.model import MODELS_DIR
 
     clip = Path(args.clip) if Path(args.clip).is_file() else sample_path(args.clip)
     tmp = tempfile.TemporaryDirectory(prefix="stride-soak-")

@@ -3,13 +3,13 @@ everything under /tmp/b13, nothing in the repository.  Needs more-rigs unpacked 
 and the Bandai archive in /tmp/bandai.
 
 * xsens-segments/: the 98 s Xsens-style take cut into 10 s segments (the last shorter piece dropped);
-* bandai60_manifest.json: 60 clips of the Bandai test split (stride.dataset.assign_splits over every
+* bandai60_manifest.json: 60 clips of the Bandai test split (stride.nn.dataset.assign_splits over every
   file name; every 310/60-th test clip in name order), marked "test".
 """
 import json
 from pathlib import Path
 from stride.io import read_bvh, write_bvh
-from stride.dataset import assign_splits, labels_from_name
+from stride.nn.dataset import assign_splits, labels_from_name
 
 Path("/tmp/b13/data/xsens-segments").mkdir(parents=True, exist_ok=True)
 

@@ -16,13 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-from stride import metrics as M
-from stride.evaluation import STATIONARY
-from stride.dataset import labels_from_name
+from stride.evaluation import metrics as M
+from stride.evaluation.report import STATIONARY
+from stride.nn.dataset import labels_from_name
 from stride.features import load_clip
-from stride.footlock import foot_locking
-from stride.fusion import foot_support, fuse
-from stride.reconstruction import Runner, Trajectory, predict_clip
+from stride.feet.footlock import foot_locking
+from stride.prediction.fusion import foot_support, fuse
+from stride.prediction.core import Runner, Trajectory, predict_clip
 
 OFF = {"calibrate_s": 0, "still_point": None, "bridge_flights": False}
 SETTINGS = [

@@ -2,7 +2,7 @@
 
     python scripts/latency_curves.py CLIPS_DIR cache/bandai/manifest.json [--model unet] [--clips-max 60]
 
-Each test clip is streamed through :class:`stride.streaming.StreamingPredictor` (the live
+Each test clip is streamed through :class:`stride.prediction.streaming.StreamingPredictor` (the live
 predictor itself, one push per frame) for every D and k, and predicted offline for every step;
 prints and writes (``--out``) the cumulative error at 2 m and 5 m, end drift and σ_f per setting.
 """
@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
-from stride import metrics as M
+from stride.evaluation import metrics as M
 from stride.features import load_clip
-from stride.reconstruction import Runner, predict_clip
-from stride.streaming import StreamingPredictor
+from stride.prediction.core import Runner, predict_clip
+from stride.prediction.streaming import StreamingPredictor
 
 DELAYS = (0, 4, 8, 16, 24, 32, 48, 64)
 STRIDES = (1, 4, 8, 16)

@@ -140,6 +140,11 @@ def latency(d: dict) -> str:
                 [["cum. error 2 m (cm)"] + [f(d["delay"][k]["cum_err_2m"], 2) for k in delays],
                  ["cum. error 5 m (cm)"] + [f(d["delay"][k]["cum_err_5m"], 2) for k in delays],
                  ["σ_f (cm/frame)"] + [f(d["delay"][k]["sigma_f"], 3) for k in delays]])
+    if "streaming" in d:  # cumulative error at 5 m per window stride k (a window every k frames, k <= D + 1)
+        strides = list(d["streaming"])
+        rows = [[f"k = {k}"] + [f(d["streaming"][k][D]["cum_err_5m"], 2) if D in d["streaming"][k] else "—"
+                                for D in delays] for k in strides]
+        out += "\n\n" + table(["cum. error 5 m (cm), stride k \\ D"] + delays, rows)
     steps = list(d["step"])
     return out + "\n\n" + table(["offline step"] + steps,
                                 [["cum. error 5 m (cm)"] + [f(d["step"][k]["cum_err_5m"], 2) for k in steps]])
@@ -147,17 +152,19 @@ def latency(d: dict) -> str:
 
 def bench(d: dict) -> str:
     s, o, e = d["streaming"], d["offline"], d["eager_batch1"]
-    rows = [["streaming, 1 core, one network call per frame",
-             f"**{f(s['frames_per_s'], 0)} frames/s**, p50 {f(s['latency_p50_ms'], 2)} ms, p99 {f(s['latency_p99_ms'], 2)} ms",
-             "≥ 1,000"],
-            [f"offline, {o['threads']} cores, step {d['step']}", f"**{f(o['frames_per_s'], 0)} frames/s**", "≥ 20,000"],
+    rows = [[f"streaming, 1 core, delay {s.get('delay', '?')}, a window every {s.get('stride', 1)} frames",
+             f"**{f(s['frames_per_s'], 0)} frames/s** = {f(s['frames_per_s'] / 100, 0)} streams at 100 Hz; per push "
+             f"p50 {f(s['latency_p50_ms'], 3)} ms, p99 {f(s['latency_p99_ms'], 2)} ms, max {f(s.get('latency_max_ms', float('nan')), 2)} ms",
+             "≥ 20 streams"],
+            [f"offline, {o['threads']} cores, step {d['step']}", f"**{f(o['frames_per_s'], 0)} frames/s**", "—"],
             ["eager PyTorch, batch 1, 1 core (paper-style baseline, same run)",
              f"{f(e['frames_per_s'], 0)} frames/s ({f(e['latency_ms'], 2)} ms/window)", "—"],
-            ["offline vs eager batch 1", f"**{f(o['frames_per_s'] / e['frames_per_s'])}×**", "≥ 3×"],
-            ["streaming vs eager batch 1", f"{f(d['speedup_streaming_vs_eager_batch1'])}×", "≥ 3× (not met)"],
+            ["streaming vs eager batch 1", f"**{f(d['speedup_streaming_vs_eager_batch1'])}×**", "≥ 10×"],
+            ["offline vs eager batch 1", f"**{f(o['frames_per_s'] / e['frames_per_s'])}×**", "≥ 40×"],
             ["FLOPs per window", f"{f(d['flops_per_window'] / 1e6, 2)} M (2 × conv MACs)", "—"],
-            [f"streaming share of one core's peak (1-thread fp32 GEMM, {f(d['core_peak_gflops_measured'], 0)} GFLOP/s)",
-             f"{f(100 * s['fraction_of_core_peak'])} %", "—"]]
+            [f"share of the measured peak (1-thread fp32 GEMM, {f(d['core_peak_gflops_measured'], 0)} GFLOP/s per core)",
+             f"streaming {f(100 * s['fraction_of_core_peak'])} % of one core; offline "
+             f"{f(100 * o.get('fraction_of_peak_all_cores', float('nan')))} % of {o['threads']} cores", "—"]]
     return table(["measurement", "result", "target"], rows)
 
 

@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
-from stride import metrics as M
+from stride.evaluation import metrics as M
 from stride.features import load_clip
-from stride.fusion import fuse
-from stride.reconstruction import Runner, predict_clip
+from stride.prediction.fusion import fuse
+from stride.prediction.core import Runner, predict_clip
 
 ap = argparse.ArgumentParser()
 ap.add_argument("clips")

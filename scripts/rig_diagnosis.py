@@ -15,8 +15,8 @@ import numpy as np
 
 from stride.features import load_clip
 from stride.io import read_bvh
-from stride.reconstruction import Runner, predict_method
-from stride.rigs import move_joint, scale_bones
+from stride.prediction.core import Runner, predict_method
+from stride.skeleton.rigs import move_joint, scale_bones
 
 ap = argparse.ArgumentParser()
 ap.add_argument("clips")

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import torch
 
-from stride.export import export_onnx
+from stride.nn.export import export_onnx
 
 src, name = Path(sys.argv[1]), sys.argv[2]
 out = Path(__file__).resolve().parents[1] / "src" / "stride" / "models"

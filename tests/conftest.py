@@ -44,7 +44,7 @@ def samples() -> dict[str, Path]:
 
 def scaled_motion(m, s: float):
     """The same clip with every length (offsets, End Sites, position channels) multiplied by ``s``."""
-    from stride.rigs import scale_bones
+    from stride.skeleton.rigs import scale_bones
 
     return scale_bones(m, [""], s)
 
@@ -54,7 +54,7 @@ def tiny_network_checkpoint(path):
     import numpy as np
     import torch
 
-    from stride.model import Network, save_checkpoint
+    from stride.nn.model import Network, save_checkpoint
 
     torch.manual_seed(0)
     net = Network("unet", {"width": 8, "kernel": 5, "window": 64, "fps": 100.0, "target": "cm",

@@ -676,7 +676,7 @@ class VMCHarness:
     CHUNK = 100
 
     def __init__(self, runner=None, seeds: VMCSeeds | None = None, delay: int = 8):
-        from stride.reconstruction import Runner
+        from stride.prediction.core import Runner
 
         self.runner = runner if runner is not None else Runner("unet", threads=1)
         self.seeds = seeds or VMCSeeds()

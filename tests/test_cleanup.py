@@ -1,4 +1,4 @@
-"""Foot clean-up (two-bone IK on planted feet) and ballistic flight phases (stride.cleanup)."""
+"""Foot clean-up (two-bone IK on planted feet) and ballistic flight phases (stride.feet.cleanup)."""
 import dataclasses
 
 import numpy as np
@@ -6,13 +6,13 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from stride import skeleton as sk
-from stride.cleanup import (GRAVITY_CM_S2, airborne_frames, apply_flight, bend_normals, clean_feet,
+from stride.feet.cleanup import (GRAVITY_CM_S2, airborne_frames, apply_flight, bend_normals, clean_feet,
                             contact_intervals, euler_near, flight_intervals, flight_phase, hermite, leg_deltas,
                             support_from_heights, two_bone_ik)
-from stride.contacts import foot_contacts
+from stride.feet.contacts import foot_contacts
 from stride.features import load_clip
 from stride.io import read_bvh, sample_path, write_bvh
-from stride.reconstruction import Trajectory, translation_joint
+from stride.prediction.core import Trajectory, translation_joint
 
 LEGS = (("left_hip", "left_knee", "left_ankle"), ("right_hip", "right_knee", "right_ankle"))
 

@@ -36,8 +36,8 @@ def test_evaluate_writes_report_metrics_and_figures(tmp_path):
 def test_methods_with_checkpoints(tmp_path):
     import pytest
 
-    from stride.evaluation import evaluate_files, parse_methods
-    from stride.model import MODELS_DIR
+    from stride.evaluation.report import evaluate_files, parse_methods
+    from stride.nn.model import MODELS_DIR
 
     labels, table = parse_methods("unet,abl=runs/a/best.pt,new=fusion:runs/b/best.pt")
     assert labels == ["unet", "abl", "new"]

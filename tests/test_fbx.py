@@ -1,11 +1,11 @@
-"""FBX input (stride.fbx, ufbx): forward kinematics against ufbx's own world transforms on every
+"""FBX input (stride.io.fbx, ufbx): forward kinematics against ufbx's own world transforms on every
 frame of the shared CMU FBX clips, the settings the files state, errors, predict and evaluate."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from stride.fbx import FBXError, FBXMotion, read_fbx, world_positions
+from stride.io.fbx import FBXError, FBXMotion, read_fbx, world_positions
 from stride.io import BVHError, read_bvh, read_motion
 
 FK_TOLERANCE = 0.005
@@ -52,7 +52,7 @@ def test_sampled_at_the_files_frame_rate_with_stated_settings(fbx_files):
 
 def test_stated_unit_is_used_only_when_it_makes_a_human_leg(fbx_files):
     from stride.features import load_clip
-    from stride.inspect import inspect_clip
+    from stride.inspect_clip import inspect_clip
 
     m = read_fbx(fbx_files[3])
     assert m.units_for(85.0) == "cm" and m.units_for(60.0) == "cm"
@@ -94,8 +94,8 @@ def test_cli_reports_a_truncated_fbx_in_one_line(fbx_files, tmp_path, capsys):
 
 
 def test_predict_writes_bvh_glb_and_csv_for_an_fbx_input(fbx_files, tmp_path):
-    from stride.gltf import read_glb_animation
-    from stride.reconstruction import apply_to_motion, predict, predict_files
+    from stride.io.gltf import read_glb_animation
+    from stride.prediction.core import apply_to_motion, predict, predict_files
 
     f = fbx_files[3]
     written, failed = predict_files([str(f)], tmp_path, formats=("bvh", "glb", "csv"), method="unet", workers=1,
@@ -115,8 +115,8 @@ def test_predict_writes_bvh_glb_and_csv_for_an_fbx_input(fbx_files, tmp_path):
 
 
 def test_evaluate_scores_each_fbx_against_its_own_root(fbx_files, tmp_path):
-    from stride import metrics as M
-    from stride.evaluation import evaluate_files, write_report
+    from stride.evaluation import metrics as M
+    from stride.evaluation.report import evaluate_files, write_report
     from stride.features import load_clip
 
     files = [fbx_files[2], fbx_files[3]]  # cmu_08_02 (walk), cmu_09_11 (run)

@@ -8,10 +8,10 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from stride import skeleton as sk
-from stride.body import centre_of_mass
+from stride.skeleton.body import centre_of_mass
 from stride.features import frame_arrays, load_clip, window_batch, window_inputs
 from stride.io import read_bvh
-from stride.reconstruction import window_starts
+from stride.prediction.core import window_starts
 
 from conftest import scaled_motion
 

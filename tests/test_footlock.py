@@ -1,13 +1,13 @@
-"""Foot contacts (stride.contacts) and the foot-locking baseline (stride.footlock)."""
+"""Foot contacts (stride.feet.contacts) and the foot-locking baseline (stride.feet.footlock)."""
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from stride import metrics
+from stride.evaluation import metrics
 from stride.io import read_bvh
-from stride.contacts import clean_contacts, detect_contacts, foot_contacts
-from stride.footlock import foot_locking, foot_locking_v1, lowest_joint_locking, resting_heights, support_joints
+from stride.feet.contacts import clean_contacts, detect_contacts, foot_contacts
+from stride.feet.footlock import foot_locking, foot_locking_v1, lowest_joint_locking, resting_heights, support_joints
 from stride.skeleton import LEFT_ANKLE, LEFT_TOE, PELVIS, RIGHT_ANKLE, RIGHT_TOE
 
 FPS = 100
@@ -215,10 +215,10 @@ def test_v1_lock_kept_unchanged(walk):
 
 @pytest.mark.parametrize("method", ["lowest-joint", "foot-locking"])
 def test_locks_on_synthetic_rigs(walk_motion, method):
-    """The same walk replayed on other rigs (stride.rigs): the end point, in leg lengths, moves by
+    """The same walk replayed on other rigs (stride.skeleton.rigs): the end point, in leg lengths, moves by
     under 3 % of the path (measured at most 1.4 %)."""
     import stride
-    from stride import rigs
+    from stride.skeleton import rigs
     from stride.features import load_clip
 
     ref = load_clip(walk_motion)
@@ -252,7 +252,7 @@ def test_rig_relative_lock_bridges_run_flights_and_stands_still():
 
 
 def test_evaluate_knows_the_foot_methods():
-    from stride.evaluation import parse_methods
+    from stride.evaluation.report import parse_methods
 
     labels, table = parse_methods("fusion,lowest-joint,foot-locking,foot-locking-v1")
     assert labels == ["fusion", "lowest-joint", "foot-locking", "foot-locking-v1"]

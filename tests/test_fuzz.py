@@ -73,7 +73,7 @@ BVH_REGRESSIONS = {
     "channels-count-5000-digits": (lambda: _walk_crop().replace("CHANNELS 6", "CHANNELS " + "9" * 5000, 1),
                                    5, "declares '9999999999999999999"),
     # one stack frame per joint level: was RecursionError
-    "joints-nested-1000-deep": (lambda: _nested(1000), 6 + 3 * io._MAX_DEPTH, "nested more than 256 joints deep"),
+    "joints-nested-1000-deep": (lambda: _nested(1000), 6 + 3 * io.MAX_DEPTH, "nested more than 256 joints deep"),
     # finite values whose sum overflows: read fine, then forward kinematics gave inf
     "offsets-overflow-fk": (lambda: fuzzing.SMALL_BVH.replace("OFFSET 0.0 10.0 0.0", "OFFSET 0.0 1e308 0.0"),
                             8, "OFFSET of joint 'Spine' is out of range"),
@@ -96,8 +96,8 @@ def test_bvh_regressions(case, tmp_path):
 
 def test_deep_but_sane_nesting_and_large_values_still_read(tmp_path):
     path = tmp_path / "deep.bvh"
-    path.write_text(_nested(io._MAX_DEPTH))
-    assert read_bvh(path).n_joints == io._MAX_DEPTH + 1
+    path.write_text(_nested(io.MAX_DEPTH))
+    assert read_bvh(path).n_joints == io.MAX_DEPTH + 1
     path.write_text(fuzzing.SMALL_BVH.replace("1.0 90.0 -2.0", f"1.0 {io.MAX_ABS_VALUE:g} -2.0"))
     assert np.isfinite(read_bvh(path).global_positions()).all()
 

@@ -1,4 +1,4 @@
-"""glTF 2.0 output (stride.gltf): what is read back equals what was written (pygltflib round trip,
+"""glTF 2.0 output (stride.io.gltf): what is read back equals what was written (pygltflib round trip,
 the joints' world positions recomputed from the glTF nodes on every frame), the structure viewers
 need, and the Khronos glTF validator's verdict (npm package gltf-validator)."""
 from __future__ import annotations
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from stride import skeleton as sk
-from stride.gltf import _quat_matrix, read_glb_animation, write_glb
+from stride.io.gltf import _quat_matrix, read_glb_animation, write_glb
 from stride.io import read_bvh
 
 ROOT = Path(__file__).resolve().parents[1]

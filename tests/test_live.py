@@ -26,9 +26,9 @@ from scipy.spatial.transform import Rotation
 from stride import live
 from stride import skeleton as sk
 from stride.io import sample_path
-from stride.export import export_onnx
-from stride.reconstruction import Runner, predict
-from stride.streaming import StreamingPredictor
+from stride.nn.export import export_onnx
+from stride.prediction.core import Runner, predict
+from stride.prediction.streaming import StreamingPredictor
 
 from conftest import tiny_network_checkpoint
 
@@ -212,7 +212,7 @@ def test_forward_kinematics_with_rotations():
     world = {}
     for b in live.BODY_BONES:
         if b in bones:
-            par = live._nearest_present(present, b)
+            par = live.nearest_present(present, b)
             world[b] = (np.array(rp) if par is None else world[par]) + np.array(bones[b][0])
     rng = np.random.default_rng(3)
     r0 = Rotation.from_rotvec([0.0, 1.2, 0.0]) * Rotation.from_rotvec(rng.normal(size=3) * 0.1)
@@ -222,7 +222,7 @@ def test_forward_kinematics_with_rotations():
     for b in live.BODY_BONES:
         if b not in bones:
             continue
-        par = live._nearest_present(present, b)
+        par = live.nearest_present(present, b)
         parent_rot, parent_pos = (r0, p0) if par is None else (rot_world[par], moved[par])
         local = Rotation.from_rotvec(rng.normal(size=3))
         rot_world[b] = parent_rot * local
@@ -246,11 +246,11 @@ def test_missing_optional_bones():
     world, present = {}, set(bones)
     for b in live.BODY_BONES:
         if b in bones:
-            par = live._nearest_present(present, b)
+            par = live.nearest_present(present, b)
             world[b] = (np.array(rp) if par is None else world[par]) + np.array(bones[b][0])
     reduced = {}
     for b in keep:
-        par = live._nearest_present(set(keep), b)
+        par = live.nearest_present(set(keep), b)
         reduced[b] = (world[b] - (np.array(rp) if par is None else world[par]), [0, 0, 0, 1])
     j, _, _ = live.vmc_to_canonical(reduced, rp, rq)
     direct = [i for i in range(20) if i not in (1, 2, 3, 4, sk.LEFT_TOE, sk.RIGHT_TOE)]

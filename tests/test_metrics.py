@@ -1,10 +1,10 @@
-"""Metrics of stride.metrics: analytic values on synthetic trajectories, zeros on a real clip."""
+"""Metrics of stride.evaluation.metrics: analytic values on synthetic trajectories, zeros on a real clip."""
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from stride import metrics as m
+from stride.evaluation import metrics as m
 from stride.skeleton import FEET, LEFT_HIP, RIGHT_HIP
 
 FPS = 100

@@ -19,11 +19,12 @@ import pytest
 import torch
 
 from stride import skeleton as sk
-from stride.dataset import Cache, prepare
+from stride.nn.dataset import Cache, prepare
 from stride.features import frame_arrays, load_clip, window_inputs
-from stride.model import (CNN, MODELS_DIR, SHIPPED, Network, UNet, conv_macs, count_parameters, load_checkpoint,
+from stride.nn.model import (CNN, MODELS_DIR, SHIPPED, Network, UNet, conv_macs, count_parameters, load_checkpoint,
                           load_matching, load_network, resolve_model_path)
-from stride.train import PARENTS, RIG_RANGES, augment_pose, make_batch, train
+from stride.nn.train import RIG_RANGES, augment_pose, make_batch, train
+from stride.skeleton import PARENTS
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "src" / "stride" / "data"
@@ -208,7 +209,7 @@ def test_contact_head_learns_and_fine_tunes(cache, tiny_run, tmp_path):
 
 
 def test_input_subset_hides_joints(cache, tmp_path):
-    from stride.train import DROP_JOINTS
+    from stride.nn.config import DROP_JOINTS
 
     train(cache, tmp_path, epochs=1, drop_joints="arms", **FAST)
     net, config = load_network(tmp_path / "last.pt")
@@ -275,7 +276,7 @@ def test_optimizer_restart_is_recorded(cache, tmp_path):
 def test_ddp_two_cpu_processes(cache, tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1", "STRIDE_THREADS": "1"}
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2",
-           "-m", "stride.train", "--cache", str(cache), "--out", str(tmp_path), "--epochs", "1",
+           "-m", "stride.nn.train", "--cache", str(cache), "--out", str(tmp_path), "--epochs", "1",
            "--batch-size", "16", "--windows-per-epoch", "64", "--val-windows", "64", "--width", "8",
            "--device", "cpu", "--no-progress"]
     r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=240)
@@ -293,7 +294,7 @@ def test_ddp_two_cpu_processes(cache, tmp_path):
 def test_onnx_export_matches_pytorch(tiny_run, tmp_path):
     import onnxruntime as ort
 
-    from stride.export import export_onnx
+    from stride.nn.export import export_onnx
 
     _, best = tiny_run
     path = export_onnx(best, tmp_path / "unet.onnx")

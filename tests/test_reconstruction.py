@@ -13,9 +13,9 @@ import pytest
 from stride import skeleton as sk
 from stride.features import load_clip
 from stride.io import read_bvh, write_bvh
-from stride.reconstruction import (Runner, apply_to_motion, predict, predict_files, save_trajectory,
+from stride.prediction.core import (Runner, apply_to_motion, predict, predict_files, save_trajectory,
                                    translation_joint, window_starts)
-from stride.streaming import StreamingPredictor
+from stride.prediction.streaming import StreamingPredictor
 
 from conftest import tiny_network_checkpoint
 
@@ -150,7 +150,7 @@ def test_trajectory_files(samples, tiny_model, tmp_path):
     csv = np.loadtxt(tmp_path / "t.csv", delimiter=",", skiprows=1)
     assert csv.shape == (traj.n_frames, 10)
     np.testing.assert_allclose(csv[:, 1:4], traj.pelvis, atol=1e-5)
-    assert np.load(tmp_path / "t.npz")["cm_y_cm"].shape == (traj.n_frames,)
+    assert np.load(tmp_path / "t.npz")["com_y_cm"].shape == (traj.n_frames,)
 
 
 def test_many_files_one_bad(samples, tiny_model, tmp_path):
@@ -167,7 +167,7 @@ def test_many_files_one_bad(samples, tiny_model, tmp_path):
     assert (tmp_path / "out" / "bandai_walk.png").stat().st_size > 10_000
     assert {p.name: p.read_bytes() for p in src.iterdir()} == before  # inputs untouched
     with pytest.raises(FileExistsError):
-        from stride.reconstruction import predict_file
+        from stride.prediction.core import predict_file
 
         predict_file(src / "bandai_walk.bvh", src / "bandai_walk.bvh", ("bvh",), tiny_model)
 
@@ -185,7 +185,7 @@ def test_fusion_holds_a_standing_body_still(samples, tiny_model):
 
 
 def test_speed_scale_measures_the_network_against_the_feet():
-    from stride.fusion import speed_scale
+    from stride.prediction.fusion import speed_scale
 
     rng = np.random.default_rng(0)
     lock = rng.normal(size=(300, 2))
@@ -200,8 +200,8 @@ def test_speed_scale_measures_the_network_against_the_feet():
 def test_fusion_with_learned_contacts(samples, tiny_model):
     """Fusion reads ``contact_prob``: none down = the network's path; the reference contacts
     with full weight = foot locking on them (close to the truth); calibration fixes the speed."""
-    from stride.contacts import foot_contacts
-    from stride.fusion import fuse
+    from stride.feet.contacts import foot_contacts
+    from stride.prediction.fusion import fuse
 
     raw = predict(samples["bandai_walk"], model=tiny_model, method="unet")
     clip = raw.clip
@@ -219,7 +219,7 @@ def test_fusion_with_learned_contacts(samples, tiny_model):
 
 
 def test_still_point_is_the_point_the_foot_rolls_over():
-    from stride.fusion import still_point_steps
+    from stride.prediction.fusion import still_point_steps
 
     F = 20
     rel = np.zeros((F, 20, 3))
@@ -235,7 +235,7 @@ def test_still_point_is_the_point_the_foot_rolls_over():
 
 
 def test_flights_are_bridged_ballistically():
-    from stride.fusion import bridge_flight_steps
+    from stride.prediction.fusion import bridge_flight_steps
 
     step = np.tile([2.0, 0.0], (40, 1))
     step[15:25] = [[9.0, -3.0]]  # nonsense during a 10-frame flight

@@ -1,7 +1,7 @@
 """Rig independence (issue 8): the same motion on a synthetic rig gives the same trajectory.
 
 A bundled Bandai walk is replayed on a rig with other proportions and another root placement
-(:mod:`stride.rigs`); the default method's trajectory, scaled back by the leg-length ratio,
+(:mod:`stride.skeleton.rigs`); the default method's trajectory, scaled back by the leg-length ratio,
 must stay within 5 % of the path of the original rig's trajectory at every frame.
 """
 from __future__ import annotations
@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from stride.io import read_bvh
-from stride.reconstruction import DEFAULT_METHOD, predict
-from stride.rigs import move_joint, scale_bones
+from stride.prediction.core import DEFAULT_METHOD, predict
+from stride.skeleton.rigs import move_joint, scale_bones
 
 SYNTHETIC_RIGS = {
     "wide shoulders, wide hips, root moved": lambda m: move_joint(

@@ -221,7 +221,7 @@ def test_topology_left_right_from_geometry(samples):
 
 
 def test_mapping_warnings(samples, other_rigs):
-    from stride.rigs import scale_bones
+    from stride.skeleton.rigs import scale_bones
 
     m = read_bvh(samples["bandai_walk"])
     assert sk.mapping_warnings(load_clip(m, fps=None).joints) == []
@@ -245,7 +245,7 @@ def test_mapping_warnings(samples, other_rigs):
 
 
 def test_inspect_shows_rules_and_warnings(samples):
-    from stride.inspect import inspect_clip
+    from stride.inspect_clip import inspect_clip
 
     info = inspect_clip(samples["bandai_walk"])
     assert info["mapping_rules"]["left_hip"] == "name: Bandai" and info["warnings"] == []

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from stride.features import load_clip
-from stride.reconstruction import predict, save_trajectory
+from stride.prediction.core import predict, save_trajectory
 from stride.viewer import load_prediction, page_data, render_html, view
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -9,11 +9,11 @@ Live: ``stride.StreamingPredictor(model="unet", delay=16).push(joints)`` per fra
 """
 __version__ = "0.1.0"
 
-from .features import Clip, load_clip  # noqa: E402
-from .io import BVHError, Motion, read_bvh, write_bvh  # noqa: E402
-from .reconstruction import Runner, Trajectory, apply_to_motion, predict, predict_files  # noqa: E402
-from .skeleton import CANONICAL_JOINTS, MappingError, map_rig  # noqa: E402
-from .streaming import StreamingPredictor  # noqa: E402
+from stride.features import Clip, load_clip  # noqa: E402
+from stride.io import BVHError, Motion, read_bvh, write_bvh  # noqa: E402
+from stride.prediction.core import Runner, Trajectory, apply_to_motion, predict, predict_files  # noqa: E402
+from stride.skeleton import CANONICAL_JOINTS, MappingError, map_rig  # noqa: E402
+from stride.prediction.streaming import StreamingPredictor  # noqa: E402
 
 __all__ = ["BVHError", "CANONICAL_JOINTS", "Clip", "MappingError", "Motion", "Runner", "StreamingPredictor",
            "Trajectory", "apply_to_motion", "load_clip", "map_rig", "predict", "predict_files", "read_bvh",

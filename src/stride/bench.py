@@ -2,10 +2,10 @@
 
 Measures, in one run and on the same clip:
 
-* streaming: one :class:`~stride.streaming.StreamingPredictor` on one core at the default delay
+* streaming: one :class:`~stride.prediction.streaming.StreamingPredictor` on one core at the default delay
   and window stride, one push per frame: per-push latency p50 / p99 / max, frames/s, and how
   many 100 Hz streams one core sustains;
-* offline: :func:`~stride.reconstruction.predict_clip` on all cores (batched windows);
+* offline: :func:`~stride.prediction.core.predict_clip` on all cores (batched windows);
 * the paper-style baseline: plain PyTorch eager inference with batch 1, one window per frame;
 * FLOPs per window (analytic, 2 × conv MACs) and the fraction of one core's measured peak
   (an fp32 GEMM on one thread) that the streaming path reaches.
@@ -18,9 +18,9 @@ import time
 
 import numpy as np
 
-from .extras import MissingDependencyError, require
-from .features import load_clip, window_inputs
-from .io import sample_path
+from stride.extras import MissingDependencyError, require
+from stride.features import load_clip, window_inputs
+from stride.io import sample_path
 
 
 def _gemm_peak_flops(threads: int = 1, n: int = 1024, repeats: int = 5) -> float:
@@ -54,7 +54,7 @@ def bench(model: str = "unet", step: int | None = None, repeats: int = 3) -> dic
     The eager-PyTorch baseline (and the FLOP count, from the PyTorch model) needs the
     ``train`` extra; without it those entries are absent and ``"eager_skipped"`` says why.
     """
-    from .reconstruction import DEFAULT_STEP, Runner
+    from stride.prediction.core import DEFAULT_STEP, Runner
 
     step = step or DEFAULT_STEP
     clip = _demo_clip()
@@ -71,17 +71,20 @@ def bench(model: str = "unet", step: int | None = None, repeats: int = 3) -> dic
         res["eager_skipped"] = str(e)
         return res
     res.update(_bench_eager(clip, Runner(model, backend="torch", threads=1), cores))
-    res["streaming"]["fraction_of_core_peak"] = float(
-        res["flops_per_window"] * res["streaming"]["frames_per_s"] / (res["core_peak_gflops_measured"] * 1e9))
+    s = res["streaming"]  # one window per `stride` frames
+    s["fraction_of_core_peak"] = float(res["flops_per_window"] / s["stride"] * s["frames_per_s"]
+                                       / (res["core_peak_gflops_measured"] * 1e9))
+    res["offline"]["fraction_of_peak_all_cores"] = float(res["flops_per_window"] / step * res["offline"]["frames_per_s"]
+                                                         / (res["core_peak_gflops_measured"] * 1e9 * cores))
     res["speedup_streaming_vs_eager_batch1"] = res["streaming"]["frames_per_s"] / res["eager_batch1"]["frames_per_s"]
     res["speedup_offline_vs_eager_batch1"] = res["offline"]["frames_per_s"] / res["eager_batch1"]["frames_per_s"]
     return res
 
 
 def _bench_streaming(clip, runner, repeats: int) -> dict:
-    """One :class:`~stride.streaming.StreamingPredictor` at the default delay and stride, one push
+    """One :class:`~stride.prediction.streaming.StreamingPredictor` at the default delay and stride, one push
     per frame: per-push latency (p50, p99, max), frames/s, and the 100 Hz streams one core sustains."""
-    from .streaming import DEFAULT_DELAY, StreamingPredictor
+    from stride.prediction.streaming import DEFAULT_DELAY, StreamingPredictor
 
     lat = []
     for _ in range(repeats):
@@ -100,8 +103,8 @@ def _bench_streaming(clip, runner, repeats: int) -> dict:
 
 
 def _bench_offline(clip, runner, step: int, repeats: int) -> dict:
-    """:func:`~stride.reconstruction.predict_clip` on all cores: frames/s."""
-    from .reconstruction import predict_clip
+    """:func:`~stride.prediction.core.predict_clip` on all cores: frames/s."""
+    from stride.prediction.core import predict_clip
 
     predict_clip(clip, runner, step=step)
     t = time.perf_counter()
@@ -114,8 +117,8 @@ def _bench_eager(clip, eager, cores: int) -> dict:
     """Plain PyTorch eager inference (paper-style): batch 1, one window per frame; then batched."""
     import torch
 
-    from .features import heading_angles
-    from .model import conv_macs
+    from stride.features import heading_angles
+    from stride.nn.model import conv_macs
 
     n = clip.n_frames
     a_pose = (clip.joints[:, 1:] - clip.joints[:, :1]) / clip.leg
@@ -159,7 +162,9 @@ def register_cli(sub) -> None:
         print(f"streaming (1 core):   {s['frames_per_s']:9.0f} frames/s = {s['streams_100hz_per_core']:.0f} streams "
               f"at 100 Hz (delay {s['delay']}, a window every {s['stride']} frames); per push p50 "
               f"{s['latency_p50_ms']:.3f} ms, p99 {s['latency_p99_ms']:.3f} ms, max {s['latency_max_ms']:.3f} ms{peak}")
-        print(f"offline ({o['threads']} cores):  {o['frames_per_s']:9.0f} frames/s  (step {r['step']})")
+        share = (f", {100 * o['fraction_of_peak_all_cores']:.1f}% of {o['threads']} cores' peak"
+                 if "fraction_of_peak_all_cores" in o else "")
+        print(f"offline ({o['threads']} cores):  {o['frames_per_s']:9.0f} frames/s  (step {r['step']}{share})")
         if "eager_skipped" in r:
             print(f"eager PyTorch baseline skipped: {r['eager_skipped']}")
         else:

@@ -10,13 +10,14 @@ import argparse
 import importlib
 import sys
 
-COMMAND_MODULES = ("dataset", "inspect", "train_config", "export", "reconstruction", "evaluation", "bench", "live", "viewer")
+COMMAND_MODULES = ("nn.dataset", "inspect_clip", "nn.commands", "nn.export", "prediction.core", "evaluation.report", "bench",
+                   "live.commands", "viewer")
 """Modules contributing sub-commands; none of them needs PyTorch to be imported (``--help`` works
 on the core install), and the commands that need it say which extra to install."""
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
+    from stride import __version__
 
     parser = argparse.ArgumentParser(prog="stride", description="Global position for pose-only motion capture.")
     parser.add_argument("--version", action="version", version=f"stride {__version__}")
@@ -27,9 +28,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .extras import MissingDependencyError
-    from .io import BVHError
-    from .skeleton import MappingError
+    from stride.extras import MissingDependencyError
+    from stride.io import BVHError
+    from stride.skeleton import MappingError
 
     args = build_parser().parse_args(argv)
     try:

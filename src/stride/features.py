@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import skeleton as sk
-from .body import centre_of_mass, leg_length
+from stride import skeleton as sk
+from stride.skeleton.body import centre_of_mass, leg_length
 
 DEFAULT_FPS = 100.0
 WINDOW = 64
@@ -116,7 +116,7 @@ def load_clip(source, fps: float | None = DEFAULT_FPS, mapping=None, units: str 
     Raises:
         stride.io.BVHError, stride.skeleton.MappingError, ValueError: with the file named.
     """
-    from .io import Motion, read_motion
+    from stride.io import Motion, read_motion
 
     motion = source if isinstance(source, Motion) else read_motion(source)
     name = Path(motion.path).name if motion.path else "motion"
@@ -127,7 +127,7 @@ def load_clip(source, fps: float | None = DEFAULT_FPS, mapping=None, units: str 
         motion = motion.resampled(fps)
     raw, lumbar = sk.canonical_joints(motion, rig)
     try:
-        # FBX states its up axis and unit (stride.fbx.FBXMotion); a stated unit is used when plausible
+        # FBX states its up axis and unit (stride.io.fbx.FBXMotion); a stated unit is used when plausible
         up = up or getattr(motion, "up_axis", None) or sk.detect_up_axis(raw)
         units = units or (motion.units_for(leg_length(raw)) if hasattr(motion, "units_for") else None) \
             or sk.detect_units(leg_length(raw))

@@ -51,7 +51,7 @@ def load_prediction(path: str | os.PathLike, clip) -> dict:
     """A prediction for :func:`page_data`: ``{"label", "pelvis", "cm", "uncertainty", "contact"}``
     (cm, canonical, at the clip's frames) from a trajectory file of ``stride predict`` or from a
     predicted motion file (its own root)."""
-    from ..features import load_clip
+    from stride.features import load_clip
 
     path = Path(path)
     suffix = path.suffix.lower()
@@ -83,11 +83,11 @@ def load_prediction(path: str | os.PathLike, clip) -> dict:
         unc = [c for c in ("uncertainty_forward_cm_per_frame", "uncertainty_lateral_cm_per_frame",
                            "uncertainty_height_cm") if c in cols]
         return {"label": label,
-                "pelvis": get([f"pelvis_{a}_cm" for a in "xyz"]), "cm": get([f"cm_{a}_cm" for a in "xyz"]),
+                "pelvis": get([f"pelvis_{a}_cm" for a in "xyz"]), "cm": get([f"com_{a}_cm" for a in "xyz"]),
                 "uncertainty": get(unc) if len(unc) == 3 else None,
                 "contact": get(["contact_left", "contact_right"]) if "contact_left" in cols else None}
     other = load_clip(path, fps=fps)
-    from .. import skeleton as sk
+    from stride import skeleton as sk
 
     k = min(n, other.n_frames)
     pelvis, cm = np.repeat(other.joints[-1:, sk.PELVIS], n, 0), np.repeat(other.cm[-1:], n, 0)
@@ -96,15 +96,15 @@ def load_prediction(path: str | os.PathLike, clip) -> dict:
 
 
 def from_trajectory(traj, label: str | None = None) -> dict:
-    """A prediction for :func:`page_data` from a :class:`~stride.reconstruction.Trajectory`."""
+    """A prediction for :func:`page_data` from a :class:`~stride.prediction.core.Trajectory`."""
     return {"label": label or traj.method, "pelvis": traj.pelvis, "cm": traj.cm,
             "uncertainty": traj.uncertainty, "contact": traj.contact_prob}
 
 
 def page_data(clip, predictions: list[dict], title: str = "") -> dict:
     """Everything the page shows, as JSON-ready lists (see the module doc)."""
-    from .. import skeleton as sk
-    from ..contacts import clean_contacts, detect_contacts
+    from stride import skeleton as sk
+    from stride.feet.contacts import clean_contacts, detect_contacts
 
     n = clip.n_frames
     ref_cm = clip.cm
@@ -177,13 +177,13 @@ def view(clip_path, predictions=(), out=None, method: str | None = None, mapping
 
     With no predictions, ``method`` (default: the default method) is run on the clip.
     """
-    from ..features import load_clip
+    from stride.features import load_clip
 
     clip_path = Path(clip_path)
     clip = load_clip(clip_path, fps=100.0, mapping=mapping, units=units, up=up, floor=floor)
     preds = [load_prediction(p, clip) for p in predictions]
     if not preds or method:
-        from ..reconstruction import DEFAULT_METHOD, predict
+        from stride.prediction.core import DEFAULT_METHOD, predict
 
         m = method or DEFAULT_METHOD
         preds.insert(0, from_trajectory(predict(clip, method=m), label=m))
@@ -219,7 +219,7 @@ def serve(path: Path, host: str = "127.0.0.1", port: int = 8000) -> None:  # pra
 
 
 def register_cli(sub) -> None:
-    from .. import skeleton as sk
+    from stride import skeleton as sk
 
     p = sub.add_parser("view", help="write (and serve) an HTML page showing a clip and its predicted trajectories")
     p.add_argument("clip", help="the motion file (BVH or FBX)")
@@ -253,10 +253,10 @@ def report_pages(records: list[dict], methods, report: str | os.PathLike) -> lis
     """One viewer page per evaluated clip in ``report/viewer/`` (sharing one ``three.js``), for
     ``stride evaluate --report``; returns the report's Markdown lines linking them.
 
-    ``records``: :func:`stride.evaluation.evaluate_files` records (each method's predicted CM,
+    ``records``: :func:`stride.evaluation.report.evaluate_files` records (each method's predicted CM,
     aligned at the first frame); the pose is read again from each record's file.
     """
-    from ..features import DEFAULT_FPS, load_clip
+    from stride.features import DEFAULT_FPS, load_clip
 
     folder = Path(report) / "viewer"
     folder.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,307 @@
+"""Foot-locking baselines: dead-reckoning of the root from planted feet (what IMU suits do live).
+
+Three locks, all from the pose alone (``--method`` names):
+
+* ``foot-locking`` (:func:`foot_locking`, :func:`lock_relative`): the rig-relative lock of issue
+  13, also the fusion's lock (:func:`stride.prediction.fusion.foot_support`) — per frame the foot
+  joint near the floor (within 3 % of the leg length of the lowest, the ankle counted from the
+  clip's own foot-flat offset) that moves least in the world, flights bridged for at most 0.1 s
+  and only after 0.2 s of support;
+* ``lowest-joint`` (:func:`lowest_joint_locking`): the lowest foot joint is planted, nothing else;
+* ``foot-locking-v1`` (:func:`foot_locking_v1`, :func:`lock_state_machine`): the state machine described
+  below (cm thresholds, an assumed 4 cm toe height, hysteresis), the earlier baseline
+  and the fusion's earlier lock (``fuse(..., lock="v1")``).  Its flights can run away
+  (a landing needs a joint that is still at the take-off velocity): docs/results.md, "Baselines
+  on every source".
+
+The v1 state machine:
+
+Input is the pose only: canonical joints (F, 20, 3) cm relative to the pelvis, in world
+orientation (joints minus pelvis; global joints are accepted too, the pelvis is subtracted).
+Foot speed relative to the pelvis says nothing about the world, so contacts come from height:
+
+1. **Resting heights.**  The ankle and toe joints do not touch the floor themselves: they
+   rest ``r_ankle`` and ``r_toe`` cm above it.  Only their difference can be measured from a
+   pelvis-relative pose: it is the median of ankle_y - toe_y of the lower foot (the foot
+   whose lowest joint is lower), which is the foot-flat offset.  ``r_toe`` is taken as
+   ``toe_height_cm`` (default 4 cm, the Bandai rig has 4.3) and r_ankle = r_toe + offset,
+   unless ``rest_heights=(r_ankle, r_toe)`` is given.
+2. **Height.**  h_k = y_k - r_k for each foot joint.  The lowest joint (smallest h) rests on
+   the floor, so the pelvis height is floor - min_k h_k.
+3. **Contacts.**  A foot joint is *near* the floor when it is within ``contact_height_cm``
+   (2.5 cm) of the lowest foot joint.  A foot touches when one of its joints is near; the
+   per-foot labels are cleaned with :func:`stride.feet.contacts.clean_contacts` (gaps < 15
+   frames filled, then contacts < 5 frames removed, at 100 Hz), so a swinging foot that
+   skims the floor for a few frames cannot take the support.
+4. **Support, with hysteresis.**  One foot joint (heel = ankle, or toe) is locked at a time.
+   It keeps the support while it stays near the floor.  It hands over early only to a
+   joint of a touching foot that is lower by more than ``hysteresis_cm`` (1 cm) AND moves
+   with it (their horizontal relative speed, which is their speed difference in the
+   world, under ``speed_threshold_cm_s`` = 50 cm/s, the stance speed of
+   :mod:`stride.feet.contacts`): heel to toe at heel-off, and to the other foot once it is
+   planted while this toe rolls off.  When the locked joint lifts off, the support goes to
+   the lowest joint of a touching foot whose world speed, estimated as its relative motion
+   plus the recent root velocity, is under ``landing_speed_cm_s`` (100 cm/s); if there is
+   none (a foot still landing, flight when running or jumping) the clip is in flight.
+5. **Locking.**  While joint k supports, the pelvis moves so that k stays still on the
+   ground: root_t = root_{t-1} - (rel_k,t - rel_k,t-1) horizontally.  When the support
+   switches, dead-reckoning continues from the new joint.  In flight the root keeps the
+   mean horizontal velocity of the last 10 supported frames (at 100 Hz); the height rule
+   still puts the lowest foot on the floor there - the failure mode peers.md names.
+
+Measured on Bandai-Namco dataset 2 (30 fps resampled to 100 Hz, 12 clips per class):
+end drift median 7 % of the path on straight walks (max 9 %), 3-4 % on walking turns,
+20 % on runs, under 1 cm on waving / raising hands; mean height error 0.4-0.9 cm (walk),
+2.5 cm (run).  The walking drift comes from the mocap feet themselves creeping forward
+a few tenths of a millimetre per frame while planted.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from stride.feet.contacts import clean_contacts
+from stride.skeleton import LEFT_ANKLE, LEFT_TOE, PELVIS, RIGHT_ANKLE, RIGHT_TOE
+
+_JOINTS = np.array([[LEFT_ANKLE, LEFT_TOE], [RIGHT_ANKLE, RIGHT_TOE]])  # (foot, heel/toe)
+TOE_HEIGHT_CM = 4.0
+CONTACT_HEIGHT_CM = 2.5
+HYSTERESIS_CM = 1.0
+SPEED_THRESHOLD_CM_S = 50.0
+LANDING_SPEED_CM_S = 100.0
+FLIGHT_HISTORY = 10  # frames at 100 Hz
+
+
+def resting_heights(joints_rel, toe_height_cm=TOE_HEIGHT_CM) -> tuple[float, float]:
+    """(ankle, toe) resting heights above the floor, cm, estimated from a pelvis-relative
+    clip (F, 20, 3) cm: toe = ``toe_height_cm``, ankle = toe + median foot-flat offset."""
+    y = np.asarray(joints_rel, float)[:, _JOINTS, 1]  # (F, 2 feet, 2 joints)
+    lower = np.argmin(y.min(axis=2), axis=1)
+    y_low = y[np.arange(len(y)), lower]
+    return toe_height_cm + float(np.median(y_low[:, 0] - y_low[:, 1])), toe_height_cm
+
+
+def lock_state_machine(joints_rel, fps, rest_heights, contact_height_cm, hysteresis_cm, speed_threshold_cm_s,
+          landing_speed_cm_s, contacts=None):
+    """Support state machine (module doc, steps 2-5).
+
+    ``contacts`` (F, 2) bool replaces the height-based per-foot contacts of step 3 (the fusion
+    passes the learned contact probabilities, thresholded and cleaned).
+
+    Returns support (F,) canonical joint index or -1, root_step (F, 2) cm horizontal root
+    motion per frame (row 0 is zero), lowest (F,) cm and contacts (F, 2) bool.
+    """
+    rel = np.asarray(joints_rel, float)
+    rel = rel - rel[:, PELVIS:PELVIS + 1]
+    rest = np.array(rest_heights if rest_heights is not None else resting_heights(rel), float)
+    idx = _JOINTS.ravel()  # left ankle, left toe, right ankle, right toe
+    h = rel[:, idx, 1] - np.tile(rest, 2)  # (F, 4) cm
+    lowest = h.min(axis=1)
+    above = h - lowest[:, None]  # height above the lowest foot joint, cm
+    near = above < contact_height_cm
+    if contacts is None:
+        contacts = clean_contacts(near[:, [0, 2]] | near[:, [1, 3]], fps=fps)
+    contacts = np.asarray(contacts, dtype=bool)
+    ready = near & np.repeat(contacts, 2, axis=1)  # joints that may take the support
+    xz = rel[:, idx][..., [0, 2]]
+    step = np.diff(xz, axis=0, prepend=xz[:1])  # (F, 4, 2) relative motion, cm/frame
+    v_switch, v_land = speed_threshold_cm_s / fps, landing_speed_cm_s / fps
+    hist = max(1, round(FLIGHT_HISTORY * fps / 100))
+
+    F = len(rel)
+    support, root_step = np.full(F, -1), np.zeros((F, 2))
+    recent: list[np.ndarray] = []  # root steps of the last supported frames
+    c = int(np.argmin(above[0]))  # locked joint (0..3), -1 in flight
+    support[0] = idx[c]
+    for t in range(1, F):
+        v_root = np.mean(recent, axis=0) if recent else np.zeros(2)
+        if c >= 0 and near[t, c]:  # keep, unless a joint planted with it is clearly lower
+            moves_with = np.linalg.norm(step[t] - step[t, c], axis=1) < v_switch
+            cand = ready[t] & moves_with & (above[t] < above[t, c] - hysteresis_cm)
+        else:  # lift-off or flight: land on a ready joint that is still in the world
+            still = np.linalg.norm(step[t] + v_root, axis=1) < v_land
+            cand = ready[t] & (still if recent else True)
+            c = -1
+        if cand.any():
+            c = int(np.flatnonzero(cand)[np.argmin(above[t, cand])])
+        if c >= 0:
+            support[t] = idx[c]
+            root_step[t] = -step[t, c]
+            recent = (recent + [root_step[t]])[-hist:]
+        else:
+            root_step[t] = v_root
+    return support, root_step, lowest, contacts
+
+
+def support_joints(joints_rel, fps, rest_heights=None, contact_height_cm=CONTACT_HEIGHT_CM,
+                   hysteresis_cm=HYSTERESIS_CM, speed_threshold_cm_s=SPEED_THRESHOLD_CM_S,
+                   landing_speed_cm_s=LANDING_SPEED_CM_S):
+    """Locked foot joint per frame, from a pose-only clip (F, 20, 3) cm at ``fps``.
+
+    Returns (support, lowest_h, contacts): support (F,) int, canonical index of the locked
+    joint, -1 in flight; lowest_h (F,) cm, min_k of y_k - r_k (pelvis height = floor -
+    lowest_h); contacts (F, 2) bool, cleaned (left, right) foot contacts from heights.
+    """
+    support, _, lowest, contacts = lock_state_machine(joints_rel, fps, rest_heights, contact_height_cm,
+                                         hysteresis_cm, speed_threshold_cm_s, landing_speed_cm_s)
+    return support, lowest, contacts
+
+
+def foot_locking_v1(joints_rel, fps, floor=0.0, start=None, rest_heights=None,
+                    contact_height_cm=CONTACT_HEIGHT_CM, hysteresis_cm=HYSTERESIS_CM,
+                    speed_threshold_cm_s=SPEED_THRESHOLD_CM_S,
+                    landing_speed_cm_s=LANDING_SPEED_CM_S) -> np.ndarray:
+    """Root (pelvis) trajectory (F, 3) cm by the cm-threshold state machine of this module's doc
+    (``--method foot-locking-v1``; the earlier ``foot-locking`` baseline, and the fusion's
+    earlier lock, ``stride.prediction.fusion.fuse(..., lock="v1")``).  It breaks on several rigs
+    (runaway flights: docs/results.md, "Baselines on every source"); :func:`foot_locking` is the
+    rig-relative baseline.
+
+    joints_rel: (F, 20, 3) cm, Y up, pelvis-relative in world orientation, at ``fps``
+    (global joints work too: the pelvis is subtracted).  floor: floor height, cm.
+    start: (3,) cm, horizontal start position (its Y is ignored: the height follows the
+    floor rule); default the origin.  rest_heights: (ankle, toe) cm above the floor, default
+    estimated (:func:`resting_heights`).  The other thresholds: see the module doc.
+    """
+    _, step, lowest, _ = lock_state_machine(joints_rel, fps, rest_heights, contact_height_cm,
+                               hysteresis_cm, speed_threshold_cm_s, landing_speed_cm_s)
+    root = np.empty((len(step), 3))
+    start_xz = np.zeros(2) if start is None else np.asarray(start, float)[[0, 2]]
+    root[:, [0, 2]] = start_xz + np.cumsum(step, axis=0)
+    root[:, 1] = floor - lowest
+    return root
+
+
+def lowest_joint_locking(joints_rel, fps=100.0, floor=0.0, start=None) -> np.ndarray:
+    """Root (pelvis) trajectory (F, 3) cm by lowest-joint locking, the simplest dead reckoning.
+
+    Each frame t, the planted joint is the lowest of the four foot joints (ankles and toes), by
+    height (Y) relative to the pelvis; the root moves opposite to that joint's horizontal
+    motion since the previous frame, root_t = root_{t-1} - (rel_k,t - rel_k,t-1), so the joint
+    stays still on the ground.  No thresholds, no resting heights, no hysteresis, no flight.
+    Height: the lowest foot joint touches the floor, pelvis_y = floor - min_k rel_k,y (it reads
+    low by that joint's own resting height, ~4 cm for a toe joint).  ``fps`` is accepted for a
+    signature like :func:`foot_locking`'s and not used.
+
+    joints_rel: (F, 20, 3) cm, Y up, pelvis-relative in world orientation (global joints
+    work too: the pelvis is subtracted).  start: (3,) cm, horizontal start (its Y is ignored).
+    """
+    rel = np.asarray(joints_rel, float)
+    rel = rel - rel[:, PELVIS:PELVIS + 1]
+    feet = rel[:, _JOINTS.ravel()]  # (F, 4, 3)
+    low = np.argmin(feet[:, :, 1], axis=1)  # planted joint per frame
+    rows = np.arange(len(rel))
+    step = np.zeros((len(rel), 2))
+    step[1:] = -(feet[rows[1:], low[1:]][:, [0, 2]] - feet[rows[:-1], low[1:]][:, [0, 2]])
+    root = np.empty((len(rel), 3))
+    start_xz = np.zeros(2) if start is None else np.asarray(start, float)[[0, 2]]
+    root[:, [0, 2]] = start_xz + np.cumsum(step, axis=0)
+    root[:, 1] = floor - feet[rows, low, 1]
+    return root
+
+
+# ----------------------------------------------------------------------------------------
+# The rig-relative lock: every threshold a fraction of the clip's own leg length,
+# no assumed toe height, no hysteresis, and flights that end.
+
+CONTACT_HEIGHT_LEG = 0.03  # 2.5 cm on an 85 cm leg
+LANDING_SPEED_LEG_S = 1.2  # 100 cm/s on an 85 cm leg
+ROOT_HISTORY_S = 0.05  # the root velocity is the mean step of the last 5 supported frames at 100 Hz
+MAX_FLIGHT_S = 0.1  # flights are bridged for at most this long ...
+MIN_STANCE_S = 0.2  # ... and only after this much support (a mis-read foot cannot start a runaway)
+
+
+def foot_flat_offset(joints_rel) -> float:
+    """Median height of the ankle above the toe joint of the lower foot, cm: the only resting
+    height a pose-only clip measures (the foot-flat offset of :func:`resting_heights`)."""
+    y = np.asarray(joints_rel, float)[:, _JOINTS, 1]
+    lower = np.argmin(y.min(axis=2), axis=1)
+    y_low = y[np.arange(len(y)), lower]
+    return float(np.median(y_low[:, 0] - y_low[:, 1]))
+
+
+def lock_relative(joints_rel, fps, contacts=None, contact_height=CONTACT_HEIGHT_LEG,
+                  landing_speed=LANDING_SPEED_LEG_S, max_flight_s=MAX_FLIGHT_S, min_stance_s=MIN_STANCE_S,
+                  history_s=ROOT_HISTORY_S, leg=None):
+    """Rig-relative support: per frame, the foot joint near the floor that moves least in the world.
+
+    1. Heights: h_toe = y_toe, h_ankle = y_ankle - the clip's foot-flat offset
+       (:func:`foot_flat_offset`), pelvis-relative; the toe joint is taken to rest on the floor
+       (no toe height is assumed), so the lowest h is the floor.
+    2. Near: h within ``contact_height`` leg lengths (``leg``: default the clip's own, hip →
+       knee → ankle) of the lowest; with ``contacts`` (F, 2) given (learned, for the fusion),
+       only joints of feet in contact, when there are any.
+    3. Support: among the near joints, the one whose world step, estimated as its relative step
+       plus the mean root step of the last ``history_s`` of support, is smallest.  The root moves
+       opposite to its horizontal relative motion (as in :func:`lock_state_machine`).
+    4. Flight: when even that joint moves faster than ``landing_speed`` leg lengths per second
+       after at least ``min_stance_s`` of support, the root keeps its recent velocity, for at
+       most ``max_flight_s``; then the supporting joint is taken whatever its speed.
+
+    Returns (support, root_step, lowest, contacts) like :func:`lock_state_machine` (support: canonical joint
+    index, -1 in flight; root_step (F, 2) cm; lowest (F,) cm, min_k h_k; contacts (F, 2) bool:
+    the given ones, or the feet with a near joint, cleaned).
+    """
+    from stride.skeleton.body import leg_length
+
+    rel = np.asarray(joints_rel, float)
+    rel = rel - rel[:, PELVIS:PELVIS + 1]
+    leg = float(leg_length(rel)) if leg is None else float(leg)
+    idx = _JOINTS.ravel()  # left ankle, left toe, right ankle, right toe
+    h = rel[:, idx, 1] - np.tile([foot_flat_offset(rel), 0.0], 2)
+    lowest = h.min(axis=1)
+    near = (h - lowest[:, None]) < contact_height * leg
+    if contacts is None:
+        contacts = clean_contacts(near[:, [0, 2]] | near[:, [1, 3]], fps=fps)
+    else:
+        on = np.repeat(np.asarray(contacts, dtype=bool), 2, axis=1) & near
+        near = np.where(on.any(axis=1, keepdims=True), on, near)
+    contacts = np.asarray(contacts, dtype=bool)
+    xz = rel[:, idx][..., [0, 2]]
+    step = np.diff(xz, axis=0, prepend=xz[:1])  # (F, 4, 2) relative motion, cm/frame
+    v_land = landing_speed * leg / fps
+    hist = max(1, round(history_s * fps))
+    max_flight, min_stance = round(max_flight_s * fps), round(min_stance_s * fps)
+
+    F = len(rel)
+    support, root_step = np.full(F, -1), np.zeros((F, 2))
+    support[0] = idx[int(np.argmin(h[0]))]
+    recent: list[np.ndarray] = []
+    flight, stance = 0, min_stance
+    for t in range(1, F):
+        v_root = np.mean(recent, axis=0) if recent else np.zeros(2)
+        speed = np.where(near[t], np.linalg.norm(step[t] + v_root, axis=1), np.inf)
+        k = int(np.argmin(speed))
+        if speed[k] > v_land and recent and flight < max_flight and (flight > 0 or stance >= min_stance):
+            flight += 1
+            root_step[t] = v_root
+            continue
+        stance = stance + 1 if flight == 0 else 1
+        flight = 0
+        support[t] = idx[k]
+        root_step[t] = -step[t, k]
+        recent = (recent + [root_step[t]])[-hist:]
+    return support, root_step, lowest, contacts
+
+
+def foot_locking_relative(joints_rel, fps, floor=0.0, start=None, **kw) -> np.ndarray:
+    """Root (pelvis) trajectory (F, 3) cm by the rig-relative lock (:func:`lock_relative`;
+    keyword arguments go to it).  Height: the lowest foot joint on the floor, the ankle counted
+    from its foot-flat offset: pelvis_y = floor - min_k h_k."""
+    _, step, lowest, _ = lock_relative(joints_rel, fps, **kw)
+    root = np.empty((len(step), 3))
+    start_xz = np.zeros(2) if start is None else np.asarray(start, float)[[0, 2]]
+    root[:, [0, 2]] = start_xz + np.cumsum(step, axis=0)
+    root[:, 1] = floor - lowest
+    return root
+
+
+def foot_locking(joints_rel, fps, floor=0.0, start=None, **kw) -> np.ndarray:
+    """Root (pelvis) trajectory (F, 3) cm from a pose-only clip by foot locking: the
+    rig-relative lock (:func:`lock_relative`, ``--method foot-locking``).
+
+    joints_rel: (F, 20, 3) cm, Y up, pelvis-relative in world orientation, at ``fps``
+    (global joints work too: the pelvis is subtracted).  floor: floor height, cm.  start: (3,)
+    cm, horizontal start position (its Y is ignored); default the origin.  Keyword arguments go
+    to :func:`lock_relative`.
+    """
+    return foot_locking_relative(joints_rel, fps, floor=floor, start=start, **kw)

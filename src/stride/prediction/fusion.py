@@ -1,0 +1,251 @@
+"""Contact + velocity fusion in the manner of TransPose (Yi et al. 2021), made rig-robust.
+
+The network's velocity is reliable when the body is in distribution and during flight; a
+planted foot is reliable on every rig (stance is rig-independent by nature).  Per frame:
+
+1. **Contacts** come from the network's learned per-foot contact probability p when it has a
+   contact head (``stride train --contacts``, trained on the reference contacts of the same
+   split, :attr:`stride.nn.dataset.Cache.contacts`): a foot is down where p > 0.5 (cleaned like
+   every contact label), with confidence c_t = clip((p − 0.5) / 0.4, 0, 1) (TransPose reaches
+   full weight at p ≥ 0.9).  A network without one falls back to the pose-based support
+   detection of foot locking (height above the lowest foot), c_t = 1.  The rig-relative lock of
+   the ``foot-locking`` baseline (:func:`stride.feet.footlock.lock_relative`: the foot joint near
+   the floor, in leg lengths, that moves least in the world) picks the supporting foot and joint
+   (``lock="v1"``: the earlier cm-threshold state machine,
+   :func:`stride.feet.footlock.lock_state_machine`, kept for comparison; docs/results.md,
+   "Baselines on every source").
+2. **Lock step** d_lock: the root step that keeps the supporting foot still — its stillest
+   point on the heel → toe line according to the network's velocity (:func:`still_point_steps`),
+   or the lock's ankle/toe joint while standing and when ``still_point`` is off.
+3. **Speed calibration**: the network's step is scaled by k_t, the ratio of the speed the
+   planted feet measure to the network's over ±1 s of stance (:func:`speed_scale`).  A new rig
+   or style makes the network run fast or slow; the feet do not care.
+4. **Blend**: d_t = w_t · d_lock + (1 − w_t) · k_t · d_net with w_t = 1 while standing (both
+   feet down ≥ 0.3 s: a standing body cannot creep), w_stance · c_t in single stance, 0 in
+   flight; w is smoothed over ``smooth_frames``.
+5. **Flights** (no foot down, ≤ 0.5 s) are bridged ballistically: the CM's horizontal velocity
+   is interpolated between take-off and landing (:func:`bridge_flight_steps`).
+6. Heights come from the network with a **floor clamp**: the lowest foot joint may not go below
+   the floor.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from stride.feet.contacts import bool_runs, clean_contacts
+from stride.feet.footlock import (CONTACT_HEIGHT_CM, HYSTERESIS_CM, LANDING_SPEED_CM_S, SPEED_THRESHOLD_CM_S,
+                                  lock_relative, lock_state_machine)
+from stride.skeleton import LEFT_ANKLE, LEFT_TOE, RIGHT_ANKLE, RIGHT_TOE
+
+STANCE_WEIGHT = 0.9
+"""Default w during single stance (TransPose's upper clamp).  The settings below were chosen with
+``scripts/fusion_sweep.py`` on 80 Bandai validation clips and the 7 other-rig clips that travel
+≥ 1 m (docs/results.md: the table and what each setting costs).  With the shipped u-net the network alone
+reaches 6.2 cm cumulative error at 5 m on the validation clips and the default fusion 10.8 cm, but
+on the other rigs 11.8 % vs 3.0 % end drift (foot locking: 58.3 cm, 5.5 %); guiding the still
+point by the speed-calibrated velocity instead ("calibrated") favours the rigs further (2.3 %)
+at a Bandai cost (18.1 cm).  (That sweep ran with the v1 lock; the lock is now the rig-relative
+one, :data:`LOCK`.)"""
+FLIGHT_WEIGHT = 0.0  # flights are bridged (BRIDGE_FLIGHTS), not dead-reckoned from take-off
+CALIBRATE_S = 1.0  # speed calibration window (±s); 0 off, < 0 the whole clip
+LOCK_BIAS = 1.0  # the feet's speed is taken as it is (Bandai's feet under-read by ~7 %, others' less)
+TOLERANCE = 0.0
+STILL_POINT = "network"  # lock the stillest point of the supporting foot as the network velocity sees it
+BRIDGE_FLIGHTS = True
+SMOOTH_FRAMES = 5  # at 100 Hz
+STANDING_FRAMES = 30  # both feet down this long (at 100 Hz): standing, the feet alone decide
+CONFIDENT = (0.5, 0.9)  # contact probability giving confidence 0 and 1
+LOCK = "relative"
+"""Which foot lock gives the support joint, the lock step and the standing detection:
+``"relative"`` (:func:`stride.feet.footlock.lock_relative`, the ``foot-locking`` baseline) or
+``"v1"`` (:func:`stride.feet.footlock.lock_state_machine`, the ``foot-locking-v1`` baseline and the
+fusion's lock before issue 13's leave-one-source-out comparison, docs/results.md "Baselines on
+every source")."""
+LOCKS = ("relative", "v1")
+
+
+def _long_runs(x: np.ndarray, min_len: int) -> np.ndarray:
+    """``x`` (F,) bool with the True runs shorter than ``min_len`` removed (also at the ends)."""
+    if len(x) == 0:
+        return x
+    _, lens, vals = bool_runs(x)
+    return np.repeat(vals & (lens >= min_len), lens)
+
+
+def _window_sums(x: np.ndarray, half: int) -> np.ndarray:
+    """Sum of ``x`` (F,) over frames t - half .. t + half (cut at the ends)."""
+    c = np.concatenate([[0.0], np.cumsum(x)])
+    t = np.arange(len(x))
+    return c[np.minimum(t + half + 1, len(x))] - c[np.maximum(t - half, 0)]
+
+
+def speed_scale(lock_step: np.ndarray, net_step: np.ndarray, weight: np.ndarray, fps: float,
+                window_s: float | None, bias: float = 1.0, prior_cm: float = 20.0,
+                limits: tuple[float, float] = (0.5, 2.0), tolerance: float = 0.0) -> np.ndarray:
+    """Per-frame factor k_t that brings the network's speed to the speed the planted feet measure.
+
+    k_t = (Σ w_s |d_lock,s| · bias + P) / (Σ w_s |d_net,s| + P) over the frames s within
+    ``window_s`` of t (the whole clip when ``None``), where w is the stance confidence and P =
+    ``prior_cm`` pulls k to 1 where the feet have measured little; clipped to ``limits``.
+    ``tolerance`` τ: disagreements within ±τ (in log k) are left alone and larger ones are
+    corrected only beyond it (log k ← sign · max(|log k| − τ, 0)): the feet themselves under-read
+    the speed by a few per cent (planted mocap feet creep, heels roll), which must not slow a
+    network that is right.
+
+    Args:
+        lock_step, net_step: ``(F, 2)`` horizontal root steps, cm/frame.
+        weight: ``(F,)`` stance confidence in [0, 1] (0 in flight).
+    Returns:
+        ``(F,)`` factors.
+    """
+    num = np.linalg.norm(lock_step, axis=1) * weight * bias
+    den = np.linalg.norm(net_step, axis=1) * weight
+    if window_s is None:
+        num, den = np.full(len(num), num.sum()), np.full(len(den), den.sum())
+    else:
+        k = max(1, round(window_s * fps))
+        num, den = _window_sums(num, k), _window_sums(den, k)
+    log_k = np.log(np.clip((num + prior_cm) / (den + prior_cm), *limits))
+    return np.exp(np.sign(log_k) * np.maximum(np.abs(log_k) - tolerance, 0.0))
+
+
+def still_point_steps(rel: np.ndarray, support: np.ndarray, net_step: np.ndarray,
+                      alpha_max: float = 1.4) -> np.ndarray:
+    """Root steps that keep the stillest point of the supporting foot in place.
+
+    For the foot holding the support at frame t, points p(α) = ankle + α (toe − ankle),
+    α ∈ [0, ``alpha_max``], cover heel to toe tip; the network's root step plus a point's
+    relative step is that point's world step, and the α minimising its length (closed form,
+    clipped) is the point the foot rolls over.  Returns ``(F, 2)`` cm/frame (``-Δp(α*)``).
+
+    Args:
+        rel: ``(F, 20, 3)`` joints minus the pelvis, cm.
+        support: ``(F,)`` supporting canonical joint (-1: none); only its foot is used.
+        net_step: ``(F, 2)`` the network's horizontal root steps, cm/frame.
+    """
+    left = np.isin(support, (LEFT_ANKLE, LEFT_TOE))[:, None]
+    d = np.diff(rel[..., [0, 2]], axis=0, prepend=rel[:1, :, [0, 2]])  # (F, 20, 2) relative steps
+    d_ankle = np.where(left, d[:, LEFT_ANKLE], d[:, RIGHT_ANKLE])
+    d_toe = np.where(left, d[:, LEFT_TOE], d[:, RIGHT_TOE])
+    a, b = net_step + d_ankle, d_toe - d_ankle
+    alpha = np.clip(-(a * b).sum(axis=1) / np.maximum((b * b).sum(axis=1), 1e-12), 0.0, alpha_max)
+    return -(d_ankle + alpha[:, None] * b)
+
+
+def bridge_flight_steps(step: np.ndarray, flight: np.ndarray, cm_offset: np.ndarray, fps: float,
+                        edge_frames: int = 5, max_flight_s: float = 0.5) -> np.ndarray:
+    """Pelvis steps ``(F, 2)`` with every flight replaced by a ballistic bridge.
+
+    A flight is a run of ``flight`` frames with support on both sides, at most ``max_flight_s``
+    long.  Its CM steps (pelvis step + change of the pose's CM offset) become the linear
+    interpolation between the mean CM step of the ``edge_frames`` frames before take-off and
+    after landing; the pelvis keeps moving relative to the CM as the pose says.
+
+    Args:
+        step: ``(F, 2)`` pelvis steps, cm/frame.  flight: ``(F,)`` bool.
+        cm_offset: ``(F, 2)`` horizontal CM minus pelvis of the pose, cm.
+    """
+    out = step.copy()
+    d_off = np.diff(cm_offset, axis=0, prepend=cm_offset[:1])
+    cm_step = step + d_off
+    starts, lens, vals = bool_runs(flight)
+    e = max(1, round(edge_frames * fps / 100))
+    for a, n, v in zip(starts, lens, vals):
+        b = a + n
+        if not v or a < e or b + e > len(step) or n > max_flight_s * fps:
+            continue
+        before, after = cm_step[a - e:a].mean(axis=0), cm_step[b:b + e].mean(axis=0)
+        t = (np.arange(n) + 1.0) / (n + 1.0)
+        out[a:b] = before + t[:, None] * (after - before) - d_off[a:b]
+    return out
+
+
+def foot_support(traj, learned: bool = True, lock: str = LOCK):
+    """The foot lock (:data:`LOCK`) on a trajectory's clip, fed its learned contacts.
+
+    Contacts: ``traj.contact_prob`` > 0.5, cleaned, when ``learned`` and the network has a
+    contact head; else the lock's own height-based contacts.  ``lock``: ``"relative"``
+    (:func:`stride.feet.footlock.lock_relative`) or ``"v1"``
+    (:func:`stride.feet.footlock.lock_state_machine` with its default thresholds).
+    Returns ``(support, lock_step, lowest, contacts)``: support (F,) canonical joint or -1 in
+    flight, lock_step (F, 2) cm/frame, lowest (F,) cm (pelvis height = floor - lowest), contacts (F, 2).
+    """
+    if lock not in LOCKS:
+        raise ValueError(f"lock must be one of {', '.join(map(repr, LOCKS))}, got {lock!r}")
+    clip = traj.clip
+    prob = traj.contact_prob if learned else None
+    contacts = None if prob is None else clean_contacts(prob > 0.5, fps=clip.fps)
+    rel = clip.joints - clip.joints[:, :1]
+    if lock == "relative":
+        return lock_relative(rel, clip.fps, contacts=contacts)
+    return lock_state_machine(rel, clip.fps, None, CONTACT_HEIGHT_CM, HYSTERESIS_CM,
+                              SPEED_THRESHOLD_CM_S, LANDING_SPEED_CM_S, contacts=contacts)
+
+
+def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIGHT_WEIGHT,
+         smooth_frames: int = SMOOTH_FRAMES, standing_frames: int = STANDING_FRAMES, learned: bool = True,
+         calibrate_s: float | None = CALIBRATE_S, lock_bias: float = LOCK_BIAS, tolerance: float = TOLERANCE,
+         still_point: str | None = STILL_POINT, bridge_flights: bool = BRIDGE_FLIGHTS, lock: str = LOCK):
+    """Blend a network :class:`~stride.prediction.core.Trajectory` with foot locking.
+
+    Args:
+        stance_weight: w while one foot joint is locked (clamped to [0, 1]).
+        flight_weight: w while no foot is down (clamped to [0, 1]); there ``d_lock`` is the
+            mean root step of the last 0.1 s of support (the horizontal momentum of take-off).
+        standing_frames: where both feet have been down at least this long (100 Hz frames),
+            the body is standing and w = 1: a body standing still cannot creep.
+        learned: use the trajectory's learned contact probabilities when it has them
+            (``traj.contact_prob``); ``False`` forces the pose-based contacts.
+        still_point: lock, instead of the lock's ankle or toe joint, the point of the
+            supporting foot (on the ankle → toe line, up to 1.4 × beyond the ankle) that moves
+            least in the world (:func:`still_point_steps`) according to the network's velocity
+            (``"network"``) or to its speed-calibrated velocity (``"calibrated"``); ``None``: off.
+        bridge_flights: in flight (no foot down, at most 0.5 s) the centre of mass moves
+            ballistically, its horizontal velocity constant: replace the steps of each flight
+            by the CM velocity interpolated between the 5 fused frames before take-off and
+            after landing (:func:`bridge_flight_steps`).
+        lock: the foot lock giving the supporting joint, the lock step and (with the contacts)
+            the standing detection (:func:`foot_support`): ``"relative"`` (default, the
+            rig-relative lock of ``foot-locking``) or ``"v1"`` (the cm-threshold state machine of
+            ``foot-locking-v1``, the earlier default, for comparison).
+    Returns a new Trajectory (pelvis and CM replaced; uncertainty and contacts kept).
+    """
+    w_stance, w_flight = float(np.clip(stance_weight, 0.0, 1.0)), float(np.clip(flight_weight, 0.0, 1.0))
+    clip = traj.clip
+    rel = clip.joints - clip.joints[:, :1]
+    prob = traj.contact_prob if learned else None
+    support, lock_step, lowest, contacts = foot_support(traj, learned, lock)
+    standing = _long_runs(contacts.all(axis=1) & (support >= 0), max(1, round(standing_frames * clip.fps / 100)))
+    if prob is None:
+        confidence = np.ones(clip.n_frames)
+    else:
+        foot = np.where(np.isin(support, (LEFT_ANKLE, LEFT_TOE)), 0, 1)
+        p = prob[np.arange(clip.n_frames), foot]
+        confidence = np.clip((p - CONFIDENT[0]) / (CONFIDENT[1] - CONFIDENT[0]), 0.0, 1.0)
+    w = np.where(standing, 1.0, np.where(support >= 0, w_stance * confidence, w_flight))
+    k = max(1, round(smooth_frames * clip.fps / 100))
+    if k > 1:
+        w = np.convolve(np.pad(w, (k // 2, k - 1 - k // 2), mode="edge"), np.ones(k) / k, mode="valid")
+    net_step = np.diff(traj.pelvis[:, [0, 2]], axis=0, prepend=traj.pelvis[:1, [0, 2]])
+    stance = np.where(support >= 0, confidence, 0.0)
+    calibrate = calibrate_s is not None and calibrate_s != 0
+    scale = lambda lock: speed_scale(lock, net_step, stance, clip.fps, None if calibrate_s < 0 else calibrate_s,  # noqa: E731
+                                     lock_bias, tolerance=tolerance)[:, None]
+    if still_point not in (None, False, "network", "calibrated"):
+        raise ValueError(f"still_point must be 'network', 'calibrated' or None, got {still_point!r}")
+    if still_point:  # the still point as the network's velocity (optionally calibrated by the joint lock) sees it
+        guide = net_step * scale(lock_step) if calibrate and still_point == "calibrated" else net_step
+        walking = (support >= 0) & ~standing  # standing keeps the lock's joint: its steps telescope
+        lock_step = np.where(walking[:, None], still_point_steps(rel, support, guide), lock_step)
+    if calibrate:
+        net_step = net_step * scale(lock_step)
+    step = w[:, None] * lock_step + (1.0 - w[:, None]) * net_step
+    if bridge_flights:
+        step = bridge_flight_steps(step, support < 0, clip.cm_offset[:, [0, 2]], clip.fps)
+    step[0] = 0.0
+    pelvis = traj.pelvis.copy()
+    pelvis[:, [0, 2]] = traj.pelvis[0, [0, 2]] + np.cumsum(step, axis=0)
+    pelvis[:, 1] = np.maximum(traj.pelvis[:, 1], clip.floor - lowest)  # floor clamp
+    return dataclasses.replace(traj, pelvis=pelvis, cm=pelvis + clip.cm_offset, method=f"{traj.method}+fusion")

@@ -1,0 +1,203 @@
+"""Live prediction: push one pose frame at a time, get the trajectory back with a chosen delay.
+
+Schedule with window T, delay D (0 ≤ D ≤ T) and window stride k (1 ≤ k ≤ D + 1):
+
+* a window runs every k frames: it ends on frames T−1, T−1+k, T−1+2k, … (window starts 0, k,
+  2k, …, as the offline windows of :func:`stride.prediction.core.predict` with ``step`` k);
+* no estimate until the first window has run (frame T−1 has arrived); then each push of frame
+  t finalises frame t − D (the first window finalises frames 0 … T−1−D at once);
+* frame f's estimate averages the predictions of the windows that contain it and have run by
+  frame f + D (k ≤ D + 1 guarantees at least one); with D = T these are all the windows that
+  will ever contain it, and the result equals the offline prediction with ``step`` k; with
+  k = 1 that holds from D = T − 1 on.  Smaller D trades accuracy for latency;
+* :meth:`StreamingPredictor.flush` ends a take: it runs a last window ending on the last frame
+  (as the offline windows do) and finalises every pending frame; a take shorter than one
+  window is padded with its first and last pose, as offline.
+
+Work per push is constant: the frame is stored in a ring buffer; every k-th push processes the
+k new frames at once (pose features, heading, centre of mass) and runs the network on one
+window, so the network's cost is spread over k frames.  Memory is a few rings of 2T + k frames.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from stride import skeleton as sk
+from stride.skeleton import LUMBAR_FRACTION
+from stride.skeleton.body import centre_of_mass, leg_length
+from stride.features import heading_angles, targets_to_world, window_inputs
+from stride.prediction.core import Runner
+
+DEFAULT_DELAY = 16
+"""Default delay D in frames at 100 Hz: the smallest D whose cumulative error (2 m and 5 m) is within
+25 % of the full-delay estimate on 60 test clips (docs/results.md, scripts/latency_curves.py)."""
+DEFAULT_STRIDE = 16
+"""Default window stride k (frames at 100 Hz), capped at D + 1: one network call per k frames.  On 60
+Bandai test clips at D = 16 the cumulative error at 5 m is 9.87 cm with a window every frame, 9.73
+with k = 8 and 9.55 with k = 16 (docs/results.md, scripts/latency_curves.py): the ensemble of
+every frame's windows buys nothing live, the network's cost drops 16-fold."""
+
+
+@dataclass
+class Estimate:
+    """The trajectory estimate of one frame (canonical frame, cm, Y up)."""
+
+    frame: int
+    cm: np.ndarray        # (3,)
+    pelvis: np.ndarray    # (3,)
+    uncertainty: np.ndarray  # (3,) std over windows: forward, lateral (cm/frame), height (cm)
+    windows: int          # how many windows contributed
+
+
+class StreamingPredictor:
+    """Incremental trajectory prediction for a live pose stream at the model's rate.
+
+    Args:
+        model: shipped model name, checkpoint path, or a :class:`~stride.prediction.core.Runner`.
+        delay: D, frames between a frame's arrival and its estimate (0 … T).
+        leg: leg length in cm; taken from the first frame when omitted.
+        start: ``(3,)`` start position of the tracked point (cm); default: the first frame's own.
+        floor: floor height (cm, canonical frame).
+        stride: k, frames between windows (default :data:`DEFAULT_STRIDE`); capped at D + 1.
+    """
+
+    def __init__(self, model="unet", delay: int = DEFAULT_DELAY, leg: float | None = None,
+                 start: np.ndarray | None = None, floor: float = 0.0, stride: int | None = None):
+        self.runner = model if isinstance(model, Runner) else Runner(model, threads=1)
+        self.T = self.runner.window
+        if not 0 <= delay <= self.T:
+            raise ValueError(f"delay must be between 0 and the window length {self.T}, got {delay}")
+        stride = DEFAULT_STRIDE if stride is None else int(stride)
+        if stride < 1:
+            raise ValueError(f"stride must be at least 1 frame, got {stride}")
+        self.delay = int(delay)
+        self.stride = min(stride, self.delay + 1)
+        self.fixed_leg = leg
+        self.start = None if start is None else np.asarray(start, dtype=np.float64)
+        self.floor = float(floor)
+        self.reset()
+
+    @property
+    def fps(self) -> float:
+        return self.runner.fps
+
+    def reset(self) -> None:
+        """Forget the stream (e.g. after a gap or a sender restart)."""
+        L = self._ring = 2 * self.T + self.stride + 1
+        self.t = -1            # last frame pushed
+        self.emitted = -1      # last frame finalised
+        self._processed = -1   # last frame whose features are computed
+        self._last_window = -1  # end frame of the last window run
+        self.leg = self.fixed_leg
+        self._joints = np.zeros((L, 20, 3))
+        self._lumbar = np.zeros((L, 3))
+        self._pose = np.zeros((L, 19, 3), dtype=np.float32)
+        self._heading = np.zeros(L, dtype=np.float32)
+        self._offset = np.zeros((L, 3))  # CM minus pelvis (from the pose), per frame
+        self._acc = np.zeros((L, 3))
+        self._acc_h = np.zeros((L, 3))
+        self._acc2 = np.zeros((L, 3))
+        self._cnt = np.zeros(L)
+        self._pos = None  # integrated horizontal position of the last emitted frame
+
+    def push(self, joints: np.ndarray, lumbar: np.ndarray | None = None) -> list[Estimate]:
+        """Add one frame; returns the estimates finalised by it (usually one, or none).
+
+        Args:
+            joints: ``(20, 3)`` canonical joints of the frame, cm, Y up (global position
+                arbitrary: it is not used, except the first frame's as the default start).
+            lumbar: ``(3,)`` lumbar point (see :func:`stride.skeleton.canonical_joints`);
+                default: on the pelvis–spine line at the lumbar fraction.
+        """
+        j = np.asarray(joints, dtype=np.float64).reshape(20, 3)
+        if not np.isfinite(j).all():
+            raise ValueError("joint positions must be finite")
+        if lumbar is None:
+            lumbar = j[sk.PELVIS] + (LUMBAR_FRACTION / sk.SPINE_FRACTIONS[0]) * (j[sk.SPINE_POINTS[0]] - j[sk.PELVIS])
+        self.t += 1
+        t, T = self.t, self.T
+        self._joints[t % self._ring] = j
+        self._lumbar[t % self._ring] = lumbar
+        if t < T - 1:
+            return []
+        if (t - (T - 1)) % self.stride == 0:
+            self._process(t)
+            self._add_window(t - T + 1)
+        return self._emit(t - self.delay)
+
+    def flush(self) -> list[Estimate]:
+        """End of the take: a last window on the last frame, then every pending frame."""
+        if self.t < 0:
+            return []
+        self._process(self.t)
+        if self.t < self.T - 1:
+            self._add_padded_window()
+        elif self._last_window < self.t:
+            self._add_window(self.t - self.T + 1)
+        return self._emit(self.t)
+
+    # ------------------------------------------------------------------ internals
+    def _process(self, upto: int) -> None:
+        """Features of frames ``_processed + 1 … upto``, all at once."""
+        frames = np.arange(self._processed + 1, upto + 1)
+        if len(frames) == 0:
+            return
+        idx = frames % self._ring
+        j = self._joints[idx]
+        if self.leg is None:
+            self.leg = leg_length(j[:1])
+        cm = centre_of_mass(j, self._lumbar[idx], self.leg)
+        self._offset[idx] = cm - j[:, sk.PELVIS]
+        self._pose[idx] = (j[:, 1:] - j[:, :1]) / self.leg
+        self._heading[idx] = heading_angles(j)
+        if self._pos is None:
+            track = cm[0] if self.runner.target == "cm" else j[0, sk.PELVIS]
+            self._pos = (track if self.start is None else self.start)[[0, 2]].copy()
+        self._processed = upto
+
+    def _add_window(self, s: int) -> None:
+        idx = np.arange(s, s + self.T) % self._ring
+        self._accumulate(s, self._pose[idx], self._heading[idx])
+        self._last_window = s + self.T - 1
+
+    def _add_padded_window(self) -> None:
+        """A take shorter than one window: its frames centred, the ends repeated (as offline)."""
+        n, T = self.t + 1, self.T
+        before = (T - n) // 2
+        src = np.clip(np.arange(T) - before, 0, n - 1) % self._ring
+        self._accumulate(-before, self._pose[src], self._heading[src])
+        self._last_window = self.t
+
+    def _accumulate(self, s: int, pose: np.ndarray, heading: np.ndarray) -> None:
+        """Run the network on one window starting at frame ``s`` and add its predictions."""
+        y = self.runner(window_inputs(pose, heading, np.zeros(1, dtype=np.int64), self.T))[0, :, :3]
+        y = y.astype(np.float64)
+        world = targets_to_world(y, heading[0])
+        frames = s + np.arange(self.T)
+        keep = (frames > self.emitted) & (frames >= 0) & (frames <= self.t)
+        idx = frames[keep] % self._ring
+        self._acc[idx] += world[keep]
+        self._acc_h[idx] += y[keep]
+        self._acc2[idx] += y[keep] ** 2
+        self._cnt[idx] += 1
+
+    def _emit(self, upto: int) -> list[Estimate]:
+        out = []
+        target_cm = self.runner.target == "cm"
+        for f in range(self.emitted + 1, upto + 1):
+            k = f % self._ring
+            n = self._cnt[k]
+            mean = self._acc[k] / n
+            mean_h = self._acc_h[k] / n
+            std = np.sqrt(np.maximum(self._acc2[k] / n - mean_h ** 2, 0.0)) * self.leg
+            if f > 0:
+                self._pos = self._pos + mean[:2] * self.leg
+            track = np.array([self._pos[0], mean[2] * self.leg + self.floor, self._pos[1]])
+            pelvis = track - self._offset[k] if target_cm else track
+            out.append(Estimate(frame=f, cm=pelvis + self._offset[k], pelvis=pelvis, uncertainty=std, windows=int(n)))
+            self._acc[k] = self._acc_h[k] = self._acc2[k] = 0.0
+            self._cnt[k] = 0
+        self.emitted = max(self.emitted, upto)
+        return out
