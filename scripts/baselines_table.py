@@ -4,7 +4,8 @@
 
 REPORTS_DIR holds one report folder per source and method group, named ``{source}-{group}``
 (``lafan1-net``: fusion, unet; ``lafan1-feet``: the three locks; ``lafan1-fusionv1``: the fusion
-with each lock, from ``scripts/baseline_fusion_locks.py``; docs/results.md gives the commands).
+with each lock, from ``scripts/baseline_fusion_locks.py``; or ``{source}-all`` with every method in
+one report, as for ``bandai-test``, all 310 test clips; docs/results.md gives the commands).
 
 1. Per source and method: mean and median end-of-clip drift (% of the reference path) over the
    clips that travel at least 1 m, and the mean end offset (cm) over the shorter clips.
@@ -22,10 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
-SOURCES = ("other-rigs", "cmu-iclone", "lafan1", "xsens", "bandai60")
+SOURCES = ("other-rigs", "cmu-iclone", "lafan1", "xsens", "bandai60", "bandai-test")
 COLUMNS = (("fusion", "net", "fusion"), ('fusion, lock="v1" (before)', "fusionv1", "fusion-v1"),
            ("unet", "net", "unet"), ("foot-locking v1 (old)", "feet", "foot-locking-v1"),
            ("foot-locking", "feet", "foot-locking"), ("lowest-joint", "feet", "lowest-joint"))
+TOTAL = SOURCES[:5]  # the per-clip totals: the five sources (bandai-test contains bandai60)
 FUSIONS = (("fusion", "net", "fusion"), ('fusion, lock="v1"', "fusionv1", "fusion-v1"))
 LONG_CM = 100.0
 PCT_MARGIN = 1.0  # points of % of path
@@ -33,11 +35,14 @@ CM_MARGIN = 2.0
 
 
 def rows(reports: Path, source: str, group: str, method: str):
-    f = reports / f"{source}-{group}" / "metrics.json"
-    if not f.exists():
-        return None
-    m = json.loads(f.read_text())["methods"].get(method)
-    return None if m is None else {x["file"]: x for x in m["per_clip"]}
+    """``{file: per-clip row}`` of one method from ``{source}-{group}`` (or, failing that, from
+    ``{source}-all``, one report of every method); None when neither has it."""
+    for g in (group, "all"):
+        f = reports / f"{source}-{g}" / "metrics.json"
+        m = json.loads(f.read_text())["methods"].get(method) if f.exists() else None
+        if m is not None:
+            return {x["file"]: x for x in m["per_clip"]}
+    return None
 
 
 def drift_table(reports: Path) -> list[str]:
@@ -90,6 +95,7 @@ def per_clip_table(reports: Path, list_clips: bool = False) -> list[str]:
     total = np.zeros((len(FUSIONS), 4), int)
     for source in SOURCES:
         res = [misses(reports, source, g, m) for _, g, m in FUSIONS]
+        in_total = source in TOTAL
         cells_long, cells_short = [], []
         for i, r in enumerate(res):
             if r is None:
@@ -97,7 +103,7 @@ def per_clip_table(reports: Path, list_clips: bool = False) -> list[str]:
                 cells_short.append("–")
                 continue
             lm, nl, sm, ns = r
-            total[i] += (len(lm), nl, len(sm), ns)
+            total[i] += (len(lm), nl, len(sm), ns) if in_total else 0
             cells_long.append(f"{len(lm)} of {nl}")
             cells_short.append(f"{len(sm)} of {ns}")
             for f, v, bar in lm:
@@ -105,7 +111,7 @@ def per_clip_table(reports: Path, list_clips: bool = False) -> list[str]:
             for f, v, bar in sm:
                 listed.append(f"- {source} {FUSIONS[i][0]} {f}: {v:.1f} cm vs {bar:.1f} cm")
         out.append(f"| {source} | " + " | ".join(cells_long + cells_short) + " |")
-    out.append("| **all** | " + " | ".join([f"**{t[0]} of {t[1]}**" for t in total]
+    out.append("| **the five sources** | " + " | ".join([f"**{t[0]} of {t[1]}**" for t in total]
                                             + [f"**{t[2]} of {t[3]}**" for t in total]) + " |")
     return out + ([""] + listed if list_clips else [])
 

@@ -14,6 +14,7 @@ import numpy as np
 
 from stride.evaluation import metrics as M
 from stride.features import load_clip
+from stride.nn.dataset import split_clips
 from stride.prediction.core import Runner, predict_clip
 from stride.prediction.streaming import StreamingPredictor
 
@@ -42,8 +43,7 @@ def summary(rows: list[dict]) -> dict:
 
 
 def test_clips(clips_dir: str, manifest_path: str, count: int) -> list[Path]:
-    manifest = json.loads(Path(manifest_path).read_text())
-    test = sorted(c["name"] for c in manifest["clips"] if c["split"] == "test")
+    test = sorted(c["name"] for c in split_clips(manifest_path, "test"))
     files = {p.name: p for p in Path(clips_dir).rglob("*.bvh")}
     names = [n for n in test if n in files]
     names = sorted(np.random.default_rng(0).choice(names, min(count, len(names)), replace=False))

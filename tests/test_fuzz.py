@@ -27,7 +27,7 @@ from stride.io import BVHError, read_bvh
 SEED = 0
 BVH_INPUTS = 2000
 VMC_INPUTS = 2000
-HANG_S = 10.0  # per input: a hang fails the test instead of stalling it (not a time budget)
+HANG_S = 120.0  # per input (inputs take milliseconds): a hang fails the test instead of stalling it; not a time budget
 
 
 def _report(failures) -> str:

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from stride import skeleton as sk
-from stride.io.gltf import _quat_matrix, read_glb_animation, write_glb
+from stride.geometry import quat_to_matrix
+from stride.io.gltf import read_glb_animation, write_glb
 from stride.io import read_bvh
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -29,7 +30,7 @@ def glb_world_positions(glb: dict) -> np.ndarray:
     """``(F, N, 3)`` world positions of every node from the glb's node hierarchy and animation."""
     t, r, parents = glb["translation"], glb["rotation"], glb["parents"]
     F, N = t.shape[:2]
-    rot = _quat_matrix(r / np.linalg.norm(r, axis=-1, keepdims=True))
+    rot = quat_to_matrix(r / np.linalg.norm(r, axis=-1, keepdims=True))
     world_r, world_t = rot.copy(), t.copy()
     for i in range(N):  # pygltflib keeps our order: parents first
         p = parents[i]

@@ -273,6 +273,55 @@ def test_optimizer_restart_is_recorded(cache, tmp_path):
     assert [h["optimizer_restart"] for h in history] == [False, False, True]  # after every 2 epochs
 
 
+def test_cli_defaults_are_the_api_defaults():
+    """`stride train` builds its options from TrainConfig: same defaults, minutes on the command line."""
+    import argparse
+    import dataclasses
+
+    from stride.nn.config import DEFAULT_AUGMENT, TrainConfig, add_arguments, config_from_args
+
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    assert config_from_args(p.parse_args(["--cache", "c", "--out", "o"])) == TrainConfig()
+    assert TrainConfig().augment == DEFAULT_AUGMENT  # the shipped models' augmentation
+    flags = {a.dest for a in p._actions}
+    assert {f.name for f in dataclasses.fields(TrainConfig)} - flags == {"checkpoint_every_s"}  # API only
+    args = p.parse_args(["--cache", "c", "--out", "o", "--time-limit", "2", "--anneal", "0.5", "--no-mirror",
+                         "--yaw-deg", "0", "--proportions", "0", "--no-resume", "--no-progress", "--contacts"])
+    cfg = config_from_args(args)
+    assert (cfg.time_limit_s, cfg.anneal_s) == (120.0, 30.0)
+    assert cfg.augment == {**DEFAULT_AUGMENT, "mirror": False, "yaw_deg": 0.0, "proportions": 0.0}
+    assert not cfg.resume and not cfg.progress and cfg.contacts
+    with pytest.raises(ValueError, match="--time-limit: time_limit_s must be None .* or a positive number"):
+        config_from_args(p.parse_args(["--cache", "c", "--out", "o", "--time-limit", "-1"]))
+
+
+@pytest.mark.parametrize("options, message", [
+    ({"arch": "mlp"}, r"arch must be one of \('unet', 'cnn'\), got 'mlp'"),
+    ({"width": 0}, "width must be a positive integer, got 0"),
+    ({"window": 60}, "window must be a positive integer, a multiple of 8 for the u-net, got 60"),
+    ({"kernel": 4}, "kernel must be a positive odd integer"),
+    ({"lr": -1e-3}, "lr must be a positive number"),
+    ({"batch_size": 16.0}, "batch_size must be a positive integer, got 16.0"),
+    ({"proportions": 1.5}, r"proportions must be a fraction in \[0, 1\)"),
+    ({"yaw_deg": -5}, "yaw_deg must be a non-negative number of degrees"),
+    ({"mirror": "yes"}, "mirror must be True or False"),
+    ({"anneal_s": 60.0}, "anneal_s must be None without a time_limit_s"),
+    ({"drop_joints": "toes"}, "drop_joints must be one of"),
+    ({"augment": {"blur": 1}}, r"unknown augmentation\(s\) \['blur'\]"),
+])
+def test_invalid_options_say_what_is_expected(options, message, tmp_path):
+    from stride.nn.config import TrainConfig
+
+    with pytest.raises(ValueError, match=message):
+        TrainConfig().replace(**options)
+    with pytest.raises(ValueError, match=message):  # before any file is read or written
+        train(tmp_path / "no-cache", tmp_path / "out", **options)
+    assert not (tmp_path / "out").exists()
+    with pytest.raises(TypeError, match=r"unknown training option\(s\) \['widht'\]"):
+        train(tmp_path / "no-cache", tmp_path / "out", widht=8)
+
+
 def test_ddp_two_cpu_processes(cache, tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1", "STRIDE_THREADS": "1"}
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2",

@@ -199,7 +199,9 @@ def test_speed_scale_measures_the_network_against_the_feet():
 
 def test_fusion_with_learned_contacts(samples, tiny_model):
     """Fusion reads ``contact_prob``: none down = the network's path; the reference contacts
-    with full weight = foot locking on them (close to the truth); calibration fixes the speed."""
+    with full weight = foot locking on them (close to the truth, with either lock; the
+    rig-relative default reads this clean Bandai walk's speed a little low, 6 % vs v1's 4.7 %);
+    calibration fixes the speed."""
     from stride.feet.contacts import foot_contacts
     from stride.prediction.fusion import fuse
 
@@ -210,8 +212,13 @@ def test_fusion_with_learned_contacts(samples, tiny_model):
     none = fuse(dataclasses.replace(raw, contact_prob=np.zeros((clip.n_frames, 2))), calibrate_s=0)
     np.testing.assert_allclose(none.pelvis[:, [0, 2]], raw.pelvis[:, [0, 2]], atol=1e-9)  # height: floor clamp
     truth = dataclasses.replace(raw, contact_prob=foot_contacts(clip.joints, clip.fps).astype(float))
-    locked = fuse(truth, stance_weight=1.0, calibrate_s=0, still_point=None, bridge_flights=False)
+    locked = fuse(truth, stance_weight=1.0, calibrate_s=0, still_point=None, bridge_flights=False, lock="v1")
     assert end_error(locked) < 0.05 * path < end_error(raw)
+    locked = fuse(truth, stance_weight=1.0, calibrate_s=0, still_point=None, bridge_flights=False)  # lock="relative"
+    assert end_error(locked) < 0.07 * path < end_error(raw) / 4
+    np.testing.assert_array_equal(fuse(truth).pelvis, fuse(truth, lock="relative").pelvis)  # the default lock
+    with pytest.raises(ValueError, match="lock"):
+        fuse(truth, lock="v2")
     calibrated = fuse(truth, stance_weight=0.0, calibrate_s=1.0, still_point=None)
     travelled = lambda t: np.linalg.norm(t.cm[-1, [0, 2]] - t.cm[0, [0, 2]])  # noqa: E731
     ref = np.linalg.norm(clip.cm[-1, [0, 2]] - clip.cm[0, [0, 2]])

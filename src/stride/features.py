@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from stride import skeleton as sk
+from stride.geometry import from_heading_frame, to_heading_frame
 from stride.skeleton.body import centre_of_mass, leg_length
 
 DEFAULT_FPS = 100.0
@@ -202,11 +203,9 @@ def window_batch(pose: np.ndarray, heading: np.ndarray, track: np.ndarray, start
     theta = heading[starts].astype(np.float64)
     if yaw is not None:
         theta = theta + yaw
-    c, s = np.cos(theta)[:, None, None], np.sin(theta)[:, None, None]
     p = pose[idx]  # (B, T, 19, 3)
     px, py, pz = p[..., 0], p[..., 1], p[..., 2]
-    lat = px * c - pz * s
-    fwd = px * s + pz * c
+    fwd, lat = to_heading_frame(px, pz, theta[:, None, None])
     if mirror is not None:
         m = mirror[:, None, None]
         perm = np.asarray(sk.MIRROR[1:]) - 1
@@ -217,9 +216,7 @@ def window_batch(pose: np.ndarray, heading: np.ndarray, track: np.ndarray, start
 
     prev = np.maximum(idx - 1, 0)
     d = track[idx] - track[prev]  # (B, T, 3) per-frame displacement
-    c2, s2 = c[..., 0], s[..., 0]
-    y_fwd = d[..., 0] * s2 + d[..., 2] * c2
-    y_lat = d[..., 0] * c2 - d[..., 2] * s2
+    y_fwd, y_lat = to_heading_frame(d[..., 0], d[..., 2], theta[:, None])
     if mirror is not None:
         y_lat = np.where(mirror[:, None], -y_lat, y_lat)
     y_v = track[idx, 1] if vertical == "absolute" else d[..., 1]
@@ -238,8 +235,8 @@ def targets_to_world(y: np.ndarray, theta: np.ndarray) -> np.ndarray:
     """
     y = np.asarray(y, dtype=np.float64)
     th = np.asarray(theta, dtype=np.float64)[..., None]
-    c, s = np.cos(th), np.sin(th)
-    return np.stack([y[..., 0] * s + y[..., 1] * c, y[..., 0] * c - y[..., 1] * s, y[..., 2]], axis=-1)
+    x, z = from_heading_frame(y[..., 0], y[..., 1], th)
+    return np.stack([x, z, y[..., 2]], axis=-1)
 
 
 def window_inputs(pose: np.ndarray, heading: np.ndarray, starts: np.ndarray, window: int = WINDOW) -> np.ndarray:

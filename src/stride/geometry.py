@@ -20,7 +20,8 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["identity", "euler_to_matrix", "euler_to_quat", "matrix_to_euler", "quat_to_euler",
-           "quat_to_matrix", "matrix_to_quat", "quat_multiply", "quat_inverse", "quat_apply", "slerp"]
+           "quat_to_matrix", "matrix_to_quat", "quat_multiply", "quat_inverse", "quat_apply", "slerp",
+           "unit", "to_heading_frame", "from_heading_frame"]
 
 _AXIS = {"X": 0, "Y": 1, "Z": 2}
 GIMBAL_EPS = 1e-7
@@ -188,3 +189,33 @@ def slerp(q0, q1, t) -> np.ndarray:
     b = np.where(small, t, np.sin(t * theta) / s)
     q = a[..., None] * q0 + b[..., None] * q1
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def unit(v, fallback=None, eps: float = 1e-9) -> np.ndarray:
+    """Unit vectors ``(..., 3)`` along ``v``; rows shorter than ``eps`` take ``fallback``
+    (broadcast to ``v``, normalised the same way) when given, else stay 0."""
+    v = np.asarray(v, dtype=np.float64)
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    out = np.divide(v, n, out=np.zeros_like(v), where=n > eps)
+    if fallback is not None:
+        bad = n[..., 0] <= eps
+        if bad.any():
+            out[bad] = unit(np.broadcast_to(fallback, v.shape)[bad], eps=eps)
+    return out
+
+
+# Headings.  A heading θ (radians, about +Y) has forward (sin θ, 0, cos θ) and lateral
+# (cos θ, 0, −sin θ): θ = 0 faces +Z with the body's left towards +X (stride's canonical frame).
+
+def to_heading_frame(x, z, theta):
+    """World horizontal components ``x``, ``z`` → ``(forward, lateral)`` in the heading frame θ
+    (all broadcast together)."""
+    c, s = np.cos(theta), np.sin(theta)
+    return x * s + z * c, x * c - z * s
+
+
+def from_heading_frame(forward, lateral, theta):
+    """``(forward, lateral)`` in the heading frame θ → world horizontal ``(x, z)`` (the inverse of
+    :func:`to_heading_frame`)."""
+    c, s = np.cos(theta), np.sin(theta)
+    return forward * s + lateral * c, forward * c - lateral * s

@@ -54,6 +54,7 @@ from stride.evaluation import metrics as M
 from stride import skeleton as sk
 from stride.feet.cleanup import apply_flight, clean_feet, support_from_heights, trajectory_contacts
 from stride.feet.contacts import foot_rest_heights, detect_contacts, foot_contacts
+from stride.nn.dataset import split_clips
 from stride.features import DEFAULT_FPS, load_clip
 from stride.io import read_bvh
 from stride.prediction.core import Trajectory, apply_to_motion
@@ -213,8 +214,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", help="write per-clip rows and the summary as JSON")
     a = p.parse_args(argv)
 
-    manifest = json.loads(Path(a.manifest).read_text())
-    clips = [c for c in manifest["clips"] if c["split"] == a.split]
+    clips = split_clips(a.manifest, a.split)
     flight_set = set(a.flight_contents.split(",")) if a.flight_contents else set()
     clean_all = a.clean_contents == "all"
     clean_set = set(a.clean_contents.split(","))

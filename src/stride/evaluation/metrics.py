@@ -26,6 +26,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from stride.geometry import to_heading_frame
 from stride.skeleton import FEET, PELVIS
 
 DISTANCES_M = (1, 2, 3, 4, 5, 6, 7)
@@ -74,11 +75,8 @@ def per_frame_errors(pred_cm, ref_cm, heading, fps=100) -> dict[str, np.ndarray]
     pred, ref = align_start(pred_cm, ref_cm), _traj(ref_cm)
     th = np.asarray(heading, dtype=float)[1:]
     dd = np.diff(pred, axis=0) - np.diff(ref, axis=0)
-    return {
-        "forward": dd[:, 0] * np.sin(th) + dd[:, 2] * np.cos(th),
-        "lateral": dd[:, 0] * np.cos(th) - dd[:, 2] * np.sin(th),
-        "vertical": pred[:, 1] - ref[:, 1],
-    }
+    forward, lateral = to_heading_frame(dd[:, 0], dd[:, 2], th)
+    return {"forward": forward, "lateral": lateral, "vertical": pred[:, 1] - ref[:, 1]}
 
 
 def table1(errors_list: Sequence[Mapping[str, np.ndarray]]) -> dict[str, float]:

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from stride.evaluation import metrics as M
-from stride.nn.dataset import labels_from_name
+from stride.nn.dataset import labels_from_name, split_clips
 from stride.features import DEFAULT_FPS, load_clip
 from stride.io import read_motion
 from stride.skeleton import FEET
@@ -124,8 +124,7 @@ def evaluate_files(inputs: list[str], methods=("fusion", "unet", "cnn", "foot-lo
 
     files = expand_inputs(list(inputs))
     if split:
-        manifest = json.loads(Path(split[0]).read_text())
-        keep = {c["name"] for c in manifest["clips"] if c["split"] == split[1]}
+        keep = {c["name"] for c in split_clips(split[0], split[1])}
         files = [f for f in files if f.name in keep]
         if not files:
             raise FileNotFoundError(f"none of the inputs is in the {split[1]!r} split of {split[0]}")

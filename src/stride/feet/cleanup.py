@@ -105,6 +105,7 @@ import dataclasses
 import numpy as np
 
 from stride import geometry
+from stride.geometry import unit
 from stride import skeleton as sk
 from stride.feet.contacts import foot_rest_heights, foot_contacts
 from stride.skeleton import FEET
@@ -139,24 +140,11 @@ def _norm(v: np.ndarray) -> np.ndarray:
     return np.linalg.norm(v, axis=-1, keepdims=True)
 
 
-def _unit(v: np.ndarray, fallback: np.ndarray | None = None) -> np.ndarray:
-    """v / |v| row-wise; rows shorter than eps take ``fallback`` (normalised), else stay 0."""
-    n = _norm(v)
-    out = np.divide(v, n, out=np.zeros_like(v), where=n > _EPS)
-    if fallback is not None:
-        bad = n[..., 0] <= _EPS
-        if bad.any():
-            fb = np.broadcast_to(fallback, v.shape)[bad]
-            fn = _norm(fb)
-            out[bad] = np.divide(fb, fn, out=np.zeros_like(fb), where=fn > _EPS)
-    return out
-
-
 def _any_perpendicular(u: np.ndarray) -> np.ndarray:
     """A unit vector perpendicular to each row of ``u`` (F, 3)."""
     axis = np.zeros_like(u)
     axis[np.arange(len(u)), np.argmin(np.abs(u), axis=1)] = 1.0
-    return _unit(np.cross(u, axis))
+    return unit(np.cross(u, axis))
 
 
 def _rows(*arrays) -> tuple[np.ndarray, ...]:
@@ -177,19 +165,19 @@ def bend_normals(hip, knee, ankle, pole=None) -> np.ndarray:
     n = np.cross(ankle - hip, knee - hip)
     scale = _norm(ankle - hip)[..., 0] * _norm(knee - hip)[..., 0]
     ok = _norm(n)[..., 0] > 1e-6 * np.maximum(scale, _EPS)
-    u = _unit(ankle - hip, fallback=knee - hip)
+    u = unit(ankle - hip, fallback=knee - hip)
     if ok.any():
         idx = np.where(ok, np.arange(len(n)), -1)
         idx = np.maximum.accumulate(idx)  # forward fill
         first = int(np.flatnonzero(ok)[0])
         idx[idx < 0] = first  # back fill before the first bent frame
-        out = _unit(n)[idx]
+        out = unit(n)[idx]
     else:
         if pole is None:
             out = _any_perpendicular(u)
         else:
             p = np.broadcast_to(np.asarray(pole, float), u.shape)
-            out = _unit(np.cross(u, p), fallback=_any_perpendicular(u))
+            out = unit(np.cross(u, p), fallback=_any_perpendicular(u))
     return out
 
 
@@ -222,7 +210,7 @@ def two_bone_ik(hip, knee, ankle, target, pole=None, soft: float = 0.0,
     b = _norm(ankle - knee)[..., 0]
     n = bend_normals(hip, knee, ankle, pole) if normals is None else _rows(normals)[0]
     d_vec = target - hip
-    u = _unit(d_vec, fallback=_unit(ankle - hip, fallback=knee - hip))
+    u = unit(d_vec, fallback=unit(ankle - hip, fallback=knee - hip))
     d = _norm(d_vec)[..., 0]
     if soft > 0:
         L = a + b
@@ -232,12 +220,12 @@ def two_bone_ik(hip, knee, ankle, target, pole=None, soft: float = 0.0,
         x = np.where(soft_zone, (d - e) / np.maximum(z, _EPS), 0.0)
         d = np.where(soft_zone, e + z * (1.0 - np.exp(-x)), d)
     d = np.clip(d, np.abs(a - b), a + b)
-    w = _unit(np.cross(n, u), fallback=_any_perpendicular(u))  # in-plane, toward the knee
+    w = unit(np.cross(n, u), fallback=_any_perpendicular(u))  # in-plane, toward the knee
     cos_h = np.clip((a * a + d * d - b * b) / np.maximum(2.0 * a * d, _EPS), -1.0, 1.0)
     sin_h = np.sqrt(1.0 - cos_h * cos_h)
     new_knee = hip + a[:, None] * (cos_h[:, None] * u + sin_h[:, None] * w)
     reach = hip + d[:, None] * u
-    new_ankle = new_knee + b[:, None] * _unit(reach - new_knee, fallback=u)
+    new_ankle = new_knee + b[:, None] * unit(reach - new_knee, fallback=u)
     return new_knee, new_ankle
 
 
@@ -245,8 +233,8 @@ def frame_rotation(v_from, n_from, v_to, n_to) -> np.ndarray:
     """Rotation matrices (F, 3, 3) taking the orthonormal frame of (v_from, n_from) onto that
     of (v_to, n_to): v maps to v exactly, n (made perpendicular to v) to n (idem)."""
     def basis(v, n):
-        e1 = _unit(v)
-        e2 = _unit(n - np.sum(n * e1, -1, keepdims=True) * e1, fallback=_any_perpendicular(e1))
+        e1 = unit(v)
+        e2 = unit(n - np.sum(n * e1, -1, keepdims=True) * e1, fallback=_any_perpendicular(e1))
         return np.stack([e1, e2, np.cross(e1, e2)], axis=-1)  # columns
 
     v_from, n_from, v_to, n_to = _rows(v_from, n_from, v_to, n_to)
@@ -265,8 +253,8 @@ def leg_deltas(hip, knee, ankle, target, pole=None, soft: float = 0.0, normals=N
     hip, knee, ankle, target = _rows(hip, knee, ankle, target)
     n = bend_normals(hip, knee, ankle, pole) if normals is None else _rows(normals)[0]
     new_knee, new_ankle = two_bone_ik(hip, knee, ankle, target, soft=soft, normals=n)
-    u_new = _unit(new_ankle - hip, fallback=_unit(target - hip, fallback=ankle - hip))
-    n_new = _unit(n - np.sum(n * u_new, -1, keepdims=True) * u_new, fallback=_any_perpendicular(u_new))
+    u_new = unit(new_ankle - hip, fallback=unit(target - hip, fallback=ankle - hip))
+    n_new = unit(n - np.sum(n * u_new, -1, keepdims=True) * u_new, fallback=_any_perpendicular(u_new))
     d_hip = frame_rotation(knee - hip, n, new_knee - hip, n_new)
     shin = (d_hip @ (ankle - knee)[..., None])[..., 0]
     d_knee = frame_rotation(shin, n_new, new_ankle - new_knee, n_new)

@@ -59,14 +59,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from stride.feet.contacts import clean_contacts
+from stride.feet.contacts import SPEED_THRESHOLD_CM_S, clean_contacts
 from stride.skeleton import LEFT_ANKLE, LEFT_TOE, PELVIS, RIGHT_ANKLE, RIGHT_TOE
 
 _JOINTS = np.array([[LEFT_ANKLE, LEFT_TOE], [RIGHT_ANKLE, RIGHT_TOE]])  # (foot, heel/toe)
 TOE_HEIGHT_CM = 4.0
 CONTACT_HEIGHT_CM = 2.5
 HYSTERESIS_CM = 1.0
-SPEED_THRESHOLD_CM_S = 50.0
 LANDING_SPEED_CM_S = 100.0
 FLIGHT_HISTORY = 10  # frames at 100 Hz
 

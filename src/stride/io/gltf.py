@@ -21,28 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
+from stride.geometry import quat_multiply, quat_to_matrix
 from stride.io.atomic import atomic_write
 
 _FLOAT, _USHORT, _UBYTE, _UINT = 5126, 5123, 5121, 5125
 _ARRAY, _ELEMENTS = 34962, 34963
-
-
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product of quaternions (x, y, z, w), broadcast."""
-    ax, ay, az, aw = np.moveaxis(a, -1, 0)
-    bx, by, bz, bw = np.moveaxis(b, -1, 0)
-    return np.stack([aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw,
-                     aw * bw - ax * bx - ay * by - az * bz], axis=-1)
-
-
-def _quat_matrix(q: np.ndarray) -> np.ndarray:
-    x, y, z, w = np.moveaxis(q, -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], -2)
 
 
 _UP_QUAT = {"y": np.array([0.0, 0.0, 0.0, 1.0]),
@@ -60,8 +43,8 @@ def motion_tracks(motion, scale_cm: float = 1.0, up: str = "y") -> dict[str, np.
     t = motion.local_positions * m
     q = np.array(motion.local_rotations, dtype=np.float64)
     c = _UP_QUAT[up]
-    t[:, 0] = (_quat_matrix(c) @ t[:, 0, :, None])[..., 0]
-    q[:, 0] = _quat_mul(c, q[:, 0])
+    t[:, 0] = (quat_to_matrix(c) @ t[:, 0, :, None])[..., 0]
+    q[:, 0] = quat_multiply(c, q[:, 0])
     q /= np.linalg.norm(q, axis=-1, keepdims=True)
     flip = np.sum(q[1:] * q[:-1], axis=-1) < 0  # sign-continuous along frames
     sign = np.where(np.cumsum(np.concatenate([np.zeros((1,) + flip.shape[1:], bool), flip]), axis=0) % 2, -1.0, 1.0)
@@ -76,7 +59,7 @@ def _world(parents, t: np.ndarray, q: np.ndarray) -> np.ndarray:
     """``(J, 4, 4)`` world matrices of one frame of local translations and rotations."""
     J = len(parents)
     local = np.zeros((J, 4, 4))
-    local[:, :3, :3] = _quat_matrix(q)
+    local[:, :3, :3] = quat_to_matrix(q)
     local[:, :3, 3] = t
     local[:, 3, 3] = 1.0
     world = local.copy()

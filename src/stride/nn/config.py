@@ -40,9 +40,9 @@ DESCRIPTION = (
 
 def _option(default, help: str, **cli):
     """A :class:`TrainConfig` field: its default, a help text and how the command line spells it
-    (``flag`` and its ``flag_help``, ``choices``, ``metavar``, ``type``, ``note`` after the default,
-    ``negatable``: ``--X/--no-X``,
-    ``minutes``: seconds here, minutes on the command line; ``cli=False``: API only)."""
+    (``flag`` and its ``flag_help``, ``choices``, ``metavar``, ``type``, a ``note`` after the default,
+    ``negatable``: ``--X/--no-X``, ``minutes``: seconds here, minutes on the command line;
+    ``cli=False``: API only)."""
     return field(default=default, metadata={"help": help, **cli})
 
 

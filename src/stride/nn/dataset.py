@@ -221,6 +221,16 @@ class Cache:
         return np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
 
 
+def split_clips(manifest: dict | str | os.PathLike, split: str) -> list[dict]:
+    """The manifest entries (a manifest dict or its ``manifest.json`` path) of one split
+    (``train``, ``val`` or ``test``)."""
+    if split not in SPLITS:
+        raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+    if not isinstance(manifest, dict):
+        manifest = json.loads(Path(manifest).read_text())
+    return [c for c in manifest["clips"] if c["split"] == split]
+
+
 def register_cli(sub) -> None:
     p = sub.add_parser("prepare", help="convert BVH clips (archive, folder, files) into a training cache")
     p.add_argument("sources", nargs="+", help=".tar.xz archive, folder of .bvh files, or .bvh files")

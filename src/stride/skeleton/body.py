@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from stride.geometry import unit
 from stride.skeleton.mapping import (HEAD, LEFT_ANKLE, LEFT_ELBOW, LEFT_HIP, LEFT_KNEE, LEFT_SHOULDER, LEFT_TOE,
                                      LEFT_WRIST, NECK, PELVIS, RIGHT_ANKLE, RIGHT_ELBOW,
                                      RIGHT_HIP, RIGHT_KNEE, RIGHT_SHOULDER, RIGHT_TOE, RIGHT_WRIST)
@@ -50,10 +51,6 @@ _LIMB_SEGMENTS = (
 )
 HEAD_NECK_MASS, TORSO_MASS, PELVIS_MASS, HAND_MASS = 6.7, 33.3, 14.2, 0.6
 TOTAL_MASS = HEAD_NECK_MASS + TORSO_MASS + PELVIS_MASS + 2 * HAND_MASS + sum(s[0] for s in _LIMB_SEGMENTS)
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
 
 
 def leg_length(joints: np.ndarray) -> float:
@@ -87,10 +84,10 @@ def centre_of_mass(joints: np.ndarray, lumbar: np.ndarray, leg: float | None = N
     cm = np.zeros(j.shape[:1] + (3,))
     for mass, a, b, frac in _LIMB_SEGMENTS:
         cm += mass * (j[:, a] + frac * (j[:, b] - j[:, a]))
-    head = j[:, NECK] + 0.534 * HEAD_LENGTH_PER_LEG * leg * _unit(j[:, HEAD] - j[:, NECK])
+    head = j[:, NECK] + 0.534 * HEAD_LENGTH_PER_LEG * leg * unit(j[:, HEAD] - j[:, NECK])
     cm += HEAD_NECK_MASS * head
     cm += TORSO_MASS * (j[:, NECK] + 0.420 * (lumbar - j[:, NECK]))
     cm += PELVIS_MASS * (lumbar + 0.280 * (j[:, PELVIS] - lumbar))
     for elbow, wrist in ((LEFT_ELBOW, LEFT_WRIST), (RIGHT_ELBOW, RIGHT_WRIST)):
-        cm += HAND_MASS * (j[:, wrist] + 0.357 * HAND_LENGTH_PER_LEG * leg * _unit(j[:, wrist] - j[:, elbow]))
+        cm += HAND_MASS * (j[:, wrist] + 0.357 * HAND_LENGTH_PER_LEG * leg * unit(j[:, wrist] - j[:, elbow]))
     return cm / TOTAL_MASS
