@@ -11,16 +11,22 @@ from pathlib import Path
 from stride.io import read_bvh, write_bvh
 from stride.nn.dataset import assign_splits, labels_from_name
 
-Path("/tmp/b13/data/xsens-segments").mkdir(parents=True, exist_ok=True)
 
-x = read_bvh("/tmp/more-rigs/more-rigs/xsens-locomotion/locomotion.bvh")
-n = round(10.0 / x.frame_time)
-for k, s in enumerate(range(0, x.n_frames - n + 1, n)):
-    write_bvh(x.crop(s, s + n), f"/tmp/b13/data/xsens-segments/locomotion_{k:02d}.bvh")
-files = sorted(Path("/tmp/bandai/dataset").rglob("*.bvh"))
-names = [f.name for f in files]
-splits = assign_splits(names, [labels_from_name(n)[0] for n in names])
-test = sorted(n for n, s in zip(names, splits) if s == "test")
-chosen = [test[round(i * len(test) / 60)] for i in range(60)]
-Path("/tmp/b13/bandai60_manifest.json").write_text(json.dumps({"clips": [{"name": n, "split": "test"} for n in chosen]}))
-print(len(files), len(test), len(chosen), sorted({labels_from_name(n)[0] for n in chosen}))
+def main() -> None:
+    Path("/tmp/b13/data/xsens-segments").mkdir(parents=True, exist_ok=True)
+
+    x = read_bvh("/tmp/more-rigs/more-rigs/xsens-locomotion/locomotion.bvh")
+    n = round(10.0 / x.frame_time)
+    for k, s in enumerate(range(0, x.n_frames - n + 1, n)):
+        write_bvh(x.crop(s, s + n), f"/tmp/b13/data/xsens-segments/locomotion_{k:02d}.bvh")
+    files = sorted(Path("/tmp/bandai/dataset").rglob("*.bvh"))
+    names = [f.name for f in files]
+    splits = assign_splits(names, [labels_from_name(n)[0] for n in names])
+    test = sorted(n for n, s in zip(names, splits) if s == "test")
+    chosen = [test[round(i * len(test) / 60)] for i in range(60)]
+    Path("/tmp/b13/bandai60_manifest.json").write_text(json.dumps({"clips": [{"name": n, "split": "test"} for n in chosen]}))
+    print(len(files), len(test), len(chosen), sorted({labels_from_name(n)[0] for n in chosen}))
+
+
+if __name__ == "__main__":
+    main()

@@ -8,76 +8,82 @@ from pathlib import Path
 
 import torch
 
-root = Path(__file__).resolve().parents[1]
-models = root / "src" / "stride" / "models"
-metrics = json.loads(Path(sys.argv[1]).read_text()) if len(sys.argv) > 1 else {"methods": {}}
-manifest_note = ("Bandai Namco Research Motion datasets 1 and 2 (3,076 clips, 30 fps resampled to 100 Hz), "
-                 "split by clip, stratified by content, 80/10/10 by a hash of the file name "
-                 "(`stride prepare`; 2,456 train / 310 validation / 310 test clips).")
-def convergence(name: str, h: list[dict]) -> str:
-    """The convergence line: a check run continuing the shipped weights (docs/results/
-    convergence_NAME.json) when there is one, else the training curve's own end."""
-    check = root / "docs" / "results" / f"convergence_{name}.json"
-    if check.exists() and h:
-        c = json.loads(check.read_text())
-        spread = max(abs(v / h[-1]["val_loss"] - 1) for v in c["val_loss"])
-        verdict = "flat" if spread <= 0.03 else "NOT flat"
-        return (f"{verdict}: {len(c['val_loss'])} further epochs from the shipped weights at a low learning rate gave "
-                f"{', '.join(format(v, '.4f') for v in c['val_loss'])} (within {100 * spread:.1f} % of "
-                f"{h[-1]['val_loss']:.4f}; `{c['command']}`)")
-    if len(h) == 2 and abs(h[1]["val_loss"] / h[0]["val_loss"] - 1) <= 0.02:
-        return (f"flat: the last stage's 2 epochs (lr {h[-1]['lr']:g}) gave {h[0]['val_loss']:.4f}, "
-                f"{h[1]['val_loss']:.4f} (within {100 * abs(h[1]['val_loss'] / h[0]['val_loss'] - 1):.1f} %)")
-    if len(h) < 3:
-        return f"NOT demonstrated: only {len(h)} epochs in the last stage"
-    if h[-1]["val_loss"] < min(r["val_loss"] for r in h[:-2]):
-        return "NOT demonstrated, the validation loss was still falling when the time ran out"
-    return "validation loss flat over the last epochs"
+
+def main() -> None:
+    root = Path(__file__).resolve().parents[1]
+    models = root / "src" / "stride" / "models"
+    metrics = json.loads(Path(sys.argv[1]).read_text()) if len(sys.argv) > 1 else {"methods": {}}
+    manifest_note = ("Bandai Namco Research Motion datasets 1 and 2 (3,076 clips, 30 fps resampled to 100 Hz), "
+                     "split by clip, stratified by content, 80/10/10 by a hash of the file name "
+                     "(`stride prepare`; 2,456 train / 310 validation / 310 test clips).")
+    def convergence(name: str, h: list[dict]) -> str:
+        """The convergence line: a check run continuing the shipped weights (docs/results/
+        convergence_NAME.json) when there is one, else the training curve's own end."""
+        check = root / "docs" / "results" / f"convergence_{name}.json"
+        if check.exists() and h:
+            c = json.loads(check.read_text())
+            spread = max(abs(v / h[-1]["val_loss"] - 1) for v in c["val_loss"])
+            verdict = "flat" if spread <= 0.03 else "NOT flat"
+            return (f"{verdict}: {len(c['val_loss'])} further epochs from the shipped weights at a low learning rate gave "
+                    f"{', '.join(format(v, '.4f') for v in c['val_loss'])} (within {100 * spread:.1f} % of "
+                    f"{h[-1]['val_loss']:.4f}; `{c['command']}`)")
+        if len(h) == 2 and abs(h[1]["val_loss"] / h[0]["val_loss"] - 1) <= 0.02:
+            return (f"flat: the last stage's 2 epochs (lr {h[-1]['lr']:g}) gave {h[0]['val_loss']:.4f}, "
+                    f"{h[1]['val_loss']:.4f} (within {100 * abs(h[1]['val_loss'] / h[0]['val_loss'] - 1):.1f} %)")
+        if len(h) < 3:
+            return f"NOT demonstrated: only {len(h)} epochs in the last stage"
+        if h[-1]["val_loss"] < min(r["val_loss"] for r in h[:-2]):
+            return "NOT demonstrated, the validation loss was still falling when the time ran out"
+        return "validation loss flat over the last epochs"
 
 
-lines = ["# Shipped models", "", "Each model is a `.pt` checkpoint (architecture, normalisation, training history) "
-         "and its verified ONNX export (`stride export`, max |ONNX − PyTorch| ≤ 1e-4 on real windows).", "",
-         f"Data: {manifest_note} Licence of the weights: CC BY-NC 4.0 (derived from the data).", ""]
-for name in ("unet", "cnn", "unet-rwi"):
-    p = models / f"{name}.pt"
-    if not p.exists():
-        continue
-    ck = torch.load(p, map_location="cpu", weights_only=False)
-    cfg, h = ck["config"], ck.get("history", [])
-    best = min(h, key=lambda r: r["val_loss"]) if h else {}
-    train = cfg.get("train", {})
-    lines += [f"## `{name}`", "",
-              f"- architecture: {ck['arch']} ({', '.join(f'{k}={cfg[k]}' for k in ('width', 'kernel', 'depth') if k in cfg)}), "
-              f"window {cfg.get('window')}, target {cfg.get('target')}, vertical {cfg.get('vertical')}, subset {cfg.get('subset')}",
-              f"- size: {p.stat().st_size / 1e6:.1f} MB (.pt), {(models / f'{name}.onnx').stat().st_size / 1e6:.1f} MB (.onnx)",
-              f"- training: {len(h)} epochs of {h[0].get('windows') if h else '?'} windows, "
-              f"{sum(r.get('windows', 0) for r in h):,} windows in all, {sum(r.get('seconds', 0) for r in h) / 60:.0f} min "
-              f"wall time on 1 CPU core (2-core machine shared with other jobs), no GPU",
-              *[f"- stage {k + 1} (started from an earlier checkpoint, `{c['checkpoint']}`): {len(c['history'])} epochs, "
-                f"{sum(r.get('windows', 0) for r in c['history']):,} windows, "
-                f"{sum(r.get('seconds', 0) for r in c['history']) / 60:.0f} min, augmentation "
-                f"{json.dumps(c['config'].get('train', {}).get('augment'))}, contacts {bool(c['config'].get('contacts'))}, "
-                f"cache {c['config'].get('train', {}).get('cache')}"
-                # a stage without a features signature trained on the cache made by older feature code
-                f"{'' if c['config'].get('train', {}).get('features_signature') else ' (made by older feature code: stale spine points)'}"
-                f"; last val loss "
-                f"{c['history'][-1]['val_loss'] if c['history'] else float('nan'):.4f}"
-                for k, c in enumerate(ck.get("init_chain", []))],
-              *([f"- final stage (below) started from the stage before"] if ck.get("init_chain") else []),
-              f"- hyper-parameters: {json.dumps({k: v for k, v in train.items()})}",
-              *([f"- contact head: (left, right) foot contact probability; validation accuracy "
-                 f"{h[-1].get('val_contact_acc', float('nan')):.4f}, BCE {h[-1].get('val_contact_bce', float('nan')):.4f}"]
-                if cfg.get("contacts") and h else []),
-              f"- best validation loss (MSE, normalised targets): {best.get('val_loss', float('nan')):.4f} at epoch "
-              f"{best.get('epoch')}; last: {h[-1]['val_loss']:.4f}" if h else "- no history",
-              "- loss per epoch (validation): " + ", ".join(format(r["val_loss"], ".4f") for r in h),
-              f"- convergence: {convergence(name, h)}; loss curve: docs/results/loss_{name}.png", ""]
-    m = metrics.get("methods", {}).get(name)
-    if m:
-        t, c = m["overall"]["table1_pooled_frames"], m["overall"]["clip_mean"]
-        lines += [f"- test split ({m['overall']['n_clips']} clips): μ_f {t['mu_f']:.3f}, μ_l {t['mu_l']:.3f}, "
-                  f"μ_v {t['mu_v']:.2f}, σ_f {t['sigma_f']:.3f}, σ_l {t['sigma_l']:.3f}, σ_v {t['sigma_v']:.2f}; "
-                  f"cumulative error at 5 m {c.get('cum_err_5m', float('nan')):.1f} cm; end drift "
-                  f"{c.get('end_drift_cm', float('nan')):.1f} cm ({c.get('end_drift_pct', float('nan')):.1f} % of path, per-clip mean)", ""]
-(models / "README.md").write_text("\n".join(lines) + "\n")
-print((models / "README.md").read_text())
+    lines = ["# Shipped models", "", "Each model is a `.pt` checkpoint (architecture, normalisation, training history) "
+             "and its verified ONNX export (`stride export`, max |ONNX − PyTorch| ≤ 1e-4 on real windows).", "",
+             f"Data: {manifest_note} Licence of the weights: CC BY-NC 4.0 (derived from the data).", ""]
+    for name in ("unet", "cnn", "unet-rwi"):
+        p = models / f"{name}.pt"
+        if not p.exists():
+            continue
+        ck = torch.load(p, map_location="cpu", weights_only=False)
+        cfg, h = ck["config"], ck.get("history", [])
+        best = min(h, key=lambda r: r["val_loss"]) if h else {}
+        train = cfg.get("train", {})
+        lines += [f"## `{name}`", "",
+                  f"- architecture: {ck['arch']} ({', '.join(f'{k}={cfg[k]}' for k in ('width', 'kernel', 'depth') if k in cfg)}), "
+                  f"window {cfg.get('window')}, target {cfg.get('target')}, vertical {cfg.get('vertical')}, subset {cfg.get('subset')}",
+                  f"- size: {p.stat().st_size / 1e6:.1f} MB (.pt), {(models / f'{name}.onnx').stat().st_size / 1e6:.1f} MB (.onnx)",
+                  f"- training: {len(h)} epochs of {h[0].get('windows') if h else '?'} windows, "
+                  f"{sum(r.get('windows', 0) for r in h):,} windows in all, {sum(r.get('seconds', 0) for r in h) / 60:.0f} min "
+                  f"wall time on 1 CPU core (2-core machine shared with other jobs), no GPU",
+                  *[f"- stage {k + 1} (started from an earlier checkpoint, `{c['checkpoint']}`): {len(c['history'])} epochs, "
+                    f"{sum(r.get('windows', 0) for r in c['history']):,} windows, "
+                    f"{sum(r.get('seconds', 0) for r in c['history']) / 60:.0f} min, augmentation "
+                    f"{json.dumps(c['config'].get('train', {}).get('augment'))}, contacts {bool(c['config'].get('contacts'))}, "
+                    f"cache {c['config'].get('train', {}).get('cache')}"
+                    # a stage without a features signature trained on the cache made by older feature code
+                    f"{'' if c['config'].get('train', {}).get('features_signature') else ' (made by older feature code: stale spine points)'}"
+                    f"; last val loss "
+                    f"{c['history'][-1]['val_loss'] if c['history'] else float('nan'):.4f}"
+                    for k, c in enumerate(ck.get("init_chain", []))],
+                  *([f"- final stage (below) started from the stage before"] if ck.get("init_chain") else []),
+                  f"- hyper-parameters: {json.dumps({k: v for k, v in train.items()})}",
+                  *([f"- contact head: (left, right) foot contact probability; validation accuracy "
+                     f"{h[-1].get('val_contact_acc', float('nan')):.4f}, BCE {h[-1].get('val_contact_bce', float('nan')):.4f}"]
+                    if cfg.get("contacts") and h else []),
+                  f"- best validation loss (MSE, normalised targets): {best.get('val_loss', float('nan')):.4f} at epoch "
+                  f"{best.get('epoch')}; last: {h[-1]['val_loss']:.4f}" if h else "- no history",
+                  "- loss per epoch (validation): " + ", ".join(format(r["val_loss"], ".4f") for r in h),
+                  f"- convergence: {convergence(name, h)}; loss curve: docs/results/loss_{name}.png", ""]
+        m = metrics.get("methods", {}).get(name)
+        if m:
+            t, c = m["overall"]["table1_pooled_frames"], m["overall"]["clip_mean"]
+            lines += [f"- test split ({m['overall']['n_clips']} clips): μ_f {t['mu_f']:.3f}, μ_l {t['mu_l']:.3f}, "
+                      f"μ_v {t['mu_v']:.2f}, σ_f {t['sigma_f']:.3f}, σ_l {t['sigma_l']:.3f}, σ_v {t['sigma_v']:.2f}; "
+                      f"cumulative error at 5 m {c.get('cum_err_5m', float('nan')):.1f} cm; end drift "
+                      f"{c.get('end_drift_cm', float('nan')):.1f} cm ({c.get('end_drift_pct', float('nan')):.1f} % of path, per-clip mean)", ""]
+    (models / "README.md").write_text("\n".join(lines) + "\n")
+    print((models / "README.md").read_text())
+
+
+if __name__ == "__main__":
+    main()

@@ -18,6 +18,7 @@ import struct
 
 import numpy as np
 import pytest
+from pythonosc.osc_bundle import OscBundle
 from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder
 
 import fuzzing
@@ -133,6 +134,21 @@ def _frame(harness, t: float, bone_pos=None, root=(0.0, 0.0, 0.0)) -> bytes:
     return b.build().dgram
 
 
+def _root_with_array(harness, t: float) -> bytes:
+    """A frame whose root message carries an OSC array after its rotation."""
+    from pythonosc.osc_message_builder import OscMessageBuilder
+
+    m = OscMessageBuilder(live.ROOT_ADDRESS)
+    for v in ("root", 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0):
+        m.add_arg(v)
+    m.add_arg([1.0, 2.0])
+    frame = OscBundleBuilder(IMMEDIATELY)
+    frame.add_content(m.build())
+    for msg in list(OscBundle(_frame(harness, t)))[1:]:
+        frame.add_content(msg)
+    return frame.build().dgram
+
+
 def _nested_bundle(packet: bytes, depth: int) -> bytes:
     for _ in range(depth):
         packet = b"#bundle\x00" + struct.pack(">qi", 1, len(packet)) + packet
@@ -155,6 +171,9 @@ VMC_REGRESSIONS = {
     "root-position-3e38-m": (lambda h, t: _frame(h, t, root=(3e38, 0.0, 0.0)), "malformed"),
     # every bone at 0 (a sender's uninitialised frame): leg length 0, NaN for the whole stream
     "zero-size-body-first": (lambda h, t: _frame(h, t, bone_pos=[0.0, 0.0, 0.0]), "incomplete"),
+    # an array after the root's rotation (campaign seed 1, input 770,548): writing the new root
+    # failed (TypeError in the safety net, the frame lost)
+    "root-message-with-an-array": (_root_with_array, "malformed"),
 }
 
 

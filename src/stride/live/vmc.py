@@ -251,6 +251,9 @@ def _root_params(m: OscMessage) -> tuple[tuple, tuple]:
     p = m.params
     if len(p) < 8 or type(p[0]) is not str or not all(_is_number(v) for v in p[1:8]):
         raise MalformedPacket(f"bad {ROOT_ADDRESS} arguments {p!r:.80}")
+    if not all(_is_number(v) or type(v) is str for v in p[8:]):  # VMC 2.1 adds 6 floats (scale, offset)
+        raise MalformedPacket(f"{ROOT_ADDRESS} arguments after the rotation must be numbers or strings, "
+                              f"got {p[8:]!r:.80}")
     if not all(math.isfinite(v) for v in p[1:8]):
         raise DroppedPacket("nan", "non-finite root transform")
     return p[1:4], p[4:8]
