@@ -20,7 +20,12 @@ from stride.evaluation.report import summarise_records
 from stride.features import DEFAULT_FPS, load_clip
 from stride.io import read_motion
 from stride.nn.dataset import labels_from_name
-from stride.prediction.core import expand_inputs, method_model, predict_clip, shared_runner
+from stride.prediction.core import (
+    expand_inputs,
+    method_model,
+    predict_clip,
+    shared_runner,
+)
 from stride.prediction.fusion import fuse
 
 VARIANTS = {"fusion": {}, "fusion-v1": {"lock": "v1"}}

@@ -26,7 +26,7 @@ import numpy as np
 SOURCES = ("other-rigs", "cmu-iclone", "lafan1", "xsens", "bandai60", "bandai-test")
 COLUMNS = (("fusion", "net", "fusion"), ('fusion, lock="v1" (before)', "fusionv1", "fusion-v1"),
            ("unet", "net", "unet"), ("foot-locking v1 (old)", "feet", "foot-locking-v1"),
-           ("foot-locking", "feet", "foot-locking"), ("lowest-joint", "feet", "lowest-joint"))
+           ("foot-locking (new)", "feet", "foot-locking"), ("lowest-joint", "feet", "lowest-joint"))
 TOTAL = SOURCES[:5]  # the per-clip totals: the five sources (bandai-test contains bandai60)
 FUSIONS = (("fusion", "net", "fusion"), ('fusion, lock="v1"', "fusionv1", "fusion-v1"))
 LONG_CM = 100.0

@@ -284,14 +284,18 @@ def test_cli_defaults_are_the_api_defaults():
     add_arguments(p)
     assert config_from_args(p.parse_args(["--cache", "c", "--out", "o"])) == TrainConfig()
     assert TrainConfig().augment == DEFAULT_AUGMENT  # the shipped models' augmentation
-    flags = {a.dest for a in p._actions}
-    assert {f.name for f in dataclasses.fields(TrainConfig)} - flags == {"checkpoint_every_s"}  # API only
+    dests = {a.dest for a in p._actions}
+    assert {f.name for f in dataclasses.fields(TrainConfig)} - dests == {"checkpoint_every_s",  # API only
+                                                                        "time_limit_s", "anneal_s"}  # in minutes:
+    assert {"time_limit", "anneal"} <= dests  # --time-limit, --anneal
     args = p.parse_args(["--cache", "c", "--out", "o", "--time-limit", "2", "--anneal", "0.5", "--no-mirror",
-                         "--yaw-deg", "0", "--proportions", "0", "--no-resume", "--no-progress", "--contacts"])
+                         "--yaw-deg", "0", "--proportions", "0", "--no-resume", "--no-progress", "--contacts",
+                         "--drop-joints", "arms", "--windows-per-epoch", "64", "--init", "x.pt"])
     cfg = config_from_args(args)
     assert (cfg.time_limit_s, cfg.anneal_s) == (120.0, 30.0)
     assert cfg.augment == {**DEFAULT_AUGMENT, "mirror": False, "yaw_deg": 0.0, "proportions": 0.0}
     assert not cfg.resume and not cfg.progress and cfg.contacts
+    assert (cfg.drop_joints, cfg.windows_per_epoch, cfg.init) == ("arms", 64, "x.pt")
     with pytest.raises(ValueError, match="--time-limit: time_limit_s must be None .* or a positive number"):
         config_from_args(p.parse_args(["--cache", "c", "--out", "o", "--time-limit", "-1"]))
 

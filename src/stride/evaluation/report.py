@@ -316,6 +316,8 @@ def register_cli(sub) -> None:
     p.add_argument("--json", action="store_true", help="also print metrics.json to stdout")
     p.add_argument("--cleanup", action="store_true",
                    help="add foot clean-up (sliding, penetration) and flight-phase (run/dash airborne height) rows")
+    p.add_argument("--no-viewers", dest="viewers", action="store_false",
+                   help="no `stride view` page per clip in REPORT/viewer/ (default: one per clip, linked from report.md)")
 
     def run(args) -> int:
         import shlex
@@ -328,7 +330,7 @@ def register_cli(sub) -> None:
         records = evaluate_files(args.inputs, methods, table, args.step,
                                  args.workers, (args.manifest, args.split) if args.manifest else None)
         command = "stride " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else ""
-        s = write_report(records, methods, args.report, args.title, command)
+        s = write_report(records, methods, args.report, args.title, command, viewers=args.viewers)
         if args.cleanup:
             s["cleanup"] = cleanup_section(records, args.model or "unet", args.report, args.workers)
         if args.json:

@@ -203,9 +203,16 @@ def _flag(f: dataclasses.Field) -> str:
     return f.metadata.get("flag", "--" + f.name.replace("_", "-"))
 
 
+def _dest(f: dataclasses.Field) -> str:
+    """The argparse name: the field's, but ``time_limit``/``anneal`` for the options in minutes."""
+    return _flag(f)[2:].replace("-", "_") if f.metadata.get("minutes") else f.name
+
+
 def _arg_type(f: dataclasses.Field):
     if "type" in f.metadata:
         return f.metadata["type"]
+    if "choices" in f.metadata:
+        return type(f.metadata["choices"][0])
     if f.metadata.get("minutes"):
         return float
     if f.default is not None:
@@ -232,7 +239,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         else:
             default = f.default / 60.0 if meta.get("minutes") and f.default is not None else f.default
             shown = "" if default is None else f" (default {default}" + (f"; {meta['note']}" if "note" in meta else "") + ")"
-            p.add_argument(_flag(f), dest=f.name, type=_arg_type(f), default=default, choices=meta.get("choices"),
+            p.add_argument(_flag(f), dest=_dest(f), type=_arg_type(f), default=default, choices=meta.get("choices"),
                            metavar=meta.get("metavar"), help=help + shown)
 
 
@@ -242,7 +249,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     for f in dataclasses.fields(TrainConfig):
         if not f.metadata.get("cli", True):
             continue
-        v = getattr(args, f.name)
+        v = getattr(args, _dest(f))
         values[f.name] = 60.0 * v if f.metadata.get("minutes") and v is not None else v
     try:
         return TrainConfig(**values)

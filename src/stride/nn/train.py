@@ -44,10 +44,10 @@ import os
 import sys
 import time
 from collections import deque
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import torch
@@ -275,9 +275,9 @@ def write_history(out_dir: Path, history: list[dict]) -> None:
 # ----------------------------------------------------------------------------------------
 # A run's data, network and state.
 
-def _fresh_partial() -> dict:
-    """The progress of an epoch that has not started (``partial`` in ``last.pt``)."""
-    return {"loss_sum": 0.0, "steps": 0, "seconds": 0.0}
+def _partial(loss_sum=0.0, steps: int = 0, seconds: float = 0.0) -> dict:
+    """An epoch's progress so far (``partial`` in a mid-epoch ``last.pt``)."""
+    return {"loss_sum": float(loss_sum), "steps": steps, "seconds": seconds}
 
 
 @dataclass
@@ -312,7 +312,7 @@ class Run:
     history: list[dict] = field(default_factory=list)
     epoch: int = 0  # epochs done
     step: int = 0  # batches done of the next epoch (a mid-epoch last.pt)
-    partial: dict = field(default_factory=_fresh_partial)  # that epoch's loss sum, steps and seconds so far
+    partial: dict = field(default_factory=_partial)  # that epoch's loss sum, steps and seconds so far
     best_val: float = math.inf
     last_save: float = 0.0
 
@@ -526,14 +526,13 @@ def train_steps(run: Run, epoch: int, shard: np.ndarray, t_epoch: float) -> tupl
         if step % 10 == 0 or step == n_steps - 1:
             bar.set_postfix(loss=f"{loss_sum.item() / steps_done:.4f}",
                             val=f"{run.history[-1]['val_loss']:.4f}" if run.history else "-")
-        part = lambda: {"loss_sum": float(loss_sum), "steps": steps_done, "seconds": clock() - t_epoch}  # noqa: E731
         if cfg.time_limit_s is not None and run.dist.any(clock() - run.t_start > cfg.time_limit_s, run.dev):
             stop = True
             if step + 1 < n_steps:
-                save_last(run, epoch, step + 1, part())
+                save_last(run, epoch, step + 1, _partial(loss_sum, steps_done, clock() - t_epoch))
             break
         if run.is_main and clock() - run.last_save > cfg.checkpoint_every_s and step + 1 < n_steps:
-            save_last(run, epoch, step + 1, part())
+            save_last(run, epoch, step + 1, _partial(loss_sum, steps_done, clock() - t_epoch))
             run.last_save = clock()
     bar.close()
     return float(loss_sum), steps_done, step + 1 >= n_steps, stop
@@ -593,7 +592,7 @@ def run_epoch(run: Run, epoch: int) -> bool:
     run.history.append({"epoch": epoch + 1, "train_loss": loss_sum / max(steps, 1.0), **val,
                         "lr": run.optimizer.param_groups[0]["lr"], "seconds": run.clock() - t_epoch,
                         "windows": int(len(perm)), "optimizer_restart": restart})
-    run.step, run.partial = 0, _fresh_partial()
+    run.step, run.partial = 0, _partial()
     if run.is_main:
         end_epoch_files(run, epoch)
     return stop

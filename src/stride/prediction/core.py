@@ -251,8 +251,8 @@ METHODS = ("fusion", "unet", "cnn", "unet-rwi", "foot-locking", "lowest-joint", 
 FOOT_METHODS = ("foot-locking", "lowest-joint", "foot-locking-v1")
 """Methods without a network: the rig-relative foot lock (:func:`stride.feet.footlock.foot_locking`),
 lowest-joint locking (:func:`stride.feet.footlock.lowest_joint_locking`, the simplest dead reckoning)
-and the cm-threshold state machine (:func:`stride.feet.footlock.foot_locking_v1`, the earlier baseline and
-still the fusion's standing lock)."""
+and the cm-threshold state machine (:func:`stride.feet.footlock.foot_locking_v1`, the earlier baseline;
+the fusion's lock with ``fuse(..., lock="v1")``)."""
 DEFAULT_METHOD = "fusion"
 """The default: the u-net's velocity calibrated by and blended with the planted feet (stride.prediction.fusion)."""
 

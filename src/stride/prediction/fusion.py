@@ -35,8 +35,14 @@ import dataclasses
 import numpy as np
 
 from stride.feet.contacts import bool_runs, clean_contacts
-from stride.feet.footlock import (CONTACT_HEIGHT_CM, HYSTERESIS_CM, LANDING_SPEED_CM_S, SPEED_THRESHOLD_CM_S,
-                                  lock_relative, lock_state_machine)
+from stride.feet.footlock import (
+    CONTACT_HEIGHT_CM,
+    HYSTERESIS_CM,
+    LANDING_SPEED_CM_S,
+    SPEED_THRESHOLD_CM_S,
+    lock_relative,
+    lock_state_machine,
+)
 from stride.skeleton import LEFT_ANKLE, LEFT_TOE, RIGHT_ANKLE, RIGHT_TOE
 
 STANCE_WEIGHT = 0.9
