@@ -12,7 +12,8 @@ if [ ! -d "$DATA/dataset" ]; then
 fi
 [ -f cache/bandai/manifest.json ] || stride prepare "$DATA/dataset" -o cache/bandai
 stride evaluate "$DATA/dataset" --manifest cache/bandai/manifest.json --split test --cleanup \
-  --methods fusion,unet,cnn,unet-rwi,foot-locking,lowest-joint --report docs/results/bandai-test --title "Bandai test split" > /dev/null
+  --methods fusion,unet,cnn,unet-rwi,foot-locking,lowest-joint --report docs/results/bandai-test --no-viewers \
+  --title "Bandai test split" > /dev/null
 stride evaluate ../shared/data/other-rigs --methods fusion,unet,cnn,foot-locking,lowest-joint \
   --report docs/results/other-rigs --title "Other rigs (never trained on)" > /dev/null
 python scripts/fusion_sweep.py "$DATA/dataset" cache/bandai/manifest.json ../shared/data/other-rigs \
