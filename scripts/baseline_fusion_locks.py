@@ -35,12 +35,12 @@ def evaluate(path, runner, step: int = 1) -> dict:
     motion = read_motion(path)
     clip = load_clip(motion, fps=DEFAULT_FPS)
     out = {"file": Path(path).name, "path": str(path), "content": labels_from_name(Path(path).name)[0],
-           "path_cm": float(M.path_length(clip.cm)[-1]), "frames": clip.n_frames, "methods": {}}
+           "path_cm": float(M.path_length(clip.com)[-1]), "frames": clip.n_frames, "methods": {}}
     traj = predict_clip(clip, runner, step=step)
     for label, kw in VARIANTS.items():
         t = fuse(traj, **kw)
-        r = M.evaluate_clip(t.joints, clip.joints, t.cm, clip.cm, fps=clip.fps)
-        pred = M.align_start(t.cm, clip.cm)
+        r = M.evaluate_clip(t.joints, clip.joints, t.com, clip.com, fps=clip.fps)
+        pred = M.align_start(t.com, clip.com)
         r["max_excursion_cm"] = float(np.linalg.norm((pred - pred[:1])[:, [0, 2]], axis=1).max())
         out["methods"][label] = r
     return out

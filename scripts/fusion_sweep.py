@@ -42,8 +42,8 @@ SETTINGS = [
 
 
 def score(traj: Trajectory, clip) -> dict:
-    r = M.evaluate_clip(traj.joints, clip.joints, traj.cm, clip.cm, fps=clip.fps)
-    pred = M.align_start(traj.cm, clip.cm)
+    r = M.evaluate_clip(traj.joints, clip.joints, traj.com, clip.com, fps=clip.fps)
+    pred = M.align_start(traj.com, clip.com)
     r["excursion"] = float(np.linalg.norm((pred - pred[:1])[:, [0, 2]], axis=1).max())
     return r
 
@@ -89,12 +89,12 @@ def main() -> None:
     for which, files in sets.items():
         for f in files:
             clip = load_clip(f)
-            path = M.path_length(clip.cm)[-1]
+            path = M.path_length(clip.com)[-1]
             if which == "rigs" and path < 100:
                 continue
             base = predict_clip(clip, runner, step=8)
             lock = foot_locking(clip.joints - clip.joints[:, :1], clip.fps, floor=clip.floor, start=clip.joints[0, 0])
-            trajs = {"foot-locking": Trajectory(cm=lock + clip.cm_offset, pelvis=lock, uncertainty=base.uncertainty,
+            trajs = {"foot-locking": Trajectory(com=lock + clip.com_offset, pelvis=lock, uncertainty=base.uncertainty,
                                                 fps=clip.fps, clip=clip)}
             for label, w, kw in SETTINGS:
                 trajs[label] = base if w is None else fuse(base, stance_weight=w, **kw)

@@ -25,14 +25,14 @@ STEPS = (1, 2, 4, 8, 16, 32)
 
 def stream_clip(runner, clip, delay: int, stride: int) -> np.ndarray:
     """``(frames, 3)`` CM estimates of the clip streamed frame by frame."""
-    sp = StreamingPredictor(runner, delay=delay, stride=stride, start=clip.cm[0])
+    sp = StreamingPredictor(runner, delay=delay, stride=stride, start=clip.com[0])
     est = [e for i in range(clip.n_frames) for e in sp.push(clip.joints[i], clip.lumbar[i])] + sp.flush()
-    return np.array([e.cm for e in est])
+    return np.array([e.com for e in est])
 
 
 def clip_metrics(clip, cm: np.ndarray) -> dict:
-    joints = clip.joints - clip.joints[:, :1] + (cm - clip.cm_offset)[:, None]
-    return M.evaluate_clip(joints, clip.joints, cm, clip.cm)
+    joints = clip.joints - clip.joints[:, :1] + (cm - clip.com_offset)[:, None]
+    return M.evaluate_clip(joints, clip.joints, cm, clip.com)
 
 
 def summary(rows: list[dict]) -> dict:
@@ -70,7 +70,7 @@ def main() -> None:
             rows[(d, k)].append(clip_metrics(clip, stream_clip(runner, clip, d, k)))
         for st in STEPS:
             tr = predict_clip(clip, runner, step=st)
-            rows[("step", st)].append(clip_metrics(clip, tr.cm))
+            rows[("step", st)].append(clip_metrics(clip, tr.com))
     n = len(rows[settings[0]])
     out = {"model": args.model, "clips": n, "streaming": {}, "step": {}}
     print(f"{n} test clips (≥ {2 * T} frames), model {args.model}")

@@ -28,11 +28,11 @@ def main() -> None:
     rows = []
     for f in sorted(Path(args.clips).glob("*.bvh")):
         clip = load_clip(f)
-        row = {"clip": f.name, "path_m": float(M.path_length(clip.cm)[-1] / 100)}
+        row = {"clip": f.name, "path_m": float(M.path_length(clip.com)[-1] / 100)}
         for retarget in (False, True):
             traj = predict_clip(clip, runner, step=8, retarget=retarget)
             for label, t in (("unet", traj), ("fusion", fuse(traj))):
-                r = M.evaluate_clip(t.joints, clip.joints, t.cm, clip.cm, fps=clip.fps)
+                r = M.evaluate_clip(t.joints, clip.joints, t.com, clip.com, fps=clip.fps)
                 row[label + (" retargeted" if retarget else "")] = float(r["end_drift_pct"])
         rows.append(row)
     keys = ["unet", "unet retargeted", "fusion", "fusion retargeted"]

@@ -53,13 +53,13 @@ def main() -> None:
     for name in names:
         m = read_bvh(files[name])
         base = predict_method(load_clip(m), args.method, runner)
-        path = np.linalg.norm(np.diff(base.reference_cm[:, [0, 2]], axis=0), axis=1).sum()
+        path = np.linalg.norm(np.diff(base.reference_com[:, [0, 2]], axis=0), axis=1).sum()
         for label, alter in ALTERATIONS.items():
             alt = predict_method(load_clip(alter(m)), args.method, runner)
             s = alt.clip.leg / base.clip.leg  # compare at the original body size
-            end = (alt.cm[-1] - alt.cm[0]) / s - (base.cm[-1] - base.cm[0])
+            end = (alt.com[-1] - alt.com[0]) / s - (base.com[-1] - base.com[0])
             rows[label].append((100 * np.linalg.norm(end[[0, 2]]) / max(path, 1e-9),
-                                float(np.mean(alt.cm[:, 1] / s - base.cm[:, 1]))))
+                                float(np.mean(alt.com[:, 1] / s - base.com[:, 1]))))
     out = {"method": args.method, "clips": names, "alterations": {}}
     print(f"{len(names)} Bandai test clips, method {args.method}: change of the predicted end position (% of path)")
     for label, r in rows.items():

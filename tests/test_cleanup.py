@@ -271,11 +271,11 @@ def flattened_stand_in(clip):
     """Trajectory: the reference CM with each reference flight's height replaced by the
     straight line between take-off and landing (what a network that cannot see flight does)."""
     ref_c = foot_contacts(clip.joints, clip.fps)
-    cm = clip.cm.copy()
+    cm = clip.com.copy()
     for t0, t1 in flight_intervals(ref_c, clip.fps, min_flight=1, max_flight_s=10):
         cm[t0:t1 + 1, 1] = np.linspace(cm[t0, 1], cm[t1, 1], t1 - t0 + 1)
-    pelvis = clip.joints[:, sk.PELVIS] + (cm - clip.cm)
-    return Trajectory(cm=cm, pelvis=pelvis, uncertainty=np.zeros_like(cm), fps=clip.fps, clip=clip)
+    pelvis = clip.joints[:, sk.PELVIS] + (cm - clip.com)
+    return Trajectory(com=cm, pelvis=pelvis, uncertainty=np.zeros_like(cm), fps=clip.fps, clip=clip)
 
 
 def test_height_flights_are_ballistic_in_the_reference(run_clip):
@@ -284,9 +284,9 @@ def test_height_flights_are_ballistic_in_the_reference(run_clip):
     flights = flight_intervals(support, clip.fps)
     air = ~support.any(axis=1)
     assert len(flights) >= 6 and 0.15 < air.mean() < 0.4  # a run: short flights between stances
-    arc, _ = flight_phase(clip.cm, support, clip.fps)
-    assert np.abs(arc - clip.cm)[:, 1].max() < 1.0  # the reference CM flies a g = 981 arc
-    assert np.abs(arc - clip.cm)[air, 1].mean() < 0.3
+    arc, _ = flight_phase(clip.com, support, clip.fps)
+    assert np.abs(arc - clip.com)[:, 1].max() < 1.0  # the reference CM flies a g = 981 arc
+    assert np.abs(arc - clip.com)[air, 1].mean() < 0.3
 
 
 def test_flight_brings_airborne_height_error_down(run_clip):
@@ -294,26 +294,26 @@ def test_flight_brings_airborne_height_error_down(run_clip):
     air = airborne_frames(clip.joints, clip.fps)  # reference-airborne (height + speed labels)
     assert 0.3 < air.mean() < 0.7
     traj = flattened_stand_in(clip)
-    before = np.abs(traj.cm[air, 1] - clip.cm[air, 1]).mean()
+    before = np.abs(traj.com[air, 1] - clip.com[air, 1]).mean()
     assert before > 2.0
     # flights found on the (flattened) prediction by the height + speed labels
     new = apply_flight(traj, detect="contacts")
-    after = np.abs(new.cm[air, 1] - clip.cm[air, 1]).mean()
+    after = np.abs(new.com[air, 1] - clip.com[air, 1]).mean()
     assert after < 0.3 * before, (before, after)
-    np.testing.assert_allclose(new.pelvis - traj.pelvis, new.cm - traj.cm)  # pelvis moves with the CM
+    np.testing.assert_allclose(new.pelvis - traj.pelvis, new.com - traj.com)  # pelvis moves with the CM
     assert new.clip is traj.clip and new.fps == traj.fps
     # the height test cannot see flights this flat on the prediction: nothing changes, no harm
     same = apply_flight(traj)
-    assert np.abs(same.cm[air, 1] - clip.cm[air, 1]).mean() <= before + 1e-9
+    assert np.abs(same.com[air, 1] - clip.com[air, 1]).mean() <= before + 1e-9
     # a prediction that lifts the feet but gets the arc wrong (twice the reference's rise over
     # the take-off/landing line in each flight): the default height detection fixes it
-    over = clip.cm.copy()
+    over = clip.com.copy()
     for t0, t1 in flight_intervals(support_from_heights(clip.joints), clip.fps):
         chord = np.linspace(over[t0, 1], over[t1, 1], t1 - t0 + 1)
         over[t0:t1 + 1, 1] = chord + 2.0 * (over[t0:t1 + 1, 1] - chord)
-    wrong = dataclasses.replace(traj, cm=over, pelvis=clip.joints[:, sk.PELVIS] + (over - clip.cm))
-    before = np.abs(wrong.cm[air, 1] - clip.cm[air, 1]).mean()
-    after = np.abs(apply_flight(wrong).cm[air, 1] - clip.cm[air, 1]).mean()
+    wrong = dataclasses.replace(traj, com=over, pelvis=clip.joints[:, sk.PELVIS] + (over - clip.com))
+    before = np.abs(wrong.com[air, 1] - clip.com[air, 1]).mean()
+    after = np.abs(apply_flight(wrong).com[air, 1] - clip.com[air, 1]).mean()
     assert before > 0.5 and after < 0.3 * before, (before, after)
     with pytest.raises(ValueError, match="detect"):
         apply_flight(traj, detect="magic")
@@ -322,28 +322,28 @@ def test_flight_brings_airborne_height_error_down(run_clip):
 def test_flight_arc_is_ballistic_and_continuous(run_clip):
     traj = flattened_stand_in(run_clip)
     contacts = foot_contacts(traj.joints, traj.fps)
-    cm, flights = flight_phase(traj.cm, contacts, traj.fps)
+    cm, flights = flight_phase(traj.com, contacts, traj.fps)
     assert len(flights) >= 5
     touched = np.zeros(len(cm), bool)
     for t0, t1 in flights:
         y = cm[t0:t1 + 1, 1]
         np.testing.assert_allclose(np.diff(y, 2) * traj.fps ** 2, -GRAVITY_CM_S2, rtol=1e-6)
-        assert y[0] == traj.cm[t0, 1] and y[-1] == pytest.approx(traj.cm[t1, 1])
+        assert y[0] == traj.com[t0, 1] and y[-1] == pytest.approx(traj.com[t1, 1])
         touched[t0:t1 + 1] = True
-    assert np.array_equal(cm[~touched], traj.cm[~touched])
-    assert np.array_equal(cm[:, [0, 2]], traj.cm[:, [0, 2]])
+    assert np.array_equal(cm[~touched], traj.com[~touched])
+    assert np.array_equal(cm[:, [0, 2]], traj.com[:, [0, 2]])
 
 
 def test_flight_horizontal_takeoff_velocity_then_blend_back(run_clip):
     traj = flattened_stand_in(run_clip)
     contacts = foot_contacts(traj.joints, traj.fps)
-    cm, flights = flight_phase(traj.cm, contacts, traj.fps, horizontal=True, landing_blend=10)
+    cm, flights = flight_phase(traj.com, contacts, traj.fps, horizontal=True, landing_blend=10)
     t0, t1 = flights[0]
     v = np.diff(cm[t0:t1 + 1][:, [0, 2]], axis=0)
     np.testing.assert_allclose(v, np.broadcast_to(v[0], v.shape), atol=1e-9)  # constant in flight
-    np.testing.assert_allclose(v[0], (traj.cm[t0, [0, 2]] - traj.cm[t0 - 5, [0, 2]]) / 5, atol=1e-9)
+    np.testing.assert_allclose(v[0], (traj.com[t0, [0, 2]] - traj.com[t0 - 5, [0, 2]]) / 5, atol=1e-9)
     after = min(t1 + 10, flights[1][0])
-    np.testing.assert_array_equal(cm[after:flights[1][0], [0, 2]], traj.cm[after:flights[1][0]][:, [0, 2]])
+    np.testing.assert_array_equal(cm[after:flights[1][0], [0, 2]], traj.com[after:flights[1][0]][:, [0, 2]])
     assert np.abs(np.diff(cm[:, [0, 2]], axis=0)).max() < 5.0  # no jumps (cm per 1/100 s)
 
 
@@ -364,16 +364,16 @@ def test_flight_intervals_thresholds():
 def test_flight_least_squares_arc_keeps_level_and_joins_smoothly(run_clip):
     traj = flattened_stand_in(run_clip)
     contacts = foot_contacts(traj.joints, traj.fps)
-    cm, flights = flight_phase(traj.cm, contacts, traj.fps, fit="lsq")
+    cm, flights = flight_phase(traj.com, contacts, traj.fps, fit="lsq")
     air = np.zeros(len(cm), bool)
     for t0, t1 in flights:
-        assert cm[t0, 1] == traj.cm[t0, 1] and cm[t1, 1] == traj.cm[t1, 1]  # joins the input
+        assert cm[t0, 1] == traj.com[t0, 1] and cm[t1, 1] == traj.com[t1, 1]  # joins the input
         mid = slice(t0 + 3, t1 - 2)
         np.testing.assert_allclose(np.diff(cm[mid, 1], 2) * traj.fps ** 2, -GRAVITY_CM_S2, rtol=1e-6)
         air[t0:t1 + 1] = True
-    assert np.array_equal(cm[~air], traj.cm[~air])
+    assert np.array_equal(cm[~air], traj.com[~air])
     with pytest.raises(ValueError, match="fit"):
-        flight_phase(traj.cm, contacts, traj.fps, fit="cubic")
+        flight_phase(traj.com, contacts, traj.fps, fit="cubic")
 
 
 def test_predict_cli_clean_feet_and_flight(tmp_path):

@@ -124,9 +124,9 @@ def test_evaluate_scores_each_fbx_against_its_own_root(fbx_files, tmp_path):
     assert [r.get("error") for r in records] == [None, None]
     for f, r in zip(files, records):
         clip = load_clip(f)
-        own = float(M.path_length(clip.cm)[-1])
+        own = float(M.path_length(clip.com)[-1])
         assert r["path_cm"] == pytest.approx(own, rel=1e-9) and own > 500  # the file's own root moves
-        np.testing.assert_allclose(r["reference_cm"], clip.cm)
+        np.testing.assert_allclose(r["reference_com"], clip.com)
         assert np.isfinite(r["methods"]["unet"]["end_drift_pct"])
     write_report(records, ["unet"], tmp_path / "report", command="test", figure_clips=0)
     text = (tmp_path / "report" / "report.md").read_text()

@@ -26,7 +26,7 @@ def features(clip, step=8):
 def test_cm_inside_body_and_moves_with_pelvis(samples):
     for name in ("bandai_walk", "bandai_run", "bandai_wave"):
         clip = load_clip(samples[name])
-        j, cm = clip.joints, clip.cm
+        j, cm = clip.joints, clip.com
         assert np.all(cm >= j.min(axis=1) - 1e-6) and np.all(cm <= j.max(axis=1) + 1e-6)
         # about hip height or a bit above, within a hand's width of the pelvis horizontally
         up = cm[:, 1] - j[:, sk.PELVIS, 1]
@@ -44,7 +44,7 @@ def test_cm_near_pelvis_in_rest_pose(other_rigs):
     v = m.channel_values.copy()
     v[:, 3:] = 0.0
     clip = load_clip(dataclasses.replace(m, channel_values=v[:1]), fps=None)
-    d = clip.cm[0] - clip.joints[0, sk.PELVIS]
+    d = clip.com[0] - clip.joints[0, sk.PELVIS]
     assert abs(d[0]) < 1.0 and abs(d[2]) < 3.0 and 0.0 < d[1] < 15.0
 
 

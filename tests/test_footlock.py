@@ -181,8 +181,8 @@ def test_pose_only_walk_end_drift(walk_motion, method, limit):
 
     ref = load_clip(walk_motion)
     traj = stride.predict(_stripped(walk_motion), method=method)
-    cm, pct = metrics.end_drift(traj.cm, ref.cm)
-    assert metrics.path_length(ref.cm)[-1] > 700
+    cm, pct = metrics.end_drift(traj.com, ref.com)
+    assert metrics.path_length(ref.com)[-1] > 700
     assert pct < limit  # measured: lowest-joint 2.7 %, foot-locking 9.0 % (v1: 5.1 %)
     assert np.abs(traj.pelvis[:, 1] - ref.joints[:, PELVIS, 1]).mean() < 6.0  # the toe joint put on the floor: 4.4 cm low
 
@@ -223,7 +223,7 @@ def test_locks_on_synthetic_rigs(walk_motion, method):
 
     ref = load_clip(walk_motion)
     base = stride.predict(_stripped(walk_motion), method=method)
-    path = metrics.path_length(ref.cm)[-1]
+    path = metrics.path_length(ref.com)[-1]
     for alt in (rigs.scale_bones(walk_motion, ["LowerLeg", "Foot"], 1.15),
                 rigs.scale_bones(walk_motion, ["UpperLeg_"], 1.4),
                 rigs.move_joint(walk_motion, "Hips", [0.0, 8.0, 0.0])):
@@ -242,8 +242,8 @@ def test_rig_relative_lock_bridges_run_flights_and_stands_still():
 
     run = read_bvh(sample_path("bandai_run"))
     ref = load_clip(run)
-    new = metrics.end_drift(stride.predict(_stripped(run), method="foot-locking").cm, ref.cm)[1]
-    low = metrics.end_drift(stride.predict(_stripped(run), method="lowest-joint").cm, ref.cm)[1]
+    new = metrics.end_drift(stride.predict(_stripped(run), method="foot-locking").com, ref.com)[1]
+    low = metrics.end_drift(stride.predict(_stripped(run), method="lowest-joint").com, ref.com)[1]
     assert new < 30.0 and low > 40.0
     wave = read_bvh(sample_path("bandai_wave"))
     for method in ("foot-locking", "lowest-joint"):

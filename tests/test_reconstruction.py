@@ -34,18 +34,18 @@ def test_window_starts_cover_every_frame():
 def test_offline_ensemble_and_integration(samples, tiny_model):
     traj = predict(samples["bandai_walk"], model=tiny_model, method="unet")
     clip = traj.clip
-    assert traj.cm.shape == (clip.n_frames, 3) and traj.fps == 100.0
+    assert traj.com.shape == (clip.n_frames, 3) and traj.fps == 100.0
     # starts at the input's own CM, integrates displacements, height used directly
-    np.testing.assert_allclose(traj.cm[0, [0, 2]], clip.cm[0, [0, 2]], atol=1e-9)
+    np.testing.assert_allclose(traj.com[0, [0, 2]], clip.com[0, [0, 2]], atol=1e-9)
     # the CM-to-pelvis offset comes from the pose
-    np.testing.assert_allclose(traj.cm - traj.pelvis, clip.cm - clip.joints[:, sk.PELVIS], atol=1e-9)
+    np.testing.assert_allclose(traj.com - traj.pelvis, clip.com - clip.joints[:, sk.PELVIS], atol=1e-9)
     assert np.all(traj.uncertainty >= 0) and traj.uncertainty[clip.n_frames // 2].max() > 0
     # first frame is covered by one window only: no spread
     assert np.allclose(traj.uncertainty[0], 0.0)
     # a given start moves the whole path
     moved = predict(samples["bandai_walk"], model=tiny_model, method="unet", start=np.array([100.0, 0.0, -50.0]))
-    np.testing.assert_allclose(moved.cm[:, [0, 2]] - traj.cm[:, [0, 2]],
-                               np.broadcast_to([100.0 - clip.cm[0, 0], -50.0 - clip.cm[0, 2]], (clip.n_frames, 2)),
+    np.testing.assert_allclose(moved.com[:, [0, 2]] - traj.com[:, [0, 2]],
+                               np.broadcast_to([100.0 - clip.com[0, 0], -50.0 - clip.com[0, 2]], (clip.n_frames, 2)),
                                atol=1e-9)
 
 
@@ -53,7 +53,7 @@ def test_short_clip_is_padded_not_dropped(samples, tiny_model):
     m = read_bvh(samples["bandai_wave"]).crop(0, 12)  # 12 frames at 30 fps -> 37 at 100 Hz
     traj = predict(m, model=tiny_model, method="unet")
     assert traj.n_frames == load_clip(m).n_frames == 37
-    assert np.all(np.isfinite(traj.cm))
+    assert np.all(np.isfinite(traj.com))
 
 
 def streamed(sp: StreamingPredictor, clip) -> list:
@@ -72,7 +72,7 @@ def test_streaming_equals_offline_where_the_schedule_says(samples, tiny_model, d
     clip = offline.clip
     est = streamed(StreamingPredictor(runner, delay=delay, stride=stride), clip)
     assert [e.frame for e in est] == list(range(clip.n_frames))
-    np.testing.assert_allclose(np.array([e.cm for e in est]), offline.cm, atol=1e-6)
+    np.testing.assert_allclose(np.array([e.com for e in est]), offline.com, atol=1e-6)
     np.testing.assert_allclose(np.array([e.pelvis for e in est]), offline.pelvis, atol=1e-6)
     np.testing.assert_allclose(np.array([e.uncertainty for e in est]), offline.uncertainty, atol=1e-5)
 
@@ -84,7 +84,7 @@ def test_streaming_a_take_shorter_than_a_window_is_padded_as_offline(samples, ti
     offline = predict(short, model=runner, method="unet", step=1)
     est = streamed(StreamingPredictor(runner, delay=16), short)
     assert [e.frame for e in est] == list(range(37))
-    np.testing.assert_allclose(np.array([e.cm for e in est]), offline.cm, atol=1e-6)
+    np.testing.assert_allclose(np.array([e.com for e in est]), offline.com, atol=1e-6)
 
 
 def test_streaming_low_latency_schedule(samples, tiny_model):
@@ -177,11 +177,11 @@ def test_fusion_holds_a_standing_body_still(samples, tiny_model):
     the fusion's standing lock must keep the body in place, the network alone must not."""
     raw = predict(samples["bandai_wave"], model=tiny_model, method="unet")
     fused = predict(samples["bandai_wave"], model=tiny_model, method="fusion")
-    excursion = lambda t: np.linalg.norm((t.cm - t.cm[:1])[:, [0, 2]], axis=1).max()  # noqa: E731
-    ref = excursion(dataclasses.replace(raw, cm=raw.reference_cm))
+    excursion = lambda t: np.linalg.norm((t.com - t.com[:1])[:, [0, 2]], axis=1).max()  # noqa: E731
+    ref = excursion(dataclasses.replace(raw, com=raw.reference_com))
     assert excursion(raw) > 100.0
     assert excursion(fused) < ref + 5.0
-    np.testing.assert_allclose(fused.cm[:, 1], np.maximum(raw.cm[:, 1], fused.cm[:, 1]), atol=1e-9)
+    np.testing.assert_allclose(fused.com[:, 1], np.maximum(raw.com[:, 1], fused.com[:, 1]), atol=1e-9)
 
 
 def test_speed_scale_measures_the_network_against_the_feet():
@@ -207,8 +207,8 @@ def test_fusion_with_learned_contacts(samples, tiny_model):
 
     raw = predict(samples["bandai_walk"], model=tiny_model, method="unet")
     clip = raw.clip
-    path = np.linalg.norm(np.diff(clip.cm[:, [0, 2]], axis=0), axis=1).sum()
-    end_error = lambda t: np.linalg.norm((t.cm[-1] - t.cm[0] - clip.cm[-1] + clip.cm[0])[[0, 2]])  # noqa: E731
+    path = np.linalg.norm(np.diff(clip.com[:, [0, 2]], axis=0), axis=1).sum()
+    end_error = lambda t: np.linalg.norm((t.com[-1] - t.com[0] - clip.com[-1] + clip.com[0])[[0, 2]])  # noqa: E731
     none = fuse(dataclasses.replace(raw, contact_prob=np.zeros((clip.n_frames, 2))), calibrate_s=0)
     np.testing.assert_allclose(none.pelvis[:, [0, 2]], raw.pelvis[:, [0, 2]], atol=1e-9)  # height: floor clamp
     truth = dataclasses.replace(raw, contact_prob=foot_contacts(clip.joints, clip.fps).astype(float))
@@ -220,8 +220,8 @@ def test_fusion_with_learned_contacts(samples, tiny_model):
     with pytest.raises(ValueError, match="lock"):
         fuse(truth, lock="v2")
     calibrated = fuse(truth, stance_weight=0.0, calibrate_s=1.0, still_point=None)
-    travelled = lambda t: np.linalg.norm(t.cm[-1, [0, 2]] - t.cm[0, [0, 2]])  # noqa: E731
-    ref = np.linalg.norm(clip.cm[-1, [0, 2]] - clip.cm[0, [0, 2]])
+    travelled = lambda t: np.linalg.norm(t.com[-1, [0, 2]] - t.com[0, [0, 2]])  # noqa: E731
+    ref = np.linalg.norm(clip.com[-1, [0, 2]] - clip.com[0, [0, 2]])
     assert abs(travelled(calibrated) / ref - 1) < 0.1 < abs(travelled(raw) / ref - 1)
 
 

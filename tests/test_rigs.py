@@ -43,8 +43,8 @@ def test_synthetic_rig_gives_the_same_trajectory(samples, rig):
     base = predict(m, method=DEFAULT_METHOD)
     alt = predict(SYNTHETIC_RIGS[rig](m), method=DEFAULT_METHOD)
     s = alt.clip.leg / base.clip.leg
-    path = np.linalg.norm(np.diff(base.reference_cm[:, [0, 2]], axis=0), axis=1).sum()
-    moved = lambda t, k: (t.cm[:, [0, 2]] - t.cm[:1, [0, 2]]) / k  # noqa: E731
+    path = np.linalg.norm(np.diff(base.reference_com[:, [0, 2]], axis=0), axis=1).sum()
+    moved = lambda t, k: (t.com[:, [0, 2]] - t.com[:1, [0, 2]]) / k  # noqa: E731
     gap = np.linalg.norm(moved(alt, s) - moved(base, 1.0), axis=1).max()
     print(f"{rig}: leg x{s:.3f}, largest gap {gap:.1f} cm = {100 * gap / path:.2f} % of the {path / 100:.1f} m path")
     assert gap < 0.05 * path

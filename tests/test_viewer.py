@@ -47,7 +47,7 @@ def test_page_data_is_the_clip_and_its_predictions(walk_page):
     assert data["frames"] == clip.n_frames and data["fps"] == 100.0
     joints = np.array(data["joints"]).reshape(clip.n_frames, 20, 3) / 10.0
     assert np.abs(joints - clip.joints).max() <= 0.05  # mm integers
-    err = np.linalg.norm((pred["cm"] - clip.cm)[:, [0, 2]], axis=1)
+    err = np.linalg.norm((pred["cm"] - clip.com)[:, [0, 2]], axis=1)
     np.testing.assert_allclose(data["predictions"][0]["error_cm"], err, atol=0.051)
     assert data["predictions"][0]["error_cm"][0] == 0.0  # predictions start on the reference
     assert data["predictions"][0]["uncertainty"] is not None

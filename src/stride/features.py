@@ -72,16 +72,16 @@ class Clip:
         return leg_length(self.joints)
 
     @cached_property
-    def cm(self) -> np.ndarray:
+    def com(self) -> np.ndarray:
         """``(frames, 3)`` centre of mass, cm, with heights above the floor."""
         c = centre_of_mass(self.joints, self.lumbar, self.leg)
         c[:, 1] -= self.floor
         return c
 
     @cached_property
-    def cm_offset(self) -> np.ndarray:
+    def com_offset(self) -> np.ndarray:
         """``(frames, 3)`` CM minus pelvis point: where the CM sits in the pose alone, cm."""
-        return self.cm - self.joints[:, sk.PELVIS]
+        return self.com - self.joints[:, sk.PELVIS]
 
     @cached_property
     def heading(self) -> np.ndarray:
@@ -170,7 +170,7 @@ def frame_arrays(clip: Clip) -> dict[str, np.ndarray]:
     return {
         "pose": ((j[:, 1:] - j[:, :1]) / leg).astype(np.float32),
         "heading": clip.heading.astype(np.float32),
-        "cm": (clip.cm / leg).astype(np.float32),
+        "cm": (clip.com / leg).astype(np.float32),
         "root": (root / leg).astype(np.float32),
     }
 

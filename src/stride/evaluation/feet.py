@@ -97,7 +97,7 @@ def evaluate(job) -> dict:
     except Exception as e:  # one bad clip must not stop the others
         return {"file": Path(path).name, "error": f"{type(e).__name__}: {e}"}
     out = {"file": Path(path).name}
-    ref_cm = clip.cm
+    ref_com = clip.com
     if do_flight:
         ref_contacts = foot_contacts(clip.joints, clip.fps)
         air = ~ref_contacts.any(axis=1)
@@ -110,15 +110,15 @@ def evaluate(job) -> dict:
                     "flight, least-squares arc": apply_flight(traj, fit="lsq"),
                     "flight, height+speed labels": apply_flight(traj, detect="contacts"),
                     "flight, reference support": apply_flight(traj, contacts=support_from_heights(clip.joints))}
-        d_ref = np.diff(ref_cm[:, [0, 2]], axis=0)
+        d_ref = np.diff(ref_com[:, [0, 2]], axis=0)
         for name, tr in variants.items():
-            cm = M.align_start(tr.cm, ref_cm)
-            err = np.abs(cm[:, 1] - ref_cm[:, 1])
+            cm = M.align_start(tr.com, ref_com)
+            err = np.abs(cm[:, 1] - ref_com[:, 1])
             dd = np.linalg.norm(np.diff(cm[:, [0, 2]], axis=0) - d_ref, axis=1)
             out[f"{name}/height_err_air_sum"] = float(err[air].sum())
             out[f"{name}/height_err_all"] = float(err.mean())
             out[f"{name}/horiz_err_air_sum"] = float(dd[air[1:]].sum())
-            out[f"{name}/cum_err_5m"] = M.cumulative_error_vs_distance(cm, ref_cm, (5,))[5]
+            out[f"{name}/cum_err_5m"] = M.cumulative_error_vs_distance(cm, ref_com, (5,))[5]
     if do_clean:
         pred_motion = apply_to_motion(traj, motion)
         cleaned = clean_feet(pred_motion)
@@ -133,9 +133,9 @@ def evaluate(job) -> dict:
             out[f"{name}/foot_sliding"] = M.foot_sliding(j[:, FEET], ref_j[:, FEET], fps)
             out[f"{name}/contact_sliding"] = contact_sliding(j[:, FEET], ref_contact, fps)
             out[f"{name}/penetration_cm"], out[f"{name}/penetration_gt1cm"] = penetration(j[:, FEET], rest)
-            cm100 = load_clip(m, fps=DEFAULT_FPS).cm
-            n = min(len(cm100), len(ref_cm))
-            out[f"{name}/cum_err_5m"] = M.cumulative_error_vs_distance(cm100[:n], ref_cm[:n], (5,))[5]
+            cm100 = load_clip(m, fps=DEFAULT_FPS).com
+            n = min(len(cm100), len(ref_com))
+            out[f"{name}/cum_err_5m"] = M.cumulative_error_vs_distance(cm100[:n], ref_com[:n], (5,))[5]
         out["reference/foot_sliding"] = M.foot_sliding(ref_j[:, FEET], ref_j[:, FEET], fps)
         out["reference/contact_sliding"] = contact_sliding(ref_j[:, FEET], ref_contact, fps)
         out["reference/penetration_cm"], out["reference/penetration_gt1cm"] = penetration(ref_j[:, FEET], rest)

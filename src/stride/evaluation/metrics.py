@@ -58,10 +58,10 @@ def heading(joints) -> np.ndarray:
     return heading_angles(np.asarray(joints, dtype=float))
 
 
-def per_frame_errors(pred_cm, ref_cm, heading, fps=100) -> dict[str, np.ndarray]:
+def per_frame_errors(pred_com, ref_com, heading, fps=100) -> dict[str, np.ndarray]:
     """Per-frame displacement errors of one clip (metric 1, paper Table 1).
 
-    pred_cm, ref_cm: (F, 3) cm at 100 Hz.  heading: (F,) heading angle theta, radians
+    pred_com, ref_com: (F, 3) cm at 100 Hz.  heading: (F,) heading angle theta, radians
     (see :func:`heading`); forward f = (sin theta, 0, cos theta), lateral l = (cos theta,
     0, -sin theta).  fps must be 100: the metric is defined in cm per 1/100 s, so the caller
     resamples (a ValueError otherwise).
@@ -72,7 +72,7 @@ def per_frame_errors(pred_cm, ref_cm, heading, fps=100) -> dict[str, np.ndarray]
     """
     if fps != 100:
         raise ValueError(f"per_frame_errors needs 100 Hz trajectories (got fps={fps}); resample first")
-    pred, ref = align_start(pred_cm, ref_cm), _traj(ref_cm)
+    pred, ref = align_start(pred_com, ref_com), _traj(ref_com)
     th = np.asarray(heading, dtype=float)[1:]
     dd = np.diff(pred, axis=0) - np.diff(ref, axis=0)
     forward, lateral = to_heading_frame(dd[:, 0], dd[:, 2], th)
@@ -182,10 +182,10 @@ def jitter(pred_root, fps) -> float:
     return float(np.linalg.norm(np.diff(root, n=3, axis=0), axis=1).mean() * fps**3 / 100.0)
 
 
-def evaluate_clip(pred_joints, ref_joints, pred_cm=None, ref_cm=None, fps=100) -> dict:
+def evaluate_clip(pred_joints, ref_joints, pred_com=None, ref_com=None, fps=100) -> dict:
     """All metrics for one clip.
 
-    pred_joints, ref_joints: canonical joints (F, 20, 3) cm, global.  pred_cm, ref_cm: CM
+    pred_joints, ref_joints: canonical joints (F, 20, 3) cm, global.  pred_com, ref_com: CM
     trajectories (F, 3) cm used for metrics 1-4 (default: the pelvis, joint 0).  Metric 1
     needs fps = 100 (it is skipped, ``per_frame`` = None, otherwise); heading comes from the
     reference joints.  Foot sliding uses the FEET joints, jitter the predicted pelvis.
@@ -195,8 +195,8 @@ def evaluate_clip(pred_joints, ref_joints, pred_cm=None, ref_cm=None, fps=100) -
     ``end_drift_pct``, ``foot_sliding`` (cm per 1/100 s), ``jitter`` (m/s^3), ``n_frames``.
     """
     pj, rj = np.asarray(pred_joints, float), np.asarray(ref_joints, float)
-    pc = pj[:, PELVIS] if pred_cm is None else _traj(pred_cm)
-    rc = rj[:, PELVIS] if ref_cm is None else _traj(ref_cm)
+    pc = pj[:, PELVIS] if pred_com is None else _traj(pred_com)
+    rc = rj[:, PELVIS] if ref_com is None else _traj(ref_com)
     out: dict = {"n_frames": len(rc)}
     out["per_frame"] = per_frame_errors(pc, rc, heading(rj), fps) if fps == 100 else None
     out.update({f"cum_err_{d}m": v for d, v in cumulative_error_vs_distance(pc, rc).items()})

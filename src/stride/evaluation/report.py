@@ -68,7 +68,7 @@ def method_trajectory(clip, method: str, model=None, step: int = 1, memo: dict |
         if str(key) not in memo:
             memo[str(key)] = predict_clip(clip, shared_runner(str(key)), step=step)
         traj = fuse(memo[str(key)]) if method == "fusion" else memo[str(key)]
-    return traj.joints, traj.cm
+    return traj.joints, traj.com
 
 
 def rig_label(motion, clip) -> str:
@@ -86,13 +86,13 @@ def _evaluate_file(job) -> dict:
         clip = load_clip(motion, fps=DEFAULT_FPS)
     except Exception as e:
         return {"file": str(path), "error": f"{type(e).__name__}: {e}"}
-    ref_j, ref_cm = clip.joints, clip.cm
+    ref_j, ref_com = clip.joints, clip.com
     out = {"file": Path(path).name, "path": str(path), "content": labels_from_name(Path(path).name)[0],
            "rig": rig_label(motion, clip),
            # the file's own root, scored like a prediction (for a suit whose root is an estimate)
            "reference_foot_sliding": M.foot_sliding(clip.joints[:, list(FEET)], clip.joints[:, list(FEET)], clip.fps),
-           "path_cm": float(M.path_length(ref_cm)[-1]), "frames": clip.n_frames, "methods": {},
-           "reference_cm": ref_cm, "heading": clip.heading, "pred_cm": {}}
+           "path_cm": float(M.path_length(ref_com)[-1]), "frames": clip.n_frames, "methods": {},
+           "reference_com": ref_com, "heading": clip.heading, "pred_com": {}}
     memo: dict = {}
     for method in methods:
         base, model = models.get(method, (method, None))
@@ -101,10 +101,10 @@ def _evaluate_file(job) -> dict:
         except Exception as e:
             out["methods"][method] = {"error": f"{type(e).__name__}: {e}"}
             continue
-        r = M.evaluate_clip(pj, ref_j, pc, ref_cm, fps=clip.fps)
-        pred = M.align_start(pc, ref_cm)
+        r = M.evaluate_clip(pj, ref_j, pc, ref_com, fps=clip.fps)
+        pred = M.align_start(pc, ref_com)
         r["max_excursion_cm"] = float(np.linalg.norm((pred - pred[:1])[:, [0, 2]], axis=1).max())
-        out["pred_cm"][method] = pred
+        out["pred_com"][method] = pred
         out["methods"][method] = r
     return out
 
@@ -267,8 +267,8 @@ def write_report(records: list[dict], methods, report: str | os.PathLike, title:
         rec = next(x for x in chosen if id(x) == r)
         name = Path(rec["file"]).stem + ".png"
         trajectory_figure(report / name, DEFAULT_FPS, rec["heading"],
-                          rec["pred_cm"],
-                          reference=rec["reference_cm"], title=rec["file"])
+                          rec["pred_com"],
+                          reference=rec["reference_com"], title=rec["file"])
         lines += [f"![{rec['file']}]({name})", ""]
     if viewers:
         from stride.viewer import report_pages

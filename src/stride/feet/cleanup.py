@@ -564,10 +564,10 @@ def apply_flight(traj, contacts=None, gravity: float = GRAVITY_CM_S2, min_flight
     there); the pelvis moves by the same amount.
     """
     c = trajectory_contacts(traj, detect, air_height_cm) if contacts is None else np.asarray(contacts, bool)
-    cm, _ = flight_phase(traj.cm, c, traj.fps, gravity, min_flight, max_flight_s, takeoff_frames,
+    cm, _ = flight_phase(traj.com, c, traj.fps, gravity, min_flight, max_flight_s, takeoff_frames,
                          landing_blend, horizontal, fit)
-    delta = cm - traj.cm
-    return dataclasses.replace(traj, cm=cm, pelvis=traj.pelvis + delta)
+    delta = cm - traj.com
+    return dataclasses.replace(traj, com=cm, pelvis=traj.pelvis + delta)
 
 
 def airborne_frames(joints, fps: float) -> np.ndarray:

@@ -390,7 +390,7 @@ class RelayCore:
 
     def _store(self, s: _Session, estimates) -> None:
         for e in estimates:
-            s.est[e.frame] = (e.pelvis, e.cm if self._target_cm else e.pelvis)
+            s.est[e.frame] = (e.pelvis, e.com if self._target_cm else e.pelvis)
             s.emitted = e.frame
 
     def _end_session(self) -> None:

@@ -120,7 +120,7 @@ class Trajectory:
     """A predicted global trajectory, canonical frame (cm, Y up), at ``fps``.
 
     Attributes:
-        cm: ``(frames, 3)`` centre of mass.
+        com: ``(frames, 3)`` centre of mass.
         pelvis: ``(frames, 3)`` pelvis point (midpoint of the hips).
         uncertainty: ``(frames, 3)`` spread (std) over the ensemble of windows of the
             forward, lateral (cm/frame) and height (cm) predictions.
@@ -130,7 +130,7 @@ class Trajectory:
             the windows, when the network has a contact head; else ``None``.
     """
 
-    cm: np.ndarray
+    com: np.ndarray
     pelvis: np.ndarray
     uncertainty: np.ndarray
     fps: float
@@ -140,12 +140,12 @@ class Trajectory:
 
     @property
     def n_frames(self) -> int:
-        return len(self.cm)
+        return len(self.com)
 
     @property
-    def reference_cm(self) -> np.ndarray:
+    def reference_com(self) -> np.ndarray:
         """``(frames, 3)`` the input's own CM trajectory (meaningful when it has a real root)."""
-        return self.clip.cm
+        return self.clip.com
 
     @property
     def reference_pelvis(self) -> np.ndarray:
@@ -230,7 +230,7 @@ def predict_clip(clip: Clip, model="unet", step: int = DEFAULT_STEP, start: np.n
     keep = slice(before, before + clip.n_frames)
     mean, std = mean[keep], std[keep]
     leg = clip.leg
-    offset = clip.cm_offset if runner.target == "cm" else np.zeros((clip.n_frames, 3))  # pelvis → tracked point
+    offset = clip.com_offset if runner.target == "cm" else np.zeros((clip.n_frames, 3))  # pelvis → tracked point
     origin = clip.joints[0, sk.PELVIS] + offset[0] if start is None else np.asarray(start, dtype=np.float64)
     track = np.zeros((clip.n_frames, 3))
     d = mean[:, :2] * leg
@@ -243,7 +243,7 @@ def predict_clip(clip: Clip, model="unet", step: int = DEFAULT_STEP, start: np.n
         dv[0] = 0.0
         track[:, 1] = origin[1] + np.cumsum(dv)
     pelvis = track - offset
-    return Trajectory(cm=pelvis + clip.cm_offset, pelvis=pelvis, uncertainty=std * leg, fps=clip.fps, clip=clip,
+    return Trajectory(com=pelvis + clip.com_offset, pelvis=pelvis, uncertainty=std * leg, fps=clip.fps, clip=clip,
                       method=Path(str(runner.path)).stem, contact_prob=None if contact is None else contact[keep])
 
 
@@ -290,7 +290,7 @@ def predict_method(clip: Clip, method: str = DEFAULT_METHOD, model=None, step: i
                 "foot-locking-v1": footlock.foot_locking_v1}[method]
         origin = clip.joints[0, sk.PELVIS] if start is None else np.asarray(start, dtype=np.float64)
         pelvis = lock(clip.joints - clip.joints[:, :1], clip.fps, floor=clip.floor, start=origin)
-        return Trajectory(cm=pelvis + clip.cm_offset, pelvis=pelvis, uncertainty=np.zeros((clip.n_frames, 3)),
+        return Trajectory(com=pelvis + clip.com_offset, pelvis=pelvis, uncertainty=np.zeros((clip.n_frames, 3)),
                           fps=clip.fps, clip=clip, method=method)
     traj = predict_clip(clip, model, step=step, start=start)
     if method == "fusion":
@@ -400,7 +400,7 @@ def trajectory_table(traj: Trajectory) -> dict[str, np.ndarray]:
     from a network with a contact head, the (left, right) foot contact probabilities."""
     t = np.arange(traj.n_frames) / traj.fps
     cols = {"time_s": t}
-    for name, arr in (("pelvis", traj.pelvis), ("com", traj.cm)):
+    for name, arr in (("pelvis", traj.pelvis), ("com", traj.com)):
         for a, axis in enumerate("xyz"):
             cols[f"{name}_{axis}_cm"] = arr[:, a]
     for a, axis in enumerate(("forward_cm_per_frame", "lateral_cm_per_frame", "height_cm")):
@@ -493,8 +493,8 @@ def predict_file(path: Path, out: Path, formats: tuple[str, ...], model=None, st
             else:
                 write_bvh(result, target)
         elif fmt == "png":
-            trajectory_figure(target, traj.fps, traj.clip.heading, {traj.method: traj.cm},
-                              reference=traj.reference_cm, title=f"{path.name} — {traj.method}")
+            trajectory_figure(target, traj.fps, traj.clip.heading, {traj.method: traj.com},
+                              reference=traj.reference_com, title=f"{path.name} — {traj.method}")
         else:
             save_trajectory(traj, target)
         written.append(target)

@@ -140,7 +140,7 @@ def still_point_steps(rel: np.ndarray, support: np.ndarray, net_step: np.ndarray
     return -(d_ankle + alpha[:, None] * b)
 
 
-def bridge_flight_steps(step: np.ndarray, flight: np.ndarray, cm_offset: np.ndarray, fps: float,
+def bridge_flight_steps(step: np.ndarray, flight: np.ndarray, com_offset: np.ndarray, fps: float,
                         edge_frames: int = 5, max_flight_s: float = 0.5) -> np.ndarray:
     """Pelvis steps ``(F, 2)`` with every flight replaced by a ballistic bridge.
 
@@ -151,10 +151,10 @@ def bridge_flight_steps(step: np.ndarray, flight: np.ndarray, cm_offset: np.ndar
 
     Args:
         step: ``(F, 2)`` pelvis steps, cm/frame.  flight: ``(F,)`` bool.
-        cm_offset: ``(F, 2)`` horizontal CM minus pelvis of the pose, cm.
+        com_offset: ``(F, 2)`` horizontal CM minus pelvis of the pose, cm.
     """
     out = step.copy()
-    d_off = np.diff(cm_offset, axis=0, prepend=cm_offset[:1])
+    d_off = np.diff(com_offset, axis=0, prepend=com_offset[:1])
     cm_step = step + d_off
     starts, lens, vals = bool_runs(flight)
     e = max(1, round(edge_frames * fps / 100))
@@ -249,9 +249,9 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
         net_step = net_step * scale(lock_step)
     step = w[:, None] * lock_step + (1.0 - w[:, None]) * net_step
     if bridge_flights:
-        step = bridge_flight_steps(step, support < 0, clip.cm_offset[:, [0, 2]], clip.fps)
+        step = bridge_flight_steps(step, support < 0, clip.com_offset[:, [0, 2]], clip.fps)
     step[0] = 0.0
     pelvis = traj.pelvis.copy()
     pelvis[:, [0, 2]] = traj.pelvis[0, [0, 2]] + np.cumsum(step, axis=0)
     pelvis[:, 1] = np.maximum(traj.pelvis[:, 1], clip.floor - lowest)  # floor clamp
-    return dataclasses.replace(traj, pelvis=pelvis, cm=pelvis + clip.cm_offset, method=f"{traj.method}+fusion")
+    return dataclasses.replace(traj, pelvis=pelvis, com=pelvis + clip.com_offset, method=f"{traj.method}+fusion")

@@ -45,7 +45,7 @@ class Estimate:
     """The trajectory estimate of one frame (canonical frame, cm, Y up)."""
 
     frame: int
-    cm: np.ndarray        # (3,)
+    com: np.ndarray        # (3,)
     pelvis: np.ndarray    # (3,)
     uncertainty: np.ndarray  # (3,) std over windows: forward, lateral (cm/frame), height (cm)
     windows: int          # how many windows contributed
@@ -196,7 +196,7 @@ class StreamingPredictor:
                 self._pos = self._pos + mean[:2] * self.leg
             track = np.array([self._pos[0], mean[2] * self.leg + self.floor, self._pos[1]])
             pelvis = track - self._offset[k] if target_cm else track
-            out.append(Estimate(frame=f, cm=pelvis + self._offset[k], pelvis=pelvis, uncertainty=std, windows=int(n)))
+            out.append(Estimate(frame=f, com=pelvis + self._offset[k], pelvis=pelvis, uncertainty=std, windows=int(n)))
             self._acc[k] = self._acc_h[k] = self._acc2[k] = 0.0
             self._cnt[k] = 0
         self.emitted = max(self.emitted, upto)

@@ -71,7 +71,7 @@ def load_prediction(path: str | os.PathLike, clip) -> dict:
             with np.load(path) as z:
                 cols = {k: z[k] for k in z.files if z[k].ndim == 1}
             label = path.stem
-        need = [f"{w}_{a}_cm" for w in ("pelvis", "cm") for a in "xyz"] + ["time_s"]
+        need = [f"{w}_{a}_cm" for w in ("pelvis", "com") for a in "xyz"] + ["time_s"]
         missing = [c for c in need if c not in cols]
         if missing:
             raise ValueError(f"{path}: not a stride trajectory file (missing columns {', '.join(missing)})")
@@ -90,14 +90,14 @@ def load_prediction(path: str | os.PathLike, clip) -> dict:
     from stride import skeleton as sk
 
     k = min(n, other.n_frames)
-    pelvis, cm = np.repeat(other.joints[-1:, sk.PELVIS], n, 0), np.repeat(other.cm[-1:], n, 0)
-    pelvis[:k], cm[:k] = other.joints[:k, sk.PELVIS], other.cm[:k]
+    pelvis, cm = np.repeat(other.joints[-1:, sk.PELVIS], n, 0), np.repeat(other.com[-1:], n, 0)
+    pelvis[:k], cm[:k] = other.joints[:k, sk.PELVIS], other.com[:k]
     return {"label": path.name, "pelvis": pelvis, "cm": cm, "uncertainty": None, "contact": None}
 
 
 def from_trajectory(traj, label: str | None = None) -> dict:
     """A prediction for :func:`page_data` from a :class:`~stride.prediction.core.Trajectory`."""
-    return {"label": label or traj.method, "pelvis": traj.pelvis, "cm": traj.cm,
+    return {"label": label or traj.method, "pelvis": traj.pelvis, "cm": traj.com,
             "uncertainty": traj.uncertainty, "contact": traj.contact_prob}
 
 
@@ -107,7 +107,7 @@ def page_data(clip, predictions: list[dict], title: str = "") -> dict:
     from stride.feet.contacts import clean_contacts, detect_contacts
 
     n = clip.n_frames
-    ref_cm = clip.cm
+    ref_com = clip.com
     feet = clip.joints[:, list(sk.FEET)]
     contacts = clean_contacts(detect_contacts(feet, clip.fps, floor=clip.floor), fps=clip.fps)
     # per foot: ankle or toe down
@@ -118,7 +118,7 @@ def page_data(clip, predictions: list[dict], title: str = "") -> dict:
         cm = np.asarray(p["cm"], dtype=np.float64)[:n]
         if len(pelvis) != n:
             raise ValueError(f"prediction {p['label']!r} has {len(pelvis)} frames, the clip {n}")
-        err = np.linalg.norm((cm - ref_cm)[:, [0, 2]], axis=1)
+        err = np.linalg.norm((cm - ref_com)[:, [0, 2]], axis=1)
         preds.append({"label": p["label"], "color": COLORS[i % len(COLORS)], "pelvis": _mm(pelvis), "cm": _mm(cm),
                       "error_cm": _round(err, 1),
                       "uncertainty": None if p.get("uncertainty") is None else _round(p["uncertainty"], 2),
@@ -127,7 +127,7 @@ def page_data(clip, predictions: list[dict], title: str = "") -> dict:
                       "mean_error_cm": round(float(err.mean()), 1)})
     return {"title": title or clip.name, "fps": clip.fps, "frames": n, "floor_mm": int(round(clip.floor * 10)),
             "joint_names": list(sk.CANONICAL_JOINTS), "parents": list(sk.PARENTS),
-            "feet": list(sk.FEET), "joints": _mm(clip.joints), "cm": _mm(ref_cm),
+            "feet": list(sk.FEET), "joints": _mm(clip.joints), "cm": _mm(ref_com),
             "contact": ref_contact.astype(int).reshape(-1).tolist(),
             "leg_cm": round(clip.leg, 1), "units": clip.units, "predictions": preds}
 
@@ -270,8 +270,8 @@ def report_pages(records: list[dict], methods, report: str | os.PathLike) -> lis
         except Exception as e:  # the clip was read once already; say so rather than stop the report
             lines.append(f"- {r['file']}: no viewer ({type(e).__name__}: {e})")
             continue
-        preds = [{"label": m, "cm": r["pred_cm"][m], "pelvis": np.asarray(r["pred_cm"][m]) - clip.cm_offset,
-                  "uncertainty": None, "contact": None} for m in methods if m in r.get("pred_cm", {})]
+        preds = [{"label": m, "cm": r["pred_com"][m], "pelvis": np.asarray(r["pred_com"][m]) - clip.com_offset,
+                  "uncertainty": None, "contact": None} for m in methods if m in r.get("pred_com", {})]
         name = f"{Path(r['file']).stem}.html"
         write_page(folder / name, page_data(clip, preds, title=r["file"]), three_js="three.js")
         lines.append(f"- [{r['file']}](viewer/{name})")
