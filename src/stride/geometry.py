@@ -21,7 +21,7 @@ import numpy as np
 
 __all__ = ["identity", "euler_to_matrix", "euler_to_quat", "matrix_to_euler", "quat_to_euler",
            "quat_to_matrix", "matrix_to_quat", "quat_multiply", "quat_inverse", "quat_apply", "slerp",
-           "unit", "to_heading_frame", "from_heading_frame"]
+           "axis_angle_to_matrix", "unit", "to_heading_frame", "from_heading_frame"]
 
 _AXIS = {"X": 0, "Y": 1, "Z": 2}
 GIMBAL_EPS = 1e-7
@@ -189,6 +189,17 @@ def slerp(q0, q1, t) -> np.ndarray:
     b = np.where(small, t, np.sin(t * theta) / s)
     q = a[..., None] * q0 + b[..., None] * q1
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def axis_angle_to_matrix(axis, angle) -> np.ndarray:
+    """Rotations by ``angle`` ``(...)`` radians about unit ``axis`` ``(..., 3)`` →
+    ``(..., 3, 3)`` (Rodrigues: R = cos·I + sin·K + (1 − cos)·k kᵀ, K the cross-product matrix of k)."""
+    k, angle = np.asarray(axis, dtype=np.float64), np.asarray(angle, dtype=np.float64)
+    cos, sin = np.cos(angle)[..., None, None], np.sin(angle)[..., None, None]
+    K = np.zeros(k.shape[:-1] + (3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -k[..., 2], k[..., 1], -k[..., 0]
+    K -= K.swapaxes(-1, -2)
+    return cos * np.eye(3) + sin * K + (1.0 - cos) * k[..., :, None] * k[..., None, :]
 
 
 def unit(v, fallback=None, eps: float = 1e-9) -> np.ndarray:

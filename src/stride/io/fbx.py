@@ -44,6 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
+from stride.geometry import quat_to_matrix
 from stride.io.bvh import BVHError, Motion
 
 TYPICAL_LEG_CM = 85.0
@@ -256,21 +257,12 @@ def _axis(a) -> str:
     return _AXIS_NAMES[int(a)] if 0 <= int(a) < len(_AXIS_NAMES) else "unknown"
 
 
-def _quat_matrices(q: np.ndarray) -> np.ndarray:
-    """``(..., 3, 3)`` rotation matrices of unit quaternions ``(..., 4)`` (x, y, z, w)."""
-    x, y, z, w = np.moveaxis(q, -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], -2)
-
-
 def compose_world(trs: np.ndarray, parents: list[int]) -> np.ndarray:
     """World matrices ``(F, N, 4, 4)`` from local ``(F, N, 10)`` translation, rotation, scale
     (ufbx ``Transform``s), with normal inheritance: ``world = parent_world @ T @ R @ S``."""
     F, N = trs.shape[:2]
     local = np.zeros((F, N, 4, 4))
-    local[..., :3, :3] = _quat_matrices(trs[..., 3:7]) * trs[..., None, 7:10]
+    local[..., :3, :3] = quat_to_matrix(trs[..., 3:7]) * trs[..., None, 7:10]
     local[..., :3, 3] = trs[..., :3]
     local[..., 3, 3] = 1.0
     world = local.copy()

@@ -55,6 +55,7 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from stride import skeleton as sk
+from stride.geometry import axis_angle_to_matrix
 from stride.io.atomic import atomic_write
 from stride.nn.dataset import Cache
 from stride.skeleton import BONES_OF_JOINTS, JOINTS_OF_BONES
@@ -99,12 +100,7 @@ def random_rotations(rng: np.random.Generator, shape: tuple[int, ...], sigma_deg
     k /= np.linalg.norm(k, axis=-1, keepdims=True)
     angle = np.deg2rad(sigma_deg) * rng.normal(size=shape)
     angle[list(keep)] = 0.0
-    cos, sin = np.cos(angle)[..., None, None], np.sin(angle)[..., None, None]
-    K = np.zeros((*shape, 3, 3))
-    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -k[..., 2], k[..., 1], -k[..., 0]
-    K -= K.swapaxes(-1, -2)
-    R = cos * np.eye(3) + sin * K + (1.0 - cos) * k[..., :, None] * k[..., None, :]
-    return R.astype(np.float32)
+    return axis_angle_to_matrix(k, angle).astype(np.float32)
 
 
 def augment_pose(x: np.ndarray, rng: np.random.Generator, proportions: float = 0.0,
