@@ -405,6 +405,7 @@ def test_faults_are_counted_and_well_formed_frames_forwarded(runner):
     assert s["malformed"] == 2 and s["nan"] == 1 and s["duplicates"] == 1
     assert s["unknown_bones"] == 2  # the TailBone message, in the frame and in its duplicate
     assert s["late"] == 1 and s["incomplete"] == 1 and s["gaps"] == 1 and s["restarts"] == 1
+    assert s["missing"] == 1  # frame 102, which came late; the 50-frame hole is one gap, not 49 missing frames
     assert s["sessions"] == 3 and s["passthrough"] == 1 and s["held"] == 0
     # every well-formed frame forwarded, in order, once
     assert [f["t"] for f in receiver.frames] == expected

@@ -342,13 +342,14 @@ class RelayCore:
         self._recent_times.append(f.time)
         if s is not None and s.prev is not None:
             dt = f.time - s.prev.time
-            if len(self._dts) >= 4:  # frames lost upstream, from the typical frame interval
+            gap = dt > self.max_gap / self.fps  # a hole too long to bridge: counted as one gap
+            if len(self._dts) >= 4 and not gap:  # frames lost upstream, from the typical frame interval
                 missed = round(dt / float(np.median(self._dts))) - 1
                 if missed > 0:
                     self.stats["missing"] += int(missed)
-            if dt > 0:
+            if 0 < dt and not gap:
                 self._dts.append(dt)
-            if dt > self.max_gap / self.fps:
+            if gap:
                 self._event("gaps", f"{dt * 1e3:.0f} ms without frames: predictor reset")
                 self._end_session()
                 s = None
