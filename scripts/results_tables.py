@@ -152,10 +152,18 @@ def latency(d: dict) -> str:
 
 def bench(d: dict) -> str:
     s, o, e = d["streaming"], d["offline"], d["eager_batch1"]
-    rows = [[f"streaming, 1 core, delay {s.get('delay', '?')}, a window every {s.get('stride', 1)} frames",
+    rows = [[f"streaming, 1 core, {s.get('method', 'unet')}, delay {s.get('delay', '?')}, a window every {s.get('stride', 1)} frames",
              f"**{f(s['frames_per_s'], 0)} frames/s** = {f(s['frames_per_s'] / 100, 0)} streams at 100 Hz; per push "
              f"p50 {f(s['latency_p50_ms'], 3)} ms, p99 {f(s['latency_p99_ms'], 2)} ms, max {f(s.get('latency_max_ms', float('nan')), 2)} ms",
-             "≥ 20 streams"],
+             "—"],
+            *([[f"streaming, 1 core, the default method ({d['streaming_default_method']['method']}), delay "
+                f"{d['streaming_default_method']['delay']}",
+                f"**{f(d['streaming_default_method']['frames_per_s'], 0)} frames/s** = "
+                f"{f(d['streaming_default_method']['frames_per_s'] / 100, 0)} streams at 100 Hz; per push p50 "
+                f"{f(d['streaming_default_method']['latency_p50_ms'], 3)} ms, p99 "
+                f"{f(d['streaming_default_method']['latency_p99_ms'], 2)} ms, max "
+                f"{f(d['streaming_default_method']['latency_max_ms'], 2)} ms", "≥ 20 streams"]]
+              if "streaming_default_method" in d else []),
             [f"offline, {o['threads']} cores, step {d['step']}", f"**{f(o['frames_per_s'], 0)} frames/s**", "—"],
             ["eager PyTorch, batch 1, 1 core (paper-style baseline, same run)",
              f"{f(e['frames_per_s'], 0)} frames/s ({f(e['latency_ms'], 2)} ms/window)", "—"],
@@ -166,6 +174,17 @@ def bench(d: dict) -> str:
              f"streaming {f(100 * s['fraction_of_core_peak'])} % of one core; offline "
              f"{f(100 * o.get('fraction_of_peak_all_cores', float('nan')))} % of {o['threads']} cores", "—"]]
     return table(["measurement", "result", "target"], rows)
+
+
+def live_fusion(d: dict) -> str:
+    delays = sorted({r["delay"] for r in d["rows"] if r["delay"] is not None})
+    get = {(r["method"], r["delay"]): r for r in d["rows"]}
+    off = get[("offline fusion", None)]
+    rows = [[f"{m}, cum. error 5 m (cm), Bandai"] + [f(get[(m, D)]["cum_err_5m"], 2) for D in delays]
+            + [f(off["cum_err_5m"], 2) if m == "fusion" else "—"] for m in ("fusion", "unet")]
+    rows += [[f"{m}, end drift (% of path), other rigs"] + [f(get[(m, D)]["other_rigs_end_drift_pct"], 2) for D in delays]
+             + [f(off["other_rigs_end_drift_pct"], 2) if m == "fusion" else "—"] for m in ("fusion", "unet")]
+    return table(["streamed, D (frames at 100 Hz)"] + [str(D) for D in delays] + ["offline"], rows)
 
 
 def cleanup(d: dict) -> str:
@@ -268,6 +287,8 @@ def render(save: bool = True) -> dict[str, str]:
         out["diagnosis"] = diagnosis(load("rig_diagnosis.json"), load("rig_diagnosis_fusion.json"))
     if load("latency_curves.json"):
         out["latency"] = latency(load("latency_curves.json"))
+    if load("live_fusion.json"):
+        out["live_fusion"] = live_fusion(load("live_fusion.json"))
     if load("bench.json"):
         out["bench"] = bench(load("bench.json"))
     if load("flight_cleanup.json"):

@@ -262,3 +262,33 @@ def test_foot_locking_method_needs_no_model(samples):
     assert drift < 0.15 * path
     with pytest.raises(ValueError, match="unknown method"):
         predict(samples["bandai_walk"], method="magic")
+
+
+def test_live_fusion_follows_the_offline_fusion(samples):
+    """The default method live: with the shipped u-net (it has a contact head) the stream runs the
+    fusion; at D = T it stays within centimetres of the offline fusion over a 7 m walk, and at the
+    default delay it ends closer to the file's own root than the streamed u-net alone."""
+    from stride.prediction.core import predict_method
+
+    runner = Runner("unet", threads=1)
+    clip = load_clip(samples["bandai_walk"])
+    offline = predict_method(clip, "fusion", runner, step=1)
+    assert StreamingPredictor(runner).method == "fusion"
+    end = {}
+    for delay, method in ((64, "fusion"), (16, "fusion"), (16, "unet")):
+        est = streamed(StreamingPredictor(runner, delay=delay, method=method, start=clip.com[0]), clip)
+        assert [e.frame for e in est] == list(range(clip.n_frames))
+        com = np.array([e.com for e in est])
+        assert np.all(np.isfinite(com))
+        if (delay, method) == (64, "fusion"):
+            assert np.abs(com - offline.com).max() < 2.0  # cm (measured 0.4)
+        end[(delay, method)] = np.linalg.norm((com[-1] - clip.com[-1])[[0, 2]])
+    assert end[(16, "fusion")] < 0.75 * end[(16, "unet")]  # measured 10.7 vs 22.2 cm
+
+
+def test_live_fusion_needs_a_contact_head(tiny_model):
+    assert StreamingPredictor(tiny_model).method == "unet"  # no contact head: the network alone
+    with pytest.raises(ValueError, match="contact head"):
+        StreamingPredictor(tiny_model, method="fusion")
+    with pytest.raises(ValueError, match="method"):
+        StreamingPredictor(tiny_model, method="lock")

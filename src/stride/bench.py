@@ -62,7 +62,9 @@ def bench(model: str = "unet", step: int | None = None, repeats: int = 3) -> dic
     res: dict = {"model": model, "frames": clip.n_frames, "cores": cores, "step": step}
     one = Runner(model, threads=1)
     res["backend"] = one.backend
-    res["streaming"] = _bench_streaming(clip, one, repeats)
+    res["streaming"] = _bench_streaming(clip, one, repeats, method="unet")  # the network part
+    if one.n_contacts:  # the default method, live
+        res["streaming_default_method"] = _bench_streaming(clip, one, repeats)
     res["offline"] = _bench_offline(clip, Runner(model, threads=cores), step, repeats)
     res["offline"]["threads"] = cores
     try:
@@ -81,14 +83,14 @@ def bench(model: str = "unet", step: int | None = None, repeats: int = 3) -> dic
     return res
 
 
-def _bench_streaming(clip, runner, repeats: int) -> dict:
+def _bench_streaming(clip, runner, repeats: int, method: str | None = None) -> dict:
     """One :class:`~stride.prediction.streaming.StreamingPredictor` at the default delay and stride, one push
     per frame: per-push latency (p50, p99, max), frames/s, and the 100 Hz streams one core sustains."""
     from stride.prediction.streaming import DEFAULT_DELAY, StreamingPredictor
 
     lat = []
     for _ in range(repeats):
-        sp = StreamingPredictor(runner, delay=DEFAULT_DELAY)
+        sp = StreamingPredictor(runner, delay=DEFAULT_DELAY, method=method)
         run = []
         for i in range(clip.n_frames):
             t = time.perf_counter()
@@ -97,7 +99,7 @@ def _bench_streaming(clip, runner, repeats: int) -> dict:
         lat += run[runner.window:]  # from the first window on (before it, pushes only store)
     lat_ms = np.array(lat) * 1e3
     fps = float(1e3 / lat_ms.mean())
-    return {"delay": sp.delay, "stride": sp.stride, "frames_per_s": fps, "streams_100hz_per_core": fps / 100.0,
+    return {"method": sp.method, "delay": sp.delay, "stride": sp.stride, "frames_per_s": fps, "streams_100hz_per_core": fps / 100.0,
             "latency_p50_ms": float(np.percentile(lat_ms, 50)), "latency_p99_ms": float(np.percentile(lat_ms, 99)),
             "latency_max_ms": float(lat_ms.max())}
 
@@ -160,10 +162,15 @@ def register_cli(sub) -> None:
         print(f"model {r['model']} ({r['backend']}), {r['frames']} frames, {r['cores']} cores")
         peak = f"  ({100 * s['fraction_of_core_peak']:.1f}% of core peak)" if "fraction_of_core_peak" in s else ""
         print(f"streaming (1 core):   {s['frames_per_s']:9.0f} frames/s = {s['streams_100hz_per_core']:.0f} streams "
-              f"at 100 Hz (delay {s['delay']}, a window every {s['stride']} frames); per push p50 "
+              f"at 100 Hz ({s.get('method', 'unet')}, delay {s['delay']}, a window every {s['stride']} frames); per push p50 "
               f"{s['latency_p50_ms']:.3f} ms, p99 {s['latency_p99_ms']:.3f} ms, max {s['latency_max_ms']:.3f} ms{peak}")
         share = (f", {100 * o['fraction_of_peak_all_cores']:.1f}% of {o['threads']} cores' peak"
                  if "fraction_of_peak_all_cores" in o else "")
+        if "streaming_default_method" in r:
+            f = r["streaming_default_method"]
+            print(f"streaming, {f['method']} (1 core): {f['frames_per_s']:7.0f} frames/s = {f['streams_100hz_per_core']:.0f} "
+                  f"streams at 100 Hz; per push p50 {f['latency_p50_ms']:.3f} ms, p99 {f['latency_p99_ms']:.3f} ms, "
+                  f"max {f['latency_max_ms']:.3f} ms")
         print(f"offline ({o['threads']} cores):  {o['frames_per_s']:9.0f} frames/s  (step {r['step']}{share})")
         if "eager_skipped" in r:
             print(f"eager PyTorch baseline skipped: {r['eager_skipped']}")

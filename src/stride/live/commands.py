@@ -27,6 +27,8 @@ def _add_relay(sub) -> None:
     p.add_argument("--model", default="unet", help="shipped model (unet, cnn, unet-rwi) or checkpoint path")
     p.add_argument("--delay", type=int, default=DEFAULT_DELAY,
                    help=f"frames (100 Hz) each frame is held back for a better estimate (default {DEFAULT_DELAY})")
+    p.add_argument("--method", choices=("fusion", "unet"), default=None,
+                   help="fusion (default with the shipped u-net: the network blended with the feet, live) or unet")
     p.add_argument("--stride", type=int, default=None,
                    help=f"frames between network windows (default {DEFAULT_STRIDE}, at most delay + 1)")
     p.add_argument("--status-every", type=float, default=1.0, help="seconds between status lines (0: none)")
@@ -48,7 +50,7 @@ def run_relay(args) -> int:
     relay = VMCRelay(args.listen, args.forward, args.model, args.delay, max_gap=args.max_gap,
                      reorder=args.reorder, idle_flush=args.idle_flush, leg=args.leg,
                      status_every=args.status_every or None, allow_remote=args.allow_remote,
-                     stride=args.stride)
+                     stride=args.stride, method=args.method)
     h, port = relay.listen_address
     print(f"stride relay: listening on {h}:{port}, forwarding to {args.forward}, delay {relay.delay} frames "
           f"({relay.delay / relay.fps * 1e3:.0f} ms held back); Ctrl-C to stop", file=sys.stderr)

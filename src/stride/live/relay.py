@@ -111,6 +111,8 @@ class RelayCore:
         status_every: seconds between status lines (None or 0: none); ``status_stream``: where.
         sink: where forwarded datagrams go, a callable taking ``bytes`` (required here;
             :class:`VMCRelay` sends over UDP without one).
+        method: ``"fusion"`` or ``"unet"`` (default: see :class:`~stride.prediction.streaming.StreamingPredictor`:
+            the fusion for a network with a contact head, as the shipped u-net).
         stride: frames between network windows (default and cap: see
             :class:`~stride.prediction.streaming.StreamingPredictor`).
 
@@ -121,13 +123,14 @@ class RelayCore:
 
     def __init__(self, model="unet", delay: int = DEFAULT_DELAY, *, max_gap: int = DEFAULT_MAX_GAP,
                  reorder: int = 0, idle_flush: float = DEFAULT_IDLE_FLUSH, leg: float | None = None,
-                 status_every: float | None = 1.0, status_stream=None, sink=None, stride: int | None = None):
+                 status_every: float | None = 1.0, status_stream=None, sink=None, stride: int | None = None,
+                 method: str | None = None):
         if reorder < 0 or max_gap < 1 or idle_flush <= 0:
             raise ValueError("reorder must be >= 0, max_gap >= 1 and idle_flush > 0")
         from stride.prediction.core import Runner
 
         runner = model if isinstance(model, Runner) else Runner(model, threads=1)
-        self.predictor = StreamingPredictor(runner, delay=delay, leg=leg, stride=stride)
+        self.predictor = StreamingPredictor(runner, delay=delay, leg=leg, stride=stride, method=method)
         from stride.features import N_FEATURES
 
         runner(np.zeros((1, runner.window, N_FEATURES), dtype=np.float32))  # first call is slow: not on a frame
@@ -484,7 +487,8 @@ class VMCRelay(RelayCore):
     def __init__(self, listen=DEFAULT_LISTEN, forward=DEFAULT_FORWARD, model="unet", delay: int = DEFAULT_DELAY,
                  *, max_gap: int = DEFAULT_MAX_GAP, reorder: int = 0, idle_flush: float = DEFAULT_IDLE_FLUSH,
                  leg: float | None = None, status_every: float | None = 1.0, status_stream=None,
-                 allow_remote: bool = False, recv_buffer: int = 4 << 20, sink=None, stride: int | None = None):
+                 allow_remote: bool = False, recv_buffer: int = 4 << 20, sink=None, stride: int | None = None,
+                 method: str | None = None):
         host, port = parse_address(listen)
         if not allow_remote and not is_loopback(host):
             raise ValueError(f"--listen {host}:{port} is not a loopback address; stride relay only listens "
@@ -492,7 +496,8 @@ class VMCRelay(RelayCore):
                              "can then drive the avatar)")
         self.forward_address = parse_address(forward)
         super().__init__(model, delay, max_gap=max_gap, reorder=reorder, idle_flush=idle_flush, leg=leg,
-                         status_every=status_every, status_stream=status_stream, sink=sink, stride=stride)
+                         status_every=status_every, status_stream=status_stream, sink=sink, stride=stride,
+                         method=method)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, recv_buffer)

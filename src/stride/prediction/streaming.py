@@ -33,6 +33,8 @@ from stride.prediction.core import Runner
 DEFAULT_DELAY = 16
 """Default delay D in frames at 100 Hz: the smallest D whose cumulative error (2 m and 5 m) is within
 25 % of the full-delay estimate on 60 test clips (docs/results.md, scripts/latency_curves.py)."""
+FUSION_HISTORY = 128
+"""Frames of past pose and network output the live fusion sees (1.28 s at 100 Hz)."""
 DEFAULT_STRIDE = 16
 """Default window stride k (frames at 100 Hz), capped at D + 1: one network call per k frames.  On 60
 Bandai test clips at D = 16 the cumulative error at 5 m is 9.87 cm with a window every frame, 9.73
@@ -61,10 +63,18 @@ class StreamingPredictor:
         start: ``(3,)`` start position of the tracked point (cm); default: the first frame's own.
         floor: floor height (cm, canonical frame).
         stride: k, frames between windows (default :data:`DEFAULT_STRIDE`); capped at D + 1.
+        method: ``"fusion"`` (the default method, and the default here for a network with a
+            contact head, as the shipped u-net has; otherwise ``"unet"``) or ``"unet"`` (the
+            network alone).  The live fusion is the offline fusion
+            (:func:`stride.prediction.fusion.fuse`) run, each time a window runs, on the last
+            ``history`` frames up to the newest; a frame takes the fused step of the last run
+            before it is emitted, i.e. with D − k + 1 … D frames of look-ahead.
+        history: frames the live fusion sees (default :data:`FUSION_HISTORY`).
     """
 
     def __init__(self, model="unet", delay: int = DEFAULT_DELAY, leg: float | None = None,
-                 start: np.ndarray | None = None, floor: float = 0.0, stride: int | None = None):
+                 start: np.ndarray | None = None, floor: float = 0.0, stride: int | None = None,
+                 method: str | None = None, history: int = FUSION_HISTORY):
         self.runner = model if isinstance(model, Runner) else Runner(model, threads=1)
         self.T = self.runner.window
         if not 0 <= delay <= self.T:
@@ -72,6 +82,16 @@ class StreamingPredictor:
         stride = DEFAULT_STRIDE if stride is None else int(stride)
         if stride < 1:
             raise ValueError(f"stride must be at least 1 frame, got {stride}")
+        if method is None:
+            method = "fusion" if self.runner.n_contacts else "unet"
+        if method not in ("unet", "fusion"):
+            raise ValueError(f"method must be 'unet' or 'fusion', got {method!r}")
+        if method == "fusion" and not self.runner.n_contacts:
+            raise ValueError(f"{self.runner.path}: the live fusion needs a network with a contact head "
+                             "(stride train --contacts), as the shipped u-net has")
+        if history < self.T:
+            raise ValueError(f"history must be at least the window length {self.T}, got {history}")
+        self.method, self.history = method, int(history)
         self.delay = int(delay)
         self.stride = min(stride, self.delay + 1)
         self.fixed_leg = leg
@@ -85,7 +105,7 @@ class StreamingPredictor:
 
     def reset(self) -> None:
         """Forget the stream (e.g. after a gap or a sender restart)."""
-        L = self._ring = 2 * self.T + self.stride + 1
+        L = self._ring = max(2 * self.T, self.history + self.T) + self.stride + 1
         self.t = -1            # last frame pushed
         self.emitted = -1      # last frame finalised
         self._processed = -1   # last frame whose features are computed
@@ -100,7 +120,11 @@ class StreamingPredictor:
         self._acc_h = np.zeros((L, 3))
         self._acc2 = np.zeros((L, 3))
         self._cnt = np.zeros(L)
+        self._acc_c = np.zeros((L, max(self.runner.n_contacts, 1)))  # contact probability sums
+        self._net = np.zeros((L, 3 + max(self.runner.n_contacts, 1)))  # emitted frames' network means
+        self._fused = np.zeros((L, 3))  # live fusion: pelvis (x step, height, z step) per pending frame
         self._pos = None  # integrated horizontal position of the last emitted frame
+        self._pelvis_xz = None  # the same for the fused pelvis
 
     def push(self, joints: np.ndarray, lumbar: np.ndarray | None = None) -> list[Estimate]:
         """Add one frame; returns the estimates finalised by it (usually one, or none).
@@ -161,6 +185,8 @@ class StreamingPredictor:
         idx = np.arange(s, s + self.T) % self._ring
         self._accumulate(s, self._pose[idx], self._heading[idx])
         self._last_window = s + self.T - 1
+        if self.method == "fusion":
+            self._fuse_recent()
 
     def _add_padded_window(self) -> None:
         """A take shorter than one window: its frames centred, the ends repeated (as offline)."""
@@ -169,11 +195,13 @@ class StreamingPredictor:
         src = np.clip(np.arange(T) - before, 0, n - 1) % self._ring
         self._accumulate(-before, self._pose[src], self._heading[src])
         self._last_window = self.t
+        if self.method == "fusion":
+            self._fuse_recent()
 
     def _accumulate(self, s: int, pose: np.ndarray, heading: np.ndarray) -> None:
         """Run the network on one window starting at frame ``s`` and add its predictions."""
-        y = self.runner(window_inputs(pose, heading, np.zeros(1, dtype=np.int64), self.T))[0, :, :3]
-        y = y.astype(np.float64)
+        out = self.runner(window_inputs(pose, heading, np.zeros(1, dtype=np.int64), self.T))[0].astype(np.float64)
+        y = out[:, :3]
         world = targets_to_world(y, heading[0])
         frames = s + np.arange(self.T)
         keep = (frames > self.emitted) & (frames >= 0) & (frames <= self.t)
@@ -182,6 +210,8 @@ class StreamingPredictor:
         self._acc_h[idx] += y[keep]
         self._acc2[idx] += y[keep] ** 2
         self._cnt[idx] += 1
+        if self.runner.n_contacts:
+            self._acc_c[idx] += out[keep, 3:]
 
     def _emit(self, upto: int) -> list[Estimate]:
         out = []
@@ -196,8 +226,49 @@ class StreamingPredictor:
                 self._pos = self._pos + mean[:2] * self.leg
             track = np.array([self._pos[0], mean[2] * self.leg + self.floor, self._pos[1]])
             pelvis = track - self._offset[k] if target_cm else track
+            self._net[k, :3], self._net[k, 3:] = mean, self._acc_c[k] / n
+            if self.method == "fusion":
+                pelvis = self._fused_pelvis(f, k, pelvis)
             out.append(Estimate(frame=f, com=pelvis + self._offset[k], pelvis=pelvis, uncertainty=std, windows=int(n)))
-            self._acc[k] = self._acc_h[k] = self._acc2[k] = 0.0
+            self._acc[k] = self._acc_h[k] = self._acc2[k] = self._acc_c[k] = 0.0
             self._cnt[k] = 0
         self.emitted = max(self.emitted, upto)
         return out
+
+    # ------------------------------------------------------------------ live fusion
+    def _fuse_recent(self) -> None:
+        """Run the fusion on the last ``history`` frames up to the newest window's end and keep,
+        for every frame not emitted yet, its fused pelvis step and height."""
+        from stride.features import Clip
+        from stride.prediction.core import Trajectory
+        from stride.prediction.fusion import fuse
+
+        t = self._last_window
+        frames = np.arange(max(0, t - self.history + 1), t + 1)
+        idx = frames % self._ring
+        pending = frames > self.emitted
+        net = self._net[idx].copy()
+        n = self._cnt[idx[pending], None]
+        net[pending, :3] = self._acc[idx[pending]] / n
+        net[pending, 3:] = self._acc_c[idx[pending]] / n
+        steps = net[:, :2] * self.leg
+        steps[0] = 0.0
+        track = np.zeros((len(frames), 3))
+        track[:, [0, 2]] = np.cumsum(steps, axis=0)
+        track[:, 1] = net[:, 2] * self.leg + self.floor
+        offset = self._offset[idx]
+        pelvis = track - offset if self.runner.target == "cm" else track
+        clip = Clip(joints=self._joints[idx], lumbar=self._lumbar[idx], fps=self.fps, floor=self.floor)
+        traj = Trajectory(com=pelvis + offset, pelvis=pelvis, uncertainty=np.zeros((len(frames), 3)), fps=self.fps,
+                          clip=clip, method="unet", contact_prob=net[:, 3:3 + self.runner.n_contacts])
+        fused = fuse(traj).pelvis
+        step = np.diff(fused[:, [0, 2]], axis=0, prepend=fused[:1, [0, 2]])
+        self._fused[idx[pending]] = np.stack([step[pending, 0], fused[pending, 1], step[pending, 1]], axis=1)
+
+    def _fused_pelvis(self, f: int, k: int, net_pelvis: np.ndarray) -> np.ndarray:
+        """The fused pelvis of frame ``f`` (ring slot ``k``), integrated from the previous one."""
+        if self._pelvis_xz is None or f == 0:
+            self._pelvis_xz = net_pelvis[[0, 2]].copy()
+        else:
+            self._pelvis_xz = self._pelvis_xz + self._fused[k, [0, 2]]
+        return np.array([self._pelvis_xz[0], self._fused[k, 1], self._pelvis_xz[1]])
