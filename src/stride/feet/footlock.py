@@ -2,8 +2,8 @@
 
 Three locks, all from the pose alone (``--method`` names):
 
-* ``foot-locking`` (:func:`foot_locking`, :func:`lock_relative`): the rig-relative lock of issue
-  13, also the fusion's lock (:func:`stride.prediction.fusion.foot_support`) — per frame the foot
+* ``foot-locking`` (:func:`foot_locking`, :func:`lock_relative`): the rig-relative lock, also the
+  fusion's lock (:func:`stride.prediction.fusion.foot_support`) — per frame the foot
   joint near the floor (within 3 % of the leg length of the lowest, the ankle counted from the
   clip's own foot-flat offset) that moves least in the world, flights bridged for at most 0.1 s
   and only after 0.2 s of support;

@@ -67,7 +67,7 @@ LOCK = "relative"
 """Which foot lock gives the support joint, the lock step and the standing detection:
 ``"relative"`` (:func:`stride.feet.footlock.lock_relative`, the ``foot-locking`` baseline) or
 ``"v1"`` (:func:`stride.feet.footlock.lock_state_machine`, the ``foot-locking-v1`` baseline and the
-fusion's lock before issue 13's leave-one-source-out comparison, docs/results.md "Baselines on
+fusion's lock before the comparison on every source, docs/results.md "Baselines on
 every source")."""
 LOCKS = ("relative", "v1")
 
