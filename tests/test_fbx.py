@@ -105,7 +105,8 @@ def test_predict_writes_bvh_glb_and_csv_for_an_fbx_input(fbx_files, tmp_path):
     expected = apply_to_motion(predict(m, method="unet"), m)
     out = read_bvh(tmp_path / f"{f.stem}.bvh")  # the FBX converted properly: Y up, file units, 120 fps
     assert out.joint_names == m.joint_names and out.frame_time == pytest.approx(m.frame_time)
-    np.testing.assert_allclose(out.global_positions(True), expected.global_positions(True), atol=1e-6)
+    # the same prediction (up to float32 rounding of the network on differently split batches), file units (mm)
+    np.testing.assert_allclose(out.global_positions(True), expected.global_positions(True), atol=1e-4)
     glb = read_glb_animation(tmp_path / f"{f.stem}.glb")
     assert len(glb["times"]) == m.n_frames
     hips = glb["names"].index("Hips")

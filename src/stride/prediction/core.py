@@ -72,13 +72,20 @@ class Runner:
         self.n_contacts = N_CONTACTS if self.config.get("contacts") else 0
 
     def _init_onnx(self, onnx_path: Path, threads: int | None) -> None:
+        """One single-threaded ONNX Runtime session per thread (default: one per core); a batch is
+        split between them and run in parallel.  For this small network that is twice as fast as
+        one session with intra-op threads (37 vs 18 ms for 165 windows on 2 cores)."""
         import onnxruntime as ort
 
-        opts = ort.SessionOptions()
-        if threads:
-            opts.intra_op_num_threads = threads
-            opts.inter_op_num_threads = 1
-        self.session = ort.InferenceSession(str(onnx_path), opts, providers=["CPUExecutionProvider"])
+        def session():
+            opts = ort.SessionOptions()
+            opts.intra_op_num_threads = opts.inter_op_num_threads = 1
+            return ort.InferenceSession(str(onnx_path), opts, providers=["CPUExecutionProvider"])
+
+        n = max(1, int(threads or os.cpu_count() or 1))
+        self._sessions = [session() for _ in range(n)]
+        self.session = self._sessions[0]
+        self._pool = None  # created on the first batch large enough to split
         self._input = self.session.get_inputs()[0].name
         meta = self.session.get_modelmeta().custom_metadata_map
         if "stride_config" not in meta:
@@ -101,7 +108,16 @@ class Runner:
     def __call__(self, x: np.ndarray) -> np.ndarray:
         x = np.ascontiguousarray(x, dtype=np.float32)
         if self.backend == "onnx":
-            return self.session.run(None, {self._input: x})[0]
+            n = len(self._sessions)
+            if n == 1 or len(x) < 2 * n:
+                return self.session.run(None, {self._input: x})[0]
+            if self._pool is None:
+                from concurrent.futures import ThreadPoolExecutor
+
+                self._pool = ThreadPoolExecutor(n, thread_name_prefix="stride-onnx")
+            parts = self._pool.map(lambda sx: sx[0].run(None, {self._input: sx[1]})[0],
+                                   zip(self._sessions, np.array_split(x, n)))
+            return np.concatenate(list(parts))
         import torch
 
         with torch.inference_mode():
