@@ -292,3 +292,19 @@ def test_live_fusion_needs_a_contact_head(tiny_model):
         StreamingPredictor(tiny_model, method="fusion")
     with pytest.raises(ValueError, match="method"):
         StreamingPredictor(tiny_model, method="lock")
+
+
+def test_one_predictor_offline_and_live(samples, tiny_model):
+    """stride.Predictor: one network and ensemble for both; live at D = T equals offline."""
+    import stride
+
+    p = stride.Predictor(method="unet", model=tiny_model, step=8)
+    offline = p.predict(samples["bandai_walk"])
+    live = p.stream(delay=64, stride=8)
+    assert live.runner is p.runner and live.method == "unet"
+    est = streamed(live, offline.clip)
+    np.testing.assert_allclose(np.array([e.com for e in est]), offline.com, atol=1e-6)
+    with pytest.raises(ValueError, match="no live version"):
+        stride.Predictor(method="foot-locking").stream()
+    with pytest.raises(ValueError, match="step"):
+        stride.Predictor(method="unet", model=tiny_model, step=0)

@@ -31,8 +31,9 @@ import numpy as np
 from stride import skeleton as sk
 from stride.io.atomic import atomic_write
 from stride.extras import require
-from stride.features import N_CONTACTS, WINDOW, Clip, frame_arrays, load_clip, retarget_pose, targets_to_world, window_inputs
+from stride.features import N_CONTACTS, WINDOW, Clip, frame_arrays, load_clip, retarget_pose, window_inputs
 from stride.nn.files import resolve_model_path
+from stride.prediction.ensemble import WindowSums
 
 DEFAULT_STEP = 8
 """Offline window step: accuracy is flat from step 1 to 32 on 60 test clips (docs/results.md);
@@ -197,25 +198,11 @@ def ensemble(runner: Runner, pose: np.ndarray, heading: np.ndarray, step: int = 
     """
     n, t = len(pose), runner.window
     starts = window_starts(n, t, step)
-    k_c = runner.n_contacts
-    acc = np.zeros((n, 3 + k_c))  # world-frame sums (for the mean), then contact sums
-    acc_h = np.zeros((n, 3))  # heading-frame sums and squares (for the spread)
-    acc2 = np.zeros((n, 3))
-    cnt = np.zeros(n)
+    sums = WindowSums(n, runner.n_contacts)
     for b in range(0, len(starts), batch):
         s = starts[b:b + batch]
-        out = runner(window_inputs(pose, heading, s, t)).astype(np.float64)  # (B, T, 3 [+ 2])
-        y = out[..., :3]
-        world = np.concatenate([targets_to_world(y, heading[s]), out[..., 3:]], axis=-1)
-        for k in range(t):  # starts are unique, so fancy-index += is exact
-            acc[s + k] += world[:, k]
-            acc_h[s + k] += y[:, k]
-            acc2[s + k] += y[:, k] ** 2
-            cnt[s + k] += 1.0
-    mean = acc / cnt[:, None]
-    mean_h = acc_h / cnt[:, None]
-    std = np.sqrt(np.maximum(acc2 / cnt[:, None] - mean_h ** 2, 0.0))
-    return mean[:, :3], std, (mean[:, 3:] if k_c else None)
+        sums.add_windows(s[:, None] + np.arange(t), runner(window_inputs(pose, heading, s, t)), heading[s])
+    return sums.mean()
 
 
 def _pad(arrays: dict[str, np.ndarray], window: int) -> tuple[dict[str, np.ndarray], int]:

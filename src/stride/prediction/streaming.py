@@ -27,8 +27,9 @@ import numpy as np
 from stride import skeleton as sk
 from stride.skeleton import LUMBAR_FRACTION
 from stride.skeleton.body import centre_of_mass, leg_length
-from stride.features import heading_angles, targets_to_world, window_inputs
+from stride.features import heading_angles, window_inputs
 from stride.prediction.core import Runner
+from stride.prediction.ensemble import WindowSums
 
 DEFAULT_DELAY = 16
 """Default delay D in frames at 100 Hz: the smallest D whose cumulative error (2 m and 5 m) is within
@@ -116,11 +117,7 @@ class StreamingPredictor:
         self._pose = np.zeros((L, 19, 3), dtype=np.float32)
         self._heading = np.zeros(L, dtype=np.float32)
         self._offset = np.zeros((L, 3))  # CM minus pelvis (from the pose), per frame
-        self._acc = np.zeros((L, 3))
-        self._acc_h = np.zeros((L, 3))
-        self._acc2 = np.zeros((L, 3))
-        self._cnt = np.zeros(L)
-        self._acc_c = np.zeros((L, max(self.runner.n_contacts, 1)))  # contact probability sums
+        self._sums = WindowSums(L, self.runner.n_contacts)  # the ensemble of pending frames
         self._net = np.zeros((L, 3 + max(self.runner.n_contacts, 1)))  # emitted frames' network means
         self._fused = np.zeros((L, 3))  # live fusion: pelvis (x step, height, z step) per pending frame
         self._pos = None  # integrated horizontal position of the last emitted frame
@@ -200,38 +197,30 @@ class StreamingPredictor:
 
     def _accumulate(self, s: int, pose: np.ndarray, heading: np.ndarray) -> None:
         """Run the network on one window starting at frame ``s`` and add its predictions."""
-        out = self.runner(window_inputs(pose, heading, np.zeros(1, dtype=np.int64), self.T))[0].astype(np.float64)
-        y = out[:, :3]
-        world = targets_to_world(y, heading[0])
+        out = self.runner(window_inputs(pose, heading, np.zeros(1, dtype=np.int64), self.T))[0]
         frames = s + np.arange(self.T)
         keep = (frames > self.emitted) & (frames >= 0) & (frames <= self.t)
-        idx = frames[keep] % self._ring
-        self._acc[idx] += world[keep]
-        self._acc_h[idx] += y[keep]
-        self._acc2[idx] += y[keep] ** 2
-        self._cnt[idx] += 1
-        if self.runner.n_contacts:
-            self._acc_c[idx] += out[keep, 3:]
+        self._sums.add_window(frames % self._ring, out, heading[0], keep)
 
     def _emit(self, upto: int) -> list[Estimate]:
         out = []
         target_cm = self.runner.target == "cm"
         for f in range(self.emitted + 1, upto + 1):
             k = f % self._ring
-            n = self._cnt[k]
-            mean = self._acc[k] / n
-            mean_h = self._acc_h[k] / n
-            std = np.sqrt(np.maximum(self._acc2[k] / n - mean_h ** 2, 0.0)) * self.leg
+            n = self._sums.count[k]
+            mean, std, contact = self._sums.mean(k)
+            std = std * self.leg
             if f > 0:
                 self._pos = self._pos + mean[:2] * self.leg
             track = np.array([self._pos[0], mean[2] * self.leg + self.floor, self._pos[1]])
             pelvis = track - self._offset[k] if target_cm else track
-            self._net[k, :3], self._net[k, 3:] = mean, self._acc_c[k] / n
+            self._net[k, :3] = mean
+            if contact is not None:
+                self._net[k, 3:] = contact
             if self.method == "fusion":
                 pelvis = self._fused_pelvis(f, k, pelvis)
             out.append(Estimate(frame=f, com=pelvis + self._offset[k], pelvis=pelvis, uncertainty=std, windows=int(n)))
-            self._acc[k] = self._acc_h[k] = self._acc2[k] = self._acc_c[k] = 0.0
-            self._cnt[k] = 0
+            self._sums.clear(k)
         self.emitted = max(self.emitted, upto)
         return out
 
@@ -248,9 +237,9 @@ class StreamingPredictor:
         idx = frames % self._ring
         pending = frames > self.emitted
         net = self._net[idx].copy()
-        n = self._cnt[idx[pending], None]
-        net[pending, :3] = self._acc[idx[pending]] / n
-        net[pending, 3:] = self._acc_c[idx[pending]] / n
+        mean, _, contact = self._sums.mean(idx[pending])
+        net[pending, :3] = mean
+        net[pending, 3:] = contact
         steps = net[:, :2] * self.leg
         steps[0] = 0.0
         track = np.zeros((len(frames), 3))
