@@ -214,6 +214,24 @@ def _pad(arrays: dict[str, np.ndarray], window: int) -> tuple[dict[str, np.ndarr
     return {k: np.concatenate([v[:1].repeat(before, 0), v, v[-1:].repeat(after, 0)]) for k, v in arrays.items()}, before
 
 
+def integrate_track(mean: np.ndarray, leg: float, origin: np.ndarray, floor: float = 0.0,
+                    vertical: str = "absolute") -> np.ndarray:
+    """The tracked point's trajectory ``(frames, 3)`` cm from per-frame ensemble means ``(frames, 3)``
+    (world x, z displacement and height or vertical displacement, leg lengths): the displacements
+    integrated from ``origin`` ``(3,)`` (frame 0 has none), the absolute height above ``floor``."""
+    track = np.zeros((len(mean), 3))
+    d = mean[:, :2] * leg
+    d[0] = 0.0
+    track[:, [0, 2]] = origin[[0, 2]] + np.cumsum(d, axis=0)
+    if vertical == "absolute":
+        track[:, 1] = mean[:, 2] * leg + floor
+    else:
+        dv = mean[:, 2] * leg
+        dv[0] = 0.0
+        track[:, 1] = origin[1] + np.cumsum(dv)
+    return track
+
+
 def predict_clip(clip: Clip, model="unet", step: int = DEFAULT_STEP, start: np.ndarray | None = None,
                  retarget: bool = False) -> Trajectory:
     """Predict the trajectory of a canonical clip (already at the model's rate).
@@ -235,17 +253,7 @@ def predict_clip(clip: Clip, model="unet", step: int = DEFAULT_STEP, start: np.n
     leg = clip.leg
     offset = clip.com_offset if runner.target == "cm" else np.zeros((clip.n_frames, 3))  # pelvis → tracked point
     origin = clip.joints[0, sk.PELVIS] + offset[0] if start is None else np.asarray(start, dtype=np.float64)
-    track = np.zeros((clip.n_frames, 3))
-    d = mean[:, :2] * leg
-    d[0] = 0.0
-    track[:, [0, 2]] = origin[[0, 2]] + np.cumsum(d, axis=0)
-    if runner.vertical == "absolute":
-        track[:, 1] = mean[:, 2] * leg + clip.floor
-    else:
-        dv = mean[:, 2] * leg
-        dv[0] = 0.0
-        track[:, 1] = origin[1] + np.cumsum(dv)
-    pelvis = track - offset
+    pelvis = integrate_track(mean, leg, origin, clip.floor, runner.vertical) - offset
     return Trajectory(com=pelvis + clip.com_offset, pelvis=pelvis, uncertainty=std * leg, fps=clip.fps, clip=clip,
                       method=Path(str(runner.path)).stem, contact_prob=None if contact is None else contact[keep])
 

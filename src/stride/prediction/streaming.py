@@ -28,7 +28,7 @@ from stride import skeleton as sk
 from stride.skeleton import LUMBAR_FRACTION
 from stride.skeleton.body import centre_of_mass, leg_length
 from stride.features import heading_angles, window_inputs
-from stride.prediction.core import Runner
+from stride.prediction.core import Runner, integrate_track
 from stride.prediction.ensemble import WindowSums
 
 DEFAULT_DELAY = 16
@@ -117,8 +117,7 @@ class StreamingPredictor:
         self._pose = np.zeros((L, 19, 3), dtype=np.float32)
         self._heading = np.zeros(L, dtype=np.float32)
         self._offset = np.zeros((L, 3))  # CM minus pelvis (from the pose), per frame
-        self._sums = WindowSums(L, self.runner.n_contacts)  # the ensemble of pending frames
-        self._net = np.zeros((L, 3 + max(self.runner.n_contacts, 1)))  # emitted frames' network means
+        self._sums = WindowSums(L, self.runner.n_contacts)  # the ensemble; frozen once a frame is emitted
         self._fused = np.zeros((L, 3))  # live fusion: pelvis (x step, height, z step) per pending frame
         self._pos = None  # integrated horizontal position of the last emitted frame
         self._pelvis_xz = None  # the same for the fused pelvis
@@ -139,6 +138,7 @@ class StreamingPredictor:
             lumbar = j[sk.PELVIS] + (LUMBAR_FRACTION / sk.SPINE_FRACTIONS[0]) * (j[sk.SPINE_POINTS[0]] - j[sk.PELVIS])
         self.t += 1
         t, T = self.t, self.T
+        self._sums.clear(t % self._ring)  # the slot's previous frame left the ring long ago
         self._joints[t % self._ring] = j
         self._lumbar[t % self._ring] = lumbar
         if t < T - 1:
@@ -208,19 +208,15 @@ class StreamingPredictor:
         for f in range(self.emitted + 1, upto + 1):
             k = f % self._ring
             n = self._sums.count[k]
-            mean, std, contact = self._sums.mean(k)
+            mean, std, _ = self._sums.mean(k)
             std = std * self.leg
             if f > 0:
                 self._pos = self._pos + mean[:2] * self.leg
             track = np.array([self._pos[0], mean[2] * self.leg + self.floor, self._pos[1]])
             pelvis = track - self._offset[k] if target_cm else track
-            self._net[k, :3] = mean
-            if contact is not None:
-                self._net[k, 3:] = contact
             if self.method == "fusion":
                 pelvis = self._fused_pelvis(f, k, pelvis)
             out.append(Estimate(frame=f, com=pelvis + self._offset[k], pelvis=pelvis, uncertainty=std, windows=int(n)))
-            self._sums.clear(k)
         self.emitted = max(self.emitted, upto)
         return out
 
@@ -236,20 +232,13 @@ class StreamingPredictor:
         frames = np.arange(max(0, t - self.history + 1), t + 1)
         idx = frames % self._ring
         pending = frames > self.emitted
-        net = self._net[idx].copy()
-        mean, _, contact = self._sums.mean(idx[pending])
-        net[pending, :3] = mean
-        net[pending, 3:] = contact
-        steps = net[:, :2] * self.leg
-        steps[0] = 0.0
-        track = np.zeros((len(frames), 3))
-        track[:, [0, 2]] = np.cumsum(steps, axis=0)
-        track[:, 1] = net[:, 2] * self.leg + self.floor
+        mean, _, contact = self._sums.mean(idx)  # emitted frames: their ensemble as emitted
+        track = integrate_track(mean, self.leg, np.zeros(3), self.floor)
         offset = self._offset[idx]
         pelvis = track - offset if self.runner.target == "cm" else track
         clip = Clip(joints=self._joints[idx], lumbar=self._lumbar[idx], fps=self.fps, floor=self.floor)
         traj = Trajectory(com=pelvis + offset, pelvis=pelvis, uncertainty=np.zeros((len(frames), 3)), fps=self.fps,
-                          clip=clip, method="unet", contact_prob=net[:, 3:3 + self.runner.n_contacts])
+                          clip=clip, method="unet", contact_prob=contact)
         fused = fuse(traj).pelvis
         step = np.diff(fused[:, [0, 2]], axis=0, prepend=fused[:1, [0, 2]])
         self._fused[idx[pending]] = np.stack([step[pending, 0], fused[pending, 1], step[pending, 1]], axis=1)
