@@ -163,6 +163,14 @@ def foot_locking_v1(joints_rel, fps, floor=0.0, start=None, rest_heights=None,
     """
     _, step, lowest, _ = lock_state_machine(joints_rel, fps, rest_heights, contact_height_cm,
                                hysteresis_cm, speed_threshold_cm_s, landing_speed_cm_s)
+    return root_from_steps(step, lowest, floor, start)
+
+
+def root_from_steps(step: np.ndarray, lowest: np.ndarray, floor: float = 0.0, start=None) -> np.ndarray:
+    """Root (pelvis) trajectory (F, 3) cm of a lock: its horizontal root steps ``step`` (F, 2)
+    cm/frame (row 0 zero) summed from ``start`` ((3,) cm, its Y ignored; default the origin), and
+    the height that puts the lowest foot joint, ``lowest`` (F,) cm relative to the pelvis, on
+    ``floor``."""
     root = np.empty((len(step), 3))
     start_xz = np.zeros(2) if start is None else np.asarray(start, float)[[0, 2]]
     root[:, [0, 2]] = start_xz + np.cumsum(step, axis=0)
@@ -191,11 +199,7 @@ def lowest_joint_locking(joints_rel, fps=100.0, floor=0.0, start=None) -> np.nda
     rows = np.arange(len(rel))
     step = np.zeros((len(rel), 2))
     step[1:] = -(feet[rows[1:], low[1:]][:, [0, 2]] - feet[rows[:-1], low[1:]][:, [0, 2]])
-    root = np.empty((len(rel), 3))
-    start_xz = np.zeros(2) if start is None else np.asarray(start, float)[[0, 2]]
-    root[:, [0, 2]] = start_xz + np.cumsum(step, axis=0)
-    root[:, 1] = floor - feet[rows, low, 1]
-    return root
+    return root_from_steps(step, feet[rows, low, 1], floor, start)
 
 
 # ----------------------------------------------------------------------------------------
@@ -282,18 +286,6 @@ def lock_relative(joints_rel, fps, contacts=None, contact_height=CONTACT_HEIGHT_
     return support, root_step, lowest, contacts
 
 
-def foot_locking_relative(joints_rel, fps, floor=0.0, start=None, **kw) -> np.ndarray:
-    """Root (pelvis) trajectory (F, 3) cm by the rig-relative lock (:func:`lock_relative`;
-    keyword arguments go to it).  Height: the lowest foot joint on the floor, the ankle counted
-    from its foot-flat offset: pelvis_y = floor - min_k h_k."""
-    _, step, lowest, _ = lock_relative(joints_rel, fps, **kw)
-    root = np.empty((len(step), 3))
-    start_xz = np.zeros(2) if start is None else np.asarray(start, float)[[0, 2]]
-    root[:, [0, 2]] = start_xz + np.cumsum(step, axis=0)
-    root[:, 1] = floor - lowest
-    return root
-
-
 def foot_locking(joints_rel, fps, floor=0.0, start=None, **kw) -> np.ndarray:
     """Root (pelvis) trajectory (F, 3) cm from a pose-only clip by foot locking: the
     rig-relative lock (:func:`lock_relative`, ``--method foot-locking``).
@@ -301,6 +293,8 @@ def foot_locking(joints_rel, fps, floor=0.0, start=None, **kw) -> np.ndarray:
     joints_rel: (F, 20, 3) cm, Y up, pelvis-relative in world orientation, at ``fps``
     (global joints work too: the pelvis is subtracted).  floor: floor height, cm.  start: (3,)
     cm, horizontal start position (its Y is ignored); default the origin.  Keyword arguments go
-    to :func:`lock_relative`.
+    to :func:`lock_relative`.  Height: the lowest foot joint on the floor, the ankle counted from
+    its foot-flat offset: pelvis_y = floor - min_k h_k.
     """
-    return foot_locking_relative(joints_rel, fps, floor=floor, start=start, **kw)
+    _, step, lowest, _ = lock_relative(joints_rel, fps, **kw)
+    return root_from_steps(step, lowest, floor, start)
