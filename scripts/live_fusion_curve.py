@@ -30,12 +30,6 @@ def stream(runner, clip, delay: int, method: str) -> np.ndarray:
     return np.array([e.com for e in est])
 
 
-def end_drift_pct(clip, com: np.ndarray) -> float:
-    ref = clip.com
-    end = np.linalg.norm((com[-1] - com[0] - (ref[-1] - ref[0]))[[0, 2]])
-    return float(100 * end / max(M.path_length(ref)[-1], 1e-9))
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("clips")
@@ -60,7 +54,7 @@ def main() -> None:
             continue
         for m, d in rigs:
             com = predict_method(clip, "fusion", runner, step=1).com if d is None else stream(runner, clip, d, m)
-            rigs[(m, d)].append(end_drift_pct(clip, com))
+            rigs[(m, d)].append(M.end_drift(com, clip.com)[1])
     out = {"clips": len(rows[("fusion", 0)]), "rig_clips": len(rigs[("fusion", 0)]), "rows": []}
     for (m, d), r in rows.items():
         s = summary(r)

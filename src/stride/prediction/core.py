@@ -543,13 +543,12 @@ def predict_files(inputs: list[str], out: str | os.PathLike, formats=("bvh", "cs
     if bad:
         raise ValueError(f"unknown output format(s) {bad}; choose from {list(FORMATS)}")
     model = method_model(method, model)
-    if model is not None:
-        Runner(model, backend=backend)  # fail fast on a bad --model, in this process
+    runner = None if model is None else Runner(model, backend=backend, threads=1)  # fail fast on a bad --model
     jobs = [(f, out, tuple(formats), step, clean_feet, method, flight, load) for f in files]
     workers = max(1, min(workers or os.cpu_count() or 1, len(files)))
     written, failed = {}, {}
-    if workers == 1:  # in this process
-        _worker_init(model, backend)
+    if workers == 1:  # in this process, with the runner just made
+        _WORKER["runner"] = runner
         results = map(_worker_run, jobs)
     else:  # spawn, not fork: a forked child of a process that has used torch can deadlock in OpenMP
         ex = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
