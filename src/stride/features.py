@@ -154,6 +154,34 @@ N_CONTACTS = 2
 """Extra outputs of a network trained with contacts: (left, right) foot contact probability."""
 
 
+JUMP_LEG = 0.3
+"""A pelvis step longer than this many leg lengths in 1/100 s (about 30 m/s) is a jump in the
+data, not motion: a bind pose prepended at another place, a cut between takes."""
+
+
+def trim_jumps(clip: Clip, max_step_leg: float = JUMP_LEG) -> tuple[Clip, tuple[int, int]]:
+    """The longest stretch of ``clip`` without a pelvis jump (:data:`JUMP_LEG`), and its
+    ``(first, end)`` frames in the clip (``(0, n_frames)`` when there is none).
+
+    The CMU clips of more-rigs start with a T-pose somewhere else: frames 0–1 jump by ~1.5 m.
+    A network trained on that jump would learn teleports; a reference with it scores every
+    method by it."""
+    step = np.linalg.norm(np.diff(clip.joints[:, sk.PELVIS], axis=0), axis=1) * (clip.fps / 100.0)
+    cuts = np.flatnonzero(step > max_step_leg * clip.leg) + 1
+    if len(cuts) == 0:
+        return clip, (0, clip.n_frames)
+    edges = np.concatenate([[0], cuts, [clip.n_frames]])
+    k = int(np.argmax(np.diff(edges)))
+    a, b = int(edges[k]), int(edges[k + 1])
+    return crop_clip(clip, a, b), (a, b)
+
+
+def crop_clip(clip: Clip, first: int, end: int) -> Clip:
+    """Frames ``first:end`` of a clip (a new :class:`Clip`; cached properties recomputed)."""
+    return Clip(joints=clip.joints[first:end], lumbar=clip.lumbar[first:end], fps=clip.fps, name=clip.name,
+                scale_cm=clip.scale_cm, units=clip.units, up=clip.up, floor=clip.floor, mapping=clip.mapping)
+
+
 def frame_arrays(clip: Clip) -> dict[str, np.ndarray]:
     """Per-frame arrays of one clip, normalised by its leg length (dimensionless).
 

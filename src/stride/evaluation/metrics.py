@@ -173,6 +173,23 @@ def foot_sliding(pred_feet, ref_feet, fps=100, threshold_cm=1.0) -> float:
     return float(v_pred[planted].mean()) if planted.any() else np.nan
 
 
+def planted_sliding(feet, fps=100, within_cm=3.0) -> float:
+    """Foot sliding of one motion on its own, without a reference: mean horizontal speed of the
+    foot joints, cm per 1/100 s, over the (frame step, joint) pairs where the joint is planted,
+    i.e. within ``within_cm`` of its lowest height in the clip at both ends of the step.
+
+    Scores a suit's own root and a prediction alike (issue 13: on IMU-suit clips stride's output
+    should slide the feet no more than the suit's root does).  feet: (F, K, 3) cm, Y up, at
+    ``fps``.  NaN when no joint is ever planted.
+    """
+    feet = np.asarray(feet, float)
+    low = feet[..., 1].min(axis=0)
+    planted = feet[..., 1] <= low + within_cm
+    planted = planted[1:] & planted[:-1]
+    v = np.linalg.norm(np.diff(feet[..., _XZ], axis=0), axis=-1) * (fps / 100.0)
+    return float(v[planted].mean()) if planted.any() else np.nan
+
+
 def jitter(pred_root, fps) -> float:
     """Jitter (metric 6): mean norm of the third finite difference of the predicted root
     (F, 3) cm times fps^3, in m/s^3 (cm -> m).  NaN for fewer than 4 frames."""

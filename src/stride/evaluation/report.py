@@ -17,7 +17,7 @@ import numpy as np
 
 from stride.evaluation import metrics as M
 from stride.nn.dataset import labels_from_name, split_clips
-from stride.features import DEFAULT_FPS, load_clip
+from stride.features import DEFAULT_FPS, load_clip, trim_jumps
 from stride.io import read_motion
 from stride.skeleton import FEET
 
@@ -83,11 +83,13 @@ def _evaluate_file(job) -> dict:
     path, methods, models, step = job
     try:
         motion = read_motion(path)
-        clip = load_clip(motion, fps=DEFAULT_FPS)
+        full = load_clip(motion, fps=DEFAULT_FPS)
     except Exception as e:
         return {"file": str(path), "error": f"{type(e).__name__}: {e}"}
+    clip, kept = trim_jumps(full)  # a reference root that jumps (a bind pose elsewhere): scored after it
     ref_j, ref_com = clip.joints, clip.com
     out = {"file": Path(path).name, "path": str(path), "content": labels_from_name(Path(path).name)[0],
+           **({"kept_frames": list(kept)} if kept != (0, full.n_frames) else {}),
            "rig": rig_label(motion, clip),
            # the file's own root, scored like a prediction (for a suit whose root is an estimate)
            "reference_foot_sliding": M.foot_sliding(clip.joints[:, list(FEET)], clip.joints[:, list(FEET)], clip.fps),

@@ -63,6 +63,12 @@ class TrainConfig:
     subset: str = _option("ALL", "training clips: all, or the run/walk/idle subset", choices=SUBSETS)
     target: str = _option("cm", "trajectory of the centre of mass or of the pelvis point", choices=TARGETS)
     vertical: str = _option("absolute", "absolute height or per-frame vertical displacement", choices=VERTICALS)
+    holdout: tuple[str, ...] = _option((), "leave these sources of the cache out of training and validation "
+                                       "(comma-separated names, `stride prepare NAME=SOURCE`)", metavar="NAMES",
+                                       type=lambda v: tuple(x for x in v.split(",") if x))
+    source_balance: float = _option(1.0, "each source's share of the training windows is proportional to its "
+                                    "window count to this power: 1 = every window alike, 0.5 = square root, "
+                                    "0 = every source alike")
     batch_size: int = _option(256, "windows per batch (per process under DDP)")
     lr: float = _option(1e-3, "Adam learning rate")
     weight_decay: float = _option(1e-5, "Adam weight decay")
@@ -148,7 +154,8 @@ _REAL_RANGE = {"lr": (0.0, False, "a positive number"), "weight_decay": (0.0, Tr
                "yaw_deg": (0.0, True, "a non-negative number of degrees"),
                "rotation_noise_deg": (0.0, True, "a non-negative number of degrees"),
                "rig": (0.0, True, "a non-negative number (1 = the full RIG_RANGES)"),
-               "checkpoint_every_s": (0.0, False, "a positive number of seconds")}
+               "checkpoint_every_s": (0.0, False, "a positive number of seconds"),
+               "source_balance": (0.0, True, "a number in [0, 1]")}
 _OPTIONAL_REAL = {"time_limit_s": "None (no limit) or a positive number of seconds",
                   "anneal_s": "None (no annealing) or a positive number of seconds"}
 _CHOICES = {"arch": ARCHS, "subset": SUBSETS, "target": TARGETS, "vertical": VERTICALS}
@@ -192,6 +199,10 @@ def _validate(c: TrainConfig) -> None:
         bad("anneal_s", "None without a time_limit_s (the annealing ends at the time limit)")
     if not isinstance(c.device, str) or not c.device:
         bad("device", "'auto', 'cpu', 'cuda' or 'cuda:N'")
+    if c.source_balance > 1:
+        bad("source_balance", "a number in [0, 1]")
+    if not isinstance(c.holdout, tuple) or not all(isinstance(x, str) and x for x in c.holdout):
+        bad("holdout", "a tuple of source names")
     if c.init is not None and not isinstance(c.init, (str, os.PathLike)):
         bad("init", "None or the path of a checkpoint")
 

@@ -285,6 +285,7 @@ class Data:
     train_starts: np.ndarray
     val_starts: np.ndarray  # the fixed, seeded validation subset
     labels: np.ndarray | None  # per-frame foot contacts (contacts=True)
+    weights: np.ndarray | None = None  # per-window draw probability (source_balance < 1)
 
     @property
     def arrays(self) -> dict:
@@ -341,7 +342,8 @@ def setup_process(cfg: TrainConfig) -> tuple[torch.device, _Dist]:
 def load_data(cache_dir, cfg: TrainConfig, dist: _Dist) -> Data:
     """The cache (refusing a stale one: :class:`~stride.nn.dataset.StaleCacheError`) and its windows."""
     cache = Cache.load(cache_dir)
-    train_clips, val_clips = cache.clips("train", cfg.subset), cache.clips("val", cfg.subset)
+    train_clips = cache.clips("train", cfg.subset, cfg.holdout)
+    val_clips = cache.clips("val", cfg.subset, cfg.holdout)
     train_starts = cache.window_starts(train_clips, cfg.window)
     if len(train_starts) == 0:
         raise ValueError(f"{cache_dir}: no training windows of {cfg.window} frames in subset {cfg.subset} "
@@ -354,7 +356,23 @@ def load_data(cache_dir, cfg: TrainConfig, dist: _Dist) -> Data:
         val_starts = train_starts
     val_starts = np.sort(np.random.default_rng([cfg.seed, 0xA1]).choice(
         val_starts, size=min(cfg.val_windows, len(val_starts)), replace=False))
-    return Data(cache, train_clips, train_starts, val_starts, cache.contacts if cfg.contacts else None)
+    return Data(cache, train_clips, train_starts, val_starts, cache.contacts if cfg.contacts else None,
+                source_weights(cache, train_clips, cfg.window, cfg.source_balance))
+
+
+def source_weights(cache: Cache, clips: list[dict], window: int, balance: float) -> np.ndarray | None:
+    """Per training window (in :meth:`Cache.window_starts` order), the probability of drawing it when
+    each source's share is proportional to its window count to the power ``balance``;
+    ``None`` for ``balance == 1`` (every window alike: a plain permutation)."""
+    if balance == 1.0:
+        return None
+    counts = [max(c["frames"] - window, 0) for c in clips]
+    per_source: dict[str, int] = {}
+    for c, n in zip(clips, counts):
+        per_source[c.get("source", "")] = per_source.get(c.get("source", ""), 0) + n
+    w = np.concatenate([np.full(n, float(per_source[c.get("source", "")]) ** (balance - 1.0))
+                        for c, n in zip(clips, counts) if n > 0])
+    return w / w.sum()
 
 
 def network_config(cfg: TrainConfig, data: Data, cache_dir, world: int) -> dict:
@@ -374,6 +392,9 @@ def network_config(cfg: TrainConfig, data: Data, cache_dir, world: int) -> dict:
                       "restart_optimizer_every": cfg.restart_optimizer_every,
                       "world_size": world, "cache": str(Path(cache_dir).resolve()),
                       "train_clips": len(data.train_clips), "train_windows": int(len(data.train_starts)),
+                      "holdout": list(cfg.holdout), "source_balance": cfg.source_balance,
+                      "sources": {s: sum(c.get("source", "") == s for c in data.train_clips)
+                                  for s in sorted({c.get("source", "") for c in data.train_clips})},
                       "features_signature": data.cache.manifest.get("features_signature"),
                       "contact_weight": cfg.contact_weight if cfg.contacts else None,
                       "init": str(cfg.init) if cfg.init else None}}
@@ -470,7 +491,12 @@ def batches(run: Run, epoch: int, shard: np.ndarray, first: int):
 def epoch_windows(run: Run, epoch: int) -> np.ndarray:
     """The seeded permutation of epoch ``epoch``'s training windows (all processes: equal shards)."""
     cfg, world = run.cfg, run.dist.world
-    perm = np.random.default_rng([cfg.seed, epoch]).permutation(run.data.train_starts)
+    rng = np.random.default_rng([cfg.seed, epoch])
+    starts, weights = run.data.train_starts, run.data.weights
+    if weights is None:
+        perm = rng.permutation(starts)
+    else:  # drawn with replacement, each source at its share
+        perm = starts[rng.choice(len(starts), size=cfg.windows_per_epoch or len(starts), p=weights)]
     if cfg.windows_per_epoch:
         perm = perm[:cfg.windows_per_epoch]
     perm = perm[:len(perm) // world * world]  # equal shards: DDP steps in lockstep

@@ -1,0 +1,88 @@
+"""Leave one source out (issue 13, docs/results.md "Leave one source out"): every clip of a source,
+predicted by a model trained without that source, next to the pose-only baselines.
+
+    python scripts/loso_eval.py SOURCE MODEL INPUTS... --out DIR [--manifest M --split test]
+
+For each clip (window step 1, as ``stride evaluate``; a clip whose root jumps,
+:func:`stride.features.trim_jumps`, from after the jump) the network runs once; the script writes
+``DIR/SOURCE/{clip}.npz`` with the horizontal CM tracks (cm, 100 Hz, aligned at frame 0) of the
+reference and of ``unet`` (the network alone), ``fusion`` (the default fuse), ``foot-locking``
+and ``lowest-joint`` and the learned contact probabilities, and ``DIR/SOURCE/metrics.json`` with per-clip metrics of each method
+(:func:`stride.evaluation.metrics.evaluate_clip`) and the clip's path length.
+``scripts/loso_table.py DIR`` makes the tables from them.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from stride.evaluation import metrics as M
+from stride.features import DEFAULT_FPS, load_clip, trim_jumps
+from stride.prediction.core import Runner, expand_inputs, predict_clip, predict_method
+from stride.prediction.fusion import fuse
+
+METHODS = ("unet", "fusion", "foot-locking", "lowest-joint")
+
+
+def tracks(clip, runner) -> dict:
+    """``{method: Trajectory}`` of one canonical clip."""
+    traj = predict_clip(clip, runner, step=1)
+    out = {"unet": traj, "fusion": fuse(traj)}
+    for m in ("foot-locking", "lowest-joint"):
+        out[m] = predict_method(clip, m, step=1)
+    return out
+
+
+def evaluate(path: Path, runner, out_dir: Path) -> dict:
+    full = load_clip(path, fps=DEFAULT_FPS)
+    clip, kept = trim_jumps(full)  # the CMU clips' prepended T-pose elsewhere: evaluated after it
+    trajs = tracks(clip, runner)
+    row = {"file": path.name, "path_cm": float(M.path_length(clip.com)[-1]), "frames": clip.n_frames,
+           "methods": {}, **({"kept_frames": list(kept)} if kept != (0, full.n_frames) else {})}
+    arrays = {"reference": clip.com.astype(np.float32)}
+    for m, t in trajs.items():
+        r = M.evaluate_clip(t.joints, clip.joints, t.com, clip.com, fps=clip.fps)
+        row["methods"][m] = {k: v for k, v in r.items() if np.isscalar(v)}
+        arrays[m] = M.align_start(t.com, clip.com).astype(np.float32)
+    if trajs["unet"].contact_prob is not None:
+        arrays["contact_prob"] = trajs["unet"].contact_prob.astype(np.float32)
+    np.savez_compressed(out_dir / f"{path.stem}.npz", **arrays)
+    return row
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("source")
+    ap.add_argument("model", help="checkpoint (.pt with its .onnx beside it) or shipped name")
+    ap.add_argument("inputs", nargs="+")
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--manifest")
+    ap.add_argument("--split", default="test")
+    args = ap.parse_args(argv)
+    files = expand_inputs(args.inputs)
+    if args.manifest:
+        keep = {c["name"] for c in json.loads(Path(args.manifest).read_text())["clips"] if c["split"] == args.split}
+        files = [f for f in files if f.name in keep]
+    out_dir = Path(args.out) / args.source
+    out_dir.mkdir(parents=True, exist_ok=True)
+    runner = Runner(args.model, threads=1)
+    rows = []
+    for i, f in enumerate(files):
+        try:
+            rows.append(evaluate(f, runner, out_dir))
+        except Exception as e:  # noqa: BLE001 - listed, never silently dropped
+            rows.append({"file": f.name, "error": f"{type(e).__name__}: {e}"})
+            print(f"{f}: {e}", file=sys.stderr)
+    meta = {"source": args.source, "model": args.model, "clips": rows,
+            "command": "python scripts/loso_eval.py " + " ".join(sys.argv[1:] if argv is None else argv)}
+    (out_dir / "metrics.json").write_text(json.dumps(meta, indent=1, default=float))
+    print(f"{args.source}: {len(rows)} clips -> {out_dir}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
