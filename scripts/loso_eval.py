@@ -7,7 +7,7 @@ For each clip (window step 1, as ``stride evaluate``; a clip whose root jumps,
 :func:`stride.features.trim_jumps`, from after the jump) the network runs once; the script writes
 ``DIR/SOURCE/{clip}.npz`` with the horizontal CM tracks (cm, 100 Hz, aligned at frame 0) of the
 reference and of ``unet`` (the network alone), ``fusion`` (the default fuse), ``foot-locking``
-and ``lowest-joint`` and the learned contact probabilities, and ``DIR/SOURCE/metrics.json`` with per-clip metrics of each method
+and ``lowest-joint``, the network's ensemble spread and learned contact probabilities, and ``DIR/SOURCE/metrics.json`` with per-clip metrics of each method
 (:func:`stride.evaluation.metrics.evaluate_clip`) and the clip's path length.
 ``scripts/loso_table.py DIR`` makes the tables from them.
 """
@@ -26,12 +26,20 @@ from stride.prediction.core import Runner, expand_inputs, predict_clip, predict_
 from stride.prediction.fusion import fuse
 
 METHODS = ("unet", "fusion", "foot-locking", "lowest-joint")
+VARIANTS = {  # settings of the fusion measured across sources (fuse's keyword arguments)
+    "fusion, lock_bias 1.05": {"lock_bias": 1.05}, "fusion, lock_bias 1.1": {"lock_bias": 1.1},
+    "fusion, no calibration": {"calibrate_s": 0}, "fusion, stance 1": {"stance_weight": 1.0},
+    "fusion, stance 0.5": {"stance_weight": 0.5},
+    "fusion, standing lowest": {"standing_lock": "lowest"},
+    "fusion, stance 1, standing lowest": {"stance_weight": 1.0, "standing_lock": "lowest"},
+    "fusion, stance 1, lock_bias 1.05": {"stance_weight": 1.0, "lock_bias": 1.05},
+}
 
 
 def tracks(clip, runner) -> dict:
     """``{method: Trajectory}`` of one canonical clip."""
     traj = predict_clip(clip, runner, step=1)
-    out = {"unet": traj, "fusion": fuse(traj)}
+    out = {"unet": traj, "fusion": fuse(traj), **{k: fuse(traj, **kw) for k, kw in VARIANTS.items()}}
     for m in ("foot-locking", "lowest-joint"):
         out[m] = predict_method(clip, m, step=1)
     return out
@@ -48,6 +56,7 @@ def evaluate(path: Path, runner, out_dir: Path) -> dict:
         r = M.evaluate_clip(t.joints, clip.joints, t.com, clip.com, fps=clip.fps)
         row["methods"][m] = {k: v for k, v in r.items() if np.isscalar(v)}
         arrays[m] = M.align_start(t.com, clip.com).astype(np.float32)
+    arrays["uncertainty"] = trajs["unet"].uncertainty.astype(np.float32)
     if trajs["unet"].contact_prob is not None:
         arrays["contact_prob"] = trajs["unet"].contact_prob.astype(np.float32)
     np.savez_compressed(out_dir / f"{path.stem}.npz", **arrays)

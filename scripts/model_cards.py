@@ -8,6 +8,28 @@ from pathlib import Path
 
 import torch
 
+from stride.nn.files import SHIPPED
+
+LICENCES = {  # the sources of `stride prepare NAME=...` (scripts/train_sources.sh) and their terms
+    "bandai": "Bandai Namco Research Motion datasets 1 and 2, 3 actors, CC BY-NC 4.0",
+    "lafan1": "Ubisoft La Forge LAFAN1, 5 actors, CC BY-NC-ND 4.0",
+    "cmu-iclone": "CMU Graphics Lab Motion Capture Database (subjects 1, 2, 3, 5, 6, 7) on the Reallusion CC rig, "
+                  "free for research and commercial use with acknowledgement",
+    "xsens": "an Xsens-MVN-style 98 s locomotion take from the JLPM22/MotionMatching project, MIT",
+}
+
+
+def data_line(train: dict) -> str:
+    """Which sources a checkpoint was trained on, with their licences (multi-source caches only)."""
+    sources = train.get("sources")
+    if not sources or set(sources) == {""}:
+        return "- data: Bandai only (see above)"
+    held = train.get("holdout") or []
+    return ("- data: " + "; ".join(f"{s} ({n} training clips): {LICENCES.get(s, '?')}" for s, n in sorted(sources.items()))
+            + (f"; held out: {', '.join(held)}" if held else "")
+            + f"; each source's share of the windows ∝ its window count ^ {train.get('source_balance', 1.0)}. "
+            "**Licence of the weights: non-commercial use only** (derived from CC BY-NC data)")
+
 
 def main() -> None:
     root = Path(__file__).resolve().parents[1]
@@ -40,7 +62,7 @@ def main() -> None:
     lines = ["# Shipped models", "", "Each model is a `.pt` checkpoint (architecture, normalisation, training history) "
              "and its verified ONNX export (`stride export`, max |ONNX − PyTorch| ≤ 1e-4 on real windows).", "",
              f"Data: {manifest_note} Licence of the weights: CC BY-NC 4.0 (derived from the data).", ""]
-    for name in ("unet", "cnn", "unet-rwi"):
+    for name in SHIPPED:
         p = models / f"{name}.pt"
         if not p.exists():
             continue
@@ -66,6 +88,7 @@ def main() -> None:
                     f"{c['history'][-1]['val_loss'] if c['history'] else float('nan'):.4f}"
                     for k, c in enumerate(ck.get("init_chain", []))],
                   *([f"- final stage (below) started from the stage before"] if ck.get("init_chain") else []),
+                  data_line(train),
                   f"- hyper-parameters: {json.dumps({k: v for k, v in train.items()})}",
                   *([f"- contact head: (left, right) foot contact probability; validation accuracy "
                      f"{h[-1].get('val_contact_acc', float('nan')):.4f}, BCE {h[-1].get('val_contact_bce', float('nan')):.4f}"]

@@ -184,6 +184,29 @@ def test_fusion_holds_a_standing_body_still(samples, tiny_model):
     np.testing.assert_allclose(fused.com[:, 1], np.maximum(raw.com[:, 1], fused.com[:, 1]), atol=1e-9)
 
 
+def test_standing_lock_lowest_plants_the_lowest_joint(samples, tiny_model):
+    """standing_lock="lowest": while standing, the root moves as lowest-joint locking moves it, so a
+    standing clip ends where lowest-joint locking ends it; elsewhere nothing changes."""
+    from stride.feet.contacts import foot_contacts
+    from stride.feet.footlock import lowest_joint_locking
+    from stride.prediction.fusion import fuse
+
+    raw = predict(samples["bandai_wave"], model=tiny_model, method="unet")
+    clip = raw.clip
+    truth = dataclasses.replace(raw, contact_prob=foot_contacts(clip.joints, clip.fps).astype(float))
+    lowest = fuse(truth, standing_lock="lowest")
+    lj = lowest_joint_locking(clip.joints, clip.fps)
+    end = lambda x: x[-1, [0, 2]] - x[0, [0, 2]]  # noqa: E731
+    assert np.linalg.norm(end(lowest.pelvis) - end(lj)) < 0.5  # cm: the clip stands throughout but for its ends
+    assert np.linalg.norm(end(fuse(truth).pelvis) - end(lj)) > np.linalg.norm(end(lowest.pelvis) - end(lj))
+    walk = predict(samples["bandai_walk"], model=tiny_model, method="unet")
+    walk = dataclasses.replace(walk, contact_prob=foot_contacts(walk.clip.joints, walk.clip.fps).astype(float))
+    moved = np.abs(fuse(walk, standing_lock="lowest").pelvis - fuse(walk).pelvis).max()
+    assert moved < 0.05 * np.abs(walk.clip.joints[-1, 0] - walk.clip.joints[0, 0]).max()
+    with pytest.raises(ValueError, match="standing_lock"):
+        fuse(truth, standing_lock="toe")
+
+
 def test_speed_scale_measures_the_network_against_the_feet():
     from stride.prediction.fusion import speed_scale
 

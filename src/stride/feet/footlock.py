@@ -192,6 +192,12 @@ def lowest_joint_locking(joints_rel, fps=100.0, floor=0.0, start=None) -> np.nda
     joints_rel: (F, 20, 3) cm, Y up, pelvis-relative in world orientation (global joints
     work too: the pelvis is subtracted).  start: (3,) cm, horizontal start (its Y is ignored).
     """
+    return root_from_steps(*lowest_joint_steps(joints_rel), floor, start)
+
+
+def lowest_joint_steps(joints_rel) -> tuple[np.ndarray, np.ndarray]:
+    """The root steps (F, 2) cm/frame (row 0 zero) of :func:`lowest_joint_locking` and the height
+    (F,) cm of its planted joint relative to the pelvis."""
     rel = np.asarray(joints_rel, float)
     rel = rel - rel[:, PELVIS:PELVIS + 1]
     feet = rel[:, _JOINTS.ravel()]  # (F, 4, 3)
@@ -199,7 +205,7 @@ def lowest_joint_locking(joints_rel, fps=100.0, floor=0.0, start=None) -> np.nda
     rows = np.arange(len(rel))
     step = np.zeros((len(rel), 2))
     step[1:] = -(feet[rows[1:], low[1:]][:, [0, 2]] - feet[rows[:-1], low[1:]][:, [0, 2]])
-    return root_from_steps(step, feet[rows, low, 1], floor, start)
+    return step, feet[rows, low, 1]
 
 
 # ----------------------------------------------------------------------------------------

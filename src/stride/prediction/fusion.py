@@ -42,6 +42,7 @@ from stride.feet.footlock import (
     SPEED_THRESHOLD_CM_S,
     lock_relative,
     lock_state_machine,
+    lowest_joint_steps,
 )
 from stride.skeleton import LEFT_ANKLE, LEFT_TOE, RIGHT_ANKLE, RIGHT_TOE
 
@@ -70,6 +71,10 @@ LOCK = "relative"
 fusion's lock before the comparison on every source, docs/results.md "Baselines on
 every source")."""
 LOCKS = ("relative", "v1")
+STANDING_LOCK = "lock"
+"""What holds a standing body (both feet down ≥ 0.3 s): ``"lock"``, the lock's own support joint,
+or ``"lowest"``, the lowest foot joint of each frame (:func:`stride.feet.footlock.lowest_joint_steps`)."""
+STANDING_LOCKS = ("lock", "lowest")
 
 
 def _long_runs(x: np.ndarray, min_len: int) -> np.ndarray:
@@ -193,7 +198,8 @@ def foot_support(traj, learned: bool = True, lock: str = LOCK):
 def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIGHT_WEIGHT,
          smooth_frames: int = SMOOTH_FRAMES, standing_frames: int = STANDING_FRAMES, learned: bool = True,
          calibrate_s: float | None = CALIBRATE_S, lock_bias: float = LOCK_BIAS, tolerance: float = TOLERANCE,
-         still_point: str | None = STILL_POINT, bridge_flights: bool = BRIDGE_FLIGHTS, lock: str = LOCK):
+         still_point: str | None = STILL_POINT, bridge_flights: bool = BRIDGE_FLIGHTS, lock: str = LOCK,
+         standing_lock: str = STANDING_LOCK):
     """Blend a network :class:`~stride.prediction.core.Trajectory` with foot locking.
 
     Args:
@@ -216,6 +222,8 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
             the standing detection (:func:`foot_support`): ``"relative"`` (default, the
             rig-relative lock of ``foot-locking``) or ``"v1"`` (the cm-threshold state machine of
             ``foot-locking-v1``, the earlier default, for comparison).
+        standing_lock: while standing, the root steps of the lock's support joint (``"lock"``)
+            or of the lowest foot joint (``"lowest"``, :data:`STANDING_LOCK`).
     Returns a new Trajectory (pelvis and CM replaced; uncertainty and contacts kept).
     """
     w_stance, w_flight = float(np.clip(stance_weight, 0.0, 1.0)), float(np.clip(flight_weight, 0.0, 1.0))
@@ -247,6 +255,10 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
         lock_step = np.where(walking[:, None], still_point_steps(rel, support, guide), lock_step)
     if calibrate:
         net_step = net_step * scale(lock_step)
+    if standing_lock not in STANDING_LOCKS:
+        raise ValueError(f"standing_lock must be one of {STANDING_LOCKS}, got {standing_lock!r}")
+    if standing_lock == "lowest":
+        lock_step = np.where(standing[:, None], lowest_joint_steps(rel)[0], lock_step)
     step = w[:, None] * lock_step + (1.0 - w[:, None]) * net_step
     if bridge_flights:
         step = bridge_flight_steps(step, support < 0, clip.com_offset[:, [0, 2]], clip.fps)

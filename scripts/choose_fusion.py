@@ -1,0 +1,72 @@
+"""Choose the fusion's settings by leave one source out, never on one rig (issue 13, docs/results.md
+"Choosing the default across sources").
+
+    python scripts/choose_fusion.py DIR
+
+DIR is a ``scripts/loso_eval.py`` output (one folder per source, each predicted by the model
+trained without it).  The candidates are the default fusion and the variants of
+``scripts/loso_eval.py`` (``VARIANTS``).  The score of a candidate on a set of sources is the mean
+over those sources of its mean end drift (% of path, clips ≥ 1 m), so that every source counts
+alike whatever its clip count.  For each source S the candidate with the best score on the
+other sources is picked and reported on S: that is the honest estimate of how the choice does
+on a source it has not seen.  The candidate with the best score on every source is the one to
+make the default.  The clips shorter than 1 m are counted apart (ending further off than
+lowest-joint locking + 0.5 cm), a second criterion, not part of the score.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+LONG_CM = 100.0
+
+
+def per_source(d: Path) -> tuple[dict[str, dict[str, float]], dict[str, int]]:
+    """``{source: {candidate: mean end drift % over its clips >= 1 m}}`` and, per candidate, on how
+    many clips < 1 m of all sources it ends more than 0.5 cm further off than lowest-joint locking."""
+    out, short = {}, {}
+    for f in sorted(d.glob("*/metrics.json")):
+        rows = [r for r in json.loads(f.read_text())["clips"] if "methods" in r]
+        long = [r for r in rows if r["path_cm"] >= LONG_CM]
+        names = [m for m in rows[0]["methods"] if m == "fusion" or m.startswith("fusion,")]
+        for m in names:
+            short[m] = short.get(m, 0) + sum(r["methods"][m]["end_drift_cm"] > r["methods"]["lowest-joint"]["end_drift_cm"]
+                                             + 0.5 for r in rows if r["path_cm"] < LONG_CM)
+        if long:
+            out[f.parent.name] = {m: float(np.mean([r["methods"][m]["end_drift_pct"] for r in long])) for m in names}
+    return out, short
+
+
+def score(table: dict, sources, candidate: str) -> float:
+    return float(np.mean([table[s][candidate] for s in sources]))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("dir", type=Path)
+    args = ap.parse_args(argv)
+    table, short = per_source(args.dir)
+    sources = sorted(table)
+    candidates = sorted(set.intersection(*(set(v) for v in table.values())))
+    print("| candidate | " + " | ".join(sources) + " | mean of the sources | clips < 1 m beyond lowest-joint + 0.5 cm |")
+    print("|---|" + "---|" * (len(sources) + 2))
+    for c in sorted(candidates, key=lambda c: score(table, sources, c)):
+        print(f"| {c} | " + " | ".join(f"{table[s][c]:.2f}" for s in sources)
+              + f" | {score(table, sources, c):.2f} | {short[c]} |")
+    print()
+    print("| held-out source | chosen on the others | its drift there | the default's (`fusion`) |")
+    print("|---|---|---|---|")
+    for s in sources:
+        others = [o for o in sources if o != s]
+        best = min(candidates, key=lambda c: score(table, others, c))
+        print(f"| {s} | {best} | {table[s][best]:.2f} | {table[s]['fusion']:.2f} |")
+    best = min(candidates, key=lambda c: score(table, sources, c))
+    print(f"\nchosen on every source: {best} ({score(table, sources, best):.2f} % mean of the source means)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,111 @@
+"""The leave-one-source-out tables of docs/results.md from ``scripts/loso_eval.py`` folders.
+
+    python scripts/loso_table.py DIR [--clips] [--json OUT]
+
+DIR holds one folder per source (``bandai60``, ``lafan1``, ``cmu-iclone``, ``xsens``,
+``other-rigs``), each written by ``scripts/loso_eval.py`` with the model trained without that
+source (other-rigs: never trained on; the model trained on every source).
+
+1. Per source and method: mean / median end drift (% of the reference path) over the clips that
+   travel at least 1 m, and after "·" the mean end offset (cm) of the shorter clips.
+2. Per clip, issue 13's bars for the default: clips ≥ 1 m more than 1 point worse than the better
+   of the u-net and foot locking ("its own parts"), and more than 1 point worse than lowest-joint
+   locking; clips < 1 m ending more than 5 cm off, and further off than lowest-joint locking.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+SOURCES = ("bandai60", "lafan1", "cmu-iclone", "xsens", "other-rigs")
+METHODS = (("default (fusion)", "fusion"), ("unet", "unet"), ("foot-locking", "foot-locking"),
+           ("lowest-joint", "lowest-joint"))
+LONG_CM = 100.0
+PCT_MARGIN = 1.0
+SHORT_CM = 5.0
+
+
+def clips(folder: Path) -> list[dict]:
+    rows = json.loads((folder / "metrics.json").read_text())["clips"]
+    return [r for r in rows if "methods" in r]
+
+
+def pct(r: dict, method: str) -> float:
+    return r["methods"][method]["end_drift_pct"]
+
+
+def cm(r: dict, method: str) -> float:
+    return r["methods"][method]["end_drift_cm"]
+
+
+def drift_rows(d: Path, methods=METHODS) -> list[str]:
+    out = ["| source (clips ≥ 1 m / < 1 m), model | " + " | ".join(m[0] for m in methods) + " |",
+           "|---|" + "---|" * len(methods)]
+    pooled = {m: [] for _, m in methods}
+    for s in SOURCES:
+        if not (d / s / "metrics.json").exists():
+            continue
+        rows = clips(d / s)
+        long = [r for r in rows if r["path_cm"] >= LONG_CM]
+        short = [r for r in rows if r["path_cm"] < LONG_CM]
+        cells = []
+        for _, m in methods:
+            v = [pct(r, m) for r in long]
+            pooled[m] += v
+            cell = f"{np.mean(v):.1f} / {np.median(v):.1f}" if v else "–"
+            cells.append(cell + (f" · {np.mean([cm(r, m) for r in short]):.1f} cm" if short else ""))
+        model = json.loads((d / s / "metrics.json").read_text())["model"]
+        out.append(f"| {s} ({len(long)} / {len(short)}), `{model}` | " + " | ".join(cells) + " |")
+    n = len(pooled[methods[0][1]])
+    out.append(f"| **all {n} clips ≥ 1 m** | " + " | ".join(
+        f"**{np.mean(pooled[m]):.1f}** / {np.median(pooled[m]):.1f}" for _, m in methods) + " |")
+    return out
+
+
+def bars(d: Path, method: str = "fusion", listing: bool = False) -> tuple[list[str], list[str]]:
+    out = ["| source | ≥ 1 m: > best(unet, foot-locking) + 1 pt | ≥ 1 m: > lowest-joint + 1 pt | "
+           "< 1 m: > 5 cm | < 1 m: further than lowest-joint |", "|---|---|---|---|---|"]
+    missed, total = [], np.zeros(6, int)
+    for s in SOURCES:
+        if not (d / s / "metrics.json").exists():
+            continue
+        rows = clips(d / s)
+        long = [r for r in rows if r["path_cm"] >= LONG_CM]
+        short = [r for r in rows if r["path_cm"] < LONG_CM]
+        parts = [r for r in long if pct(r, method) > min(pct(r, "unet"), pct(r, "foot-locking")) + PCT_MARGIN]
+        lj = [r for r in long if pct(r, method) > pct(r, "lowest-joint") + PCT_MARGIN]
+        far = [r for r in short if cm(r, method) > SHORT_CM]
+        beyond = [r for r in short if cm(r, method) > cm(r, "lowest-joint")]
+        counts = np.array([len(parts), len(long), len(lj), len(far), len(short), len(beyond)])
+        total += counts
+        out.append(f"| {s} | {len(parts)} of {len(long)} | {len(lj)} of {len(long)} | "
+                   f"{len(far)} of {len(short)} | {len(beyond)} of {len(short)} |")
+        if listing:
+            missed += [f"{s} {r['file']}: {pct(r, method):.1f} % vs unet {pct(r, 'unet'):.1f}, foot-locking "
+                       f"{pct(r, 'foot-locking'):.1f}, lowest-joint {pct(r, 'lowest-joint'):.1f}" for r in parts + lj]
+            missed += [f"{s} {r['file']}: {cm(r, method):.1f} cm vs lowest-joint {cm(r, 'lowest-joint'):.1f}"
+                       for r in far]
+    out.append(f"| **every source** | **{total[0]} of {total[1]}** | **{total[2]} of {total[1]}** | "
+               f"**{total[3]} of {total[4]}** | **{total[5]} of {total[4]}** |")
+    return out, missed
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("dir", type=Path)
+    ap.add_argument("--clips", action="store_true", help="list the clips that miss a bar")
+    args = ap.parse_args(argv)
+    print("\n".join(drift_rows(args.dir)))
+    print()
+    table, missed = bars(args.dir, listing=args.clips)
+    print("\n".join(table))
+    if args.clips:
+        print("\n".join(sorted(set(missed))))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
