@@ -44,27 +44,32 @@ def score(table: dict, sources, candidate: str) -> float:
     return float(np.mean([table[s][candidate] for s in sources]))
 
 
+def tables(d: Path) -> list[str]:
+    """The candidates' table and the held-out choice table (markdown lines)."""
+    table, short = per_source(d)
+    sources = sorted(table)
+    candidates = sorted(set.intersection(*(set(v) for v in table.values())))
+    out = ["| candidate | " + " | ".join(sources) + " | mean of the sources | clips < 1 m beyond lowest-joint + 0.5 cm |",
+           "|---|" + "---|" * (len(sources) + 2)]
+    for c in sorted(candidates, key=lambda c: score(table, sources, c)):
+        out.append(f"| {c} | " + " | ".join(f"{table[s][c]:.2f}" for s in sources)
+                   + f" | {score(table, sources, c):.2f} | {short[c]} |")
+    out += ["", "| held-out source | chosen on the other sources | its mean drift there, % | the previous default's (`fusion`) |",
+            "|---|---|---|---|"]
+    for s in sources:
+        others = [o for o in sources if o != s]
+        best = min(candidates, key=lambda c: score(table, others, c))
+        out.append(f"| {s} | {best} | {table[s][best]:.2f} | {table[s]['fusion']:.2f} |")
+    best = min(candidates, key=lambda c: score(table, sources, c))
+    out += ["", f"Chosen on every source: **{best}** ({score(table, sources, best):.2f} % mean of the source means)."]
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("dir", type=Path)
     args = ap.parse_args(argv)
-    table, short = per_source(args.dir)
-    sources = sorted(table)
-    candidates = sorted(set.intersection(*(set(v) for v in table.values())))
-    print("| candidate | " + " | ".join(sources) + " | mean of the sources | clips < 1 m beyond lowest-joint + 0.5 cm |")
-    print("|---|" + "---|" * (len(sources) + 2))
-    for c in sorted(candidates, key=lambda c: score(table, sources, c)):
-        print(f"| {c} | " + " | ".join(f"{table[s][c]:.2f}" for s in sources)
-              + f" | {score(table, sources, c):.2f} | {short[c]} |")
-    print()
-    print("| held-out source | chosen on the others | its drift there | the default's (`fusion`) |")
-    print("|---|---|---|---|")
-    for s in sources:
-        others = [o for o in sources if o != s]
-        best = min(candidates, key=lambda c: score(table, others, c))
-        print(f"| {s} | {best} | {table[s][best]:.2f} | {table[s]['fusion']:.2f} |")
-    best = min(candidates, key=lambda c: score(table, sources, c))
-    print(f"\nchosen on every source: {best} ({score(table, sources, best):.2f} % mean of the source means)")
+    print("\n".join(tables(args.dir)))
     return 0
 
 

@@ -26,13 +26,16 @@ from stride.prediction.core import Runner, expand_inputs, predict_clip, predict_
 from stride.prediction.fusion import fuse
 
 METHODS = ("unet", "fusion", "foot-locking", "lowest-joint")
+_LOWEST = {"standing_lock": "lowest"}
 VARIANTS = {  # settings of the fusion measured across sources (fuse's keyword arguments)
-    "fusion, lock_bias 1.05": {"lock_bias": 1.05}, "fusion, lock_bias 1.1": {"lock_bias": 1.1},
-    "fusion, no calibration": {"calibrate_s": 0}, "fusion, stance 1": {"stance_weight": 1.0},
-    "fusion, stance 0.5": {"stance_weight": 0.5},
-    "fusion, standing lowest": {"standing_lock": "lowest"},
-    "fusion, stance 1, standing lowest": {"stance_weight": 1.0, "standing_lock": "lowest"},
-    "fusion, stance 1, lock_bias 1.05": {"stance_weight": 1.0, "lock_bias": 1.05},
+    "fusion, before issue 13": {"standing_lock": "lock", "stance_weight": 0.9, "lock_bias": 1.0},
+    "fusion, standing lowest": _LOWEST,
+    **{f"fusion, standing lowest, lock_bias {b}": {**_LOWEST, "lock_bias": b} for b in (1.03, 1.05, 1.1)},
+    "fusion, standing lowest, stance 1": {**_LOWEST, "stance_weight": 1.0},
+    **{f"fusion, standing lowest, stance 1, lock_bias {b}": {**_LOWEST, "stance_weight": 1.0, "lock_bias": b}
+       for b in (1.03, 1.05)},
+    "fusion, standing lowest, stance 0.5": {**_LOWEST, "stance_weight": 0.5},
+    "fusion, standing lowest, no calibration": {**_LOWEST, "calibrate_s": 0},
 }
 
 

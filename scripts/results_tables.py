@@ -304,7 +304,32 @@ def render(save: bool = True) -> dict[str, str]:
         out["subsets"] = subsets(load("ablations/metrics.json"), load("input-subsets-rigs/metrics.json"))
     if load("fusion_sweep.json"):
         out["sweep"] = sweep(load("fusion_sweep.json"))
+    if (RESULTS / "loso").is_dir():
+        out.update(loso_tables(RESULTS / "loso"))
+    if load("suit_feet.json"):
+        out["suit_feet"] = suit_feet(load("suit_feet.json"))
     return out
+
+
+def loso_tables(d: Path) -> dict[str, str]:
+    """Leave one source out (scripts/loso_eval.py folders, scripts/loso_table.py and
+    scripts/choose_fusion.py render them)."""
+    import choose_fusion
+    import loso_table
+
+    return {"loso": "\n".join(loso_table.drift_rows(d)), "loso_bars": "\n".join(loso_table.bars(d)[0]),
+            "loso_choice": "\n".join(choose_fusion.tables(d))}
+
+
+def suit_feet(d: dict) -> str:
+    keys = ("suit", "stride", "stride --clean-feet")
+    rows = [[r["file"], *(f(r[k]["planted_sliding"], 3) for k in keys),
+             f"{f(r['stride']['end_drift_pct'])} / {f(r['stride --clean-feet']['end_drift_pct'])}"] for r in d["clips"]]
+    m = d["mean"]
+    rows.append(["**mean**", f(m["suit"], 3), f"{f(m['stride'], 3)} ({m['stride'] / m['suit']:.2f}×)",
+                 f"{f(m['stride --clean-feet'], 3)} ({m['stride --clean-feet'] / m['suit']:.2f}×)", ""])
+    return table(["clip", "suit's own root", "stride (default)", "stride --clean-feet",
+                  "end drift % of path: default / --clean-feet"], rows)
 
 
 def main() -> int:

@@ -29,3 +29,6 @@ run() {  # NAME MINUTES ARGS...
   run no-lafan1 ${SHORT_MIN:-30} --holdout lafan1
 ) &
 wait
+# Stage 2 of the model trained on every source (the one shipped): 35 more minutes from its
+# weights and normalisation, a lower learning rate annealed to 5 % (run after the others):
+#   stride train $COMMON --init runs/sources/all/best.pt --lr 0.0003 --time-limit 35 --anneal 15 --out runs/sources/all-2

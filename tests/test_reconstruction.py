@@ -198,10 +198,11 @@ def test_standing_lock_lowest_plants_the_lowest_joint(samples, tiny_model):
     lj = lowest_joint_locking(clip.joints, clip.fps)
     end = lambda x: x[-1, [0, 2]] - x[0, [0, 2]]  # noqa: E731
     assert np.linalg.norm(end(lowest.pelvis) - end(lj)) < 0.5  # cm: the clip stands throughout but for its ends
-    assert np.linalg.norm(end(fuse(truth).pelvis) - end(lj)) > np.linalg.norm(end(lowest.pelvis) - end(lj))
+    assert np.linalg.norm(end(fuse(truth, standing_lock="lock").pelvis) - end(lj)) > np.linalg.norm(end(lowest.pelvis) - end(lj))
+    np.testing.assert_array_equal(fuse(truth).pelvis, lowest.pelvis)  # the default
     walk = predict(samples["bandai_walk"], model=tiny_model, method="unet")
     walk = dataclasses.replace(walk, contact_prob=foot_contacts(walk.clip.joints, walk.clip.fps).astype(float))
-    moved = np.abs(fuse(walk, standing_lock="lowest").pelvis - fuse(walk).pelvis).max()
+    moved = np.abs(fuse(walk, standing_lock="lowest").pelvis - fuse(walk, standing_lock="lock").pelvis).max()
     assert moved < 0.05 * np.abs(walk.clip.joints[-1, 0] - walk.clip.joints[0, 0]).max()
     with pytest.raises(ValueError, match="standing_lock"):
         fuse(truth, standing_lock="toe")

@@ -71,7 +71,7 @@ LOCK = "relative"
 fusion's lock before the comparison on every source, docs/results.md "Baselines on
 every source")."""
 LOCKS = ("relative", "v1")
-STANDING_LOCK = "lock"
+STANDING_LOCK = "lowest"
 """What holds a standing body (both feet down ≥ 0.3 s): ``"lock"``, the lock's own support joint,
 or ``"lowest"``, the lowest foot joint of each frame (:func:`stride.feet.footlock.lowest_joint_steps`)."""
 STANDING_LOCKS = ("lock", "lowest")
