@@ -4,8 +4,8 @@
     python scripts/choose_fusion.py DIR
 
 DIR is a ``scripts/loso_eval.py`` output (one folder per source, each predicted by the model
-trained without it).  The candidates are the default fusion and the variants of
-``scripts/loso_eval.py`` (``VARIANTS``).  The score of a candidate on a set of sources is the mean
+trained without it).  The candidates are the variants of ``scripts/loso_eval.py``
+(``VARIANTS``, explicit settings; its plain ``fusion`` is the default of the day and left out).  The score of a candidate on a set of sources is the mean
 over those sources of its mean end drift (% of path, clips ≥ 1 m), so that every source counts
 alike whatever its clip count.  For each source S the candidate with the best score on the
 other sources is picked and reported on S: that is the honest estimate of how the choice does
@@ -31,7 +31,7 @@ def per_source(d: Path) -> tuple[dict[str, dict[str, float]], dict[str, int]]:
     for f in sorted(d.glob("*/metrics.json")):
         rows = [r for r in json.loads(f.read_text())["clips"] if "methods" in r]
         long = [r for r in rows if r["path_cm"] >= LONG_CM]
-        names = [m for m in rows[0]["methods"] if m == "fusion" or m.startswith("fusion,")]
+        names = [m for m in rows[0]["methods"] if m.startswith("fusion,")]  # "fusion": the default of the day
         for m in names:
             short[m] = short.get(m, 0) + sum(r["methods"][m]["end_drift_cm"] > r["methods"]["lowest-joint"]["end_drift_cm"]
                                              + 0.5 for r in rows if r["path_cm"] < LONG_CM)
@@ -54,12 +54,12 @@ def tables(d: Path) -> list[str]:
     for c in sorted(candidates, key=lambda c: score(table, sources, c)):
         out.append(f"| {c} | " + " | ".join(f"{table[s][c]:.2f}" for s in sources)
                    + f" | {score(table, sources, c):.2f} | {short[c]} |")
-    out += ["", "| held-out source | chosen on the other sources | its mean drift there, % | the previous default's (`fusion`) |",
+    out += ["", "| held-out source | chosen on the other sources | its mean drift there, % | the fusion before issue 13 |",
             "|---|---|---|---|"]
     for s in sources:
         others = [o for o in sources if o != s]
         best = min(candidates, key=lambda c: score(table, others, c))
-        out.append(f"| {s} | {best} | {table[s][best]:.2f} | {table[s]['fusion']:.2f} |")
+        out.append(f"| {s} | {best} | {table[s][best]:.2f} | {table[s]['fusion, before issue 13']:.2f} |")
     best = min(candidates, key=lambda c: score(table, sources, c))
     out += ["", f"Chosen on every source: **{best}** ({score(table, sources, best):.2f} % mean of the source means)."]
     return out

@@ -36,6 +36,9 @@ VARIANTS = {  # settings of the fusion measured across sources (fuse's keyword a
        for b in (1.03, 1.05)},
     "fusion, standing lowest, stance 0.5": {**_LOWEST, "stance_weight": 0.5},
     "fusion, standing lowest, no calibration": {**_LOWEST, "calibrate_s": 0},
+    **{f"fusion, standing lowest, pose contacts{n}": {**_LOWEST, "learned": False, **kw} for n, kw in (
+        ("", {}), (", lock_bias 1.05", {"lock_bias": 1.05}), (", stance 1", {"stance_weight": 1.0}),
+        (", stance 1, lock_bias 1.05", {"stance_weight": 1.0, "lock_bias": 1.05}))},
 }
 
 

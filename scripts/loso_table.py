@@ -21,8 +21,11 @@ from pathlib import Path
 import numpy as np
 
 SOURCES = ("bandai60", "lafan1", "cmu-iclone", "xsens", "other-rigs")
-METHODS = (("default (fusion)", "fusion"), ("unet", "unet"), ("foot-locking", "foot-locking"),
-           ("lowest-joint", "lowest-joint"))
+DEFAULT = "fusion, standing lowest, lock_bias 1.05"
+"""The fusion's default settings (stride.prediction.fusion), by their explicit name in loso_eval's
+VARIANTS: the ``fusion`` entry of a run is whatever the default was when it ran."""
+METHODS = (("default (fusion)", DEFAULT), ("fusion before issue 13", "fusion, before issue 13"), ("unet", "unet"),
+           ("foot-locking", "foot-locking"), ("lowest-joint", "lowest-joint"))
 LONG_CM = 100.0
 PCT_MARGIN = 1.0
 SHORT_CM = 5.0
@@ -65,7 +68,7 @@ def drift_rows(d: Path, methods=METHODS) -> list[str]:
     return out
 
 
-def bars(d: Path, method: str = "fusion", listing: bool = False) -> tuple[list[str], list[str]]:
+def bars(d: Path, method: str = DEFAULT, listing: bool = False) -> tuple[list[str], list[str]]:
     out = ["| source | ≥ 1 m: > best(unet, foot-locking) + 1 pt | ≥ 1 m: > lowest-joint + 1 pt | "
            "< 1 m: > 5 cm | < 1 m: further than lowest-joint |", "|---|---|---|---|---|"]
     missed, total = [], np.zeros(6, int)

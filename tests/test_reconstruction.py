@@ -332,3 +332,15 @@ def test_one_predictor_offline_and_live(samples, tiny_model):
         stride.Predictor(method="foot-locking").stream()
     with pytest.raises(ValueError, match="step"):
         stride.Predictor(method="unet", model=tiny_model, step=0)
+
+
+def test_disagreement_confidence_rises_where_the_network_leaves_the_feet():
+    from stride.prediction.fusion import disagreement_confidence
+
+    F = 400
+    lock = np.tile([1.0, 0.0], (F, 1))  # the feet: 1 cm/frame along x
+    net = lock.copy()
+    net[200:] = [0.0, 1.0]  # the network turns 90 degrees half-way
+    c = disagreement_confidence(net, lock, np.ones(F, bool), 100.0, 0.3, 0.5, window_s=0.5)
+    assert np.all(c[:140] == 0.0) and np.all(c[260:] == 1.0)  # R = 0 before, sqrt(2) after
+    assert np.all(disagreement_confidence(net, lock, np.zeros(F, bool), 100.0, 0.3, 0.5) == 0.0)  # no stance: no evidence

@@ -57,7 +57,11 @@ at a Bandai cost (18.1 cm).  (That sweep ran with the v1 lock; the lock is now t
 one, :data:`LOCK`.)"""
 FLIGHT_WEIGHT = 0.0  # flights are bridged (BRIDGE_FLIGHTS), not dead-reckoned from take-off
 CALIBRATE_S = 1.0  # speed calibration window (±s); 0 off, < 0 the whole clip
-LOCK_BIAS = 1.0  # the feet's speed is taken as it is (Bandai's feet under-read by ~7 %, others' less)
+LOCK_BIAS = 1.05
+"""The feet's speed is read 5 % up: planted feet read the reference path short on every source (the
+foot-locking path is 2.6–10 % shorter, median per source: feet creep and roll); chosen across
+sources (docs/results.md, "Choosing the default across sources"): 9.8 → 6.6 cm after 5 m on the
+Bandai test split, and a better mean of the leave-one-source-out drifts."""
 TOLERANCE = 0.0
 STILL_POINT = "network"  # lock the stillest point of the supporting foot as the network velocity sees it
 BRIDGE_FLIGHTS = True
@@ -75,6 +79,8 @@ STANDING_LOCK = "lowest"
 """What holds a standing body (both feet down ≥ 0.3 s): ``"lock"``, the lock's own support joint,
 or ``"lowest"``, the lowest foot joint of each frame (:func:`stride.feet.footlock.lowest_joint_steps`)."""
 STANDING_LOCKS = ("lock", "lowest")
+DISTRUST = None
+"""``(r0, r1)`` of :func:`disagreement_confidence` (``None``: off)."""
 
 
 def _long_runs(x: np.ndarray, min_len: int) -> np.ndarray:
@@ -120,6 +126,25 @@ def speed_scale(lock_step: np.ndarray, net_step: np.ndarray, weight: np.ndarray,
         num, den = _window_sums(num, k), _window_sums(den, k)
     log_k = np.log(np.clip((num + prior_cm) / (den + prior_cm), *limits))
     return np.exp(np.sign(log_k) * np.maximum(np.abs(log_k) - tolerance, 0.0))
+
+
+def disagreement_confidence(net_step: np.ndarray, lock_step: np.ndarray, stance: np.ndarray, fps: float,
+                            r0: float, r1: float, window_s: float = 1.0, prior_cm: float = 20.0) -> np.ndarray:
+    """Per-frame confidence (F,) in the feet from how much the network disagrees with them.
+
+    R_t = Σ |d_net − d_lock| / (Σ |d_lock| + P) over the stance frames within ``window_s`` of t
+    (P = ``prior_cm`` keeps R small where the feet have measured little); the confidence is
+    (R − r0) / (r1 − r0) clipped to [0, 1].  A network in its own distribution follows the feet to
+    a few tenths of their step; on a source it never saw its steps can point elsewhere, and its
+    learned contacts are then no guide either.
+
+    Args:
+        net_step, lock_step: ``(F, 2)`` horizontal root steps, cm/frame.  stance: ``(F,)`` bool.
+    """
+    k = max(1, round(window_s * fps))
+    off = _window_sums(np.linalg.norm(net_step - lock_step, axis=1) * stance, k)
+    ref = _window_sums(np.linalg.norm(lock_step, axis=1) * stance, k)
+    return np.clip((off / (ref + prior_cm) - r0) / max(r1 - r0, 1e-9), 0.0, 1.0)
 
 
 def still_point_steps(rel: np.ndarray, support: np.ndarray, net_step: np.ndarray,
@@ -199,7 +224,7 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
          smooth_frames: int = SMOOTH_FRAMES, standing_frames: int = STANDING_FRAMES, learned: bool = True,
          calibrate_s: float | None = CALIBRATE_S, lock_bias: float = LOCK_BIAS, tolerance: float = TOLERANCE,
          still_point: str | None = STILL_POINT, bridge_flights: bool = BRIDGE_FLIGHTS, lock: str = LOCK,
-         standing_lock: str = STANDING_LOCK):
+         standing_lock: str = STANDING_LOCK, distrust: tuple[float, float] | None = DISTRUST):
     """Blend a network :class:`~stride.prediction.core.Trajectory` with foot locking.
 
     Args:
@@ -224,6 +249,9 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
             ``foot-locking-v1``, the earlier default, for comparison).
         standing_lock: while standing, the root steps of the lock's support joint (``"lock"``)
             or of the lowest foot joint (``"lowest"``, :data:`STANDING_LOCK`).
+        distrust: ``(r0, r1)`` or ``(r0, r1, window_s)``: in stance, the confidence in the feet rises from the learned one to
+            1 as the network's disagreement with the planted feet (:func:`disagreement_confidence`)
+            goes from r0 to r1; ``None``: the learned confidence alone.
     Returns a new Trajectory (pelvis and CM replaced; uncertainty and contacts kept).
     """
     w_stance, w_flight = float(np.clip(stance_weight, 0.0, 1.0)), float(np.clip(flight_weight, 0.0, 1.0))
@@ -238,11 +266,14 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
         foot = np.where(np.isin(support, (LEFT_ANKLE, LEFT_TOE)), 0, 1)
         p = prob[np.arange(clip.n_frames), foot]
         confidence = np.clip((p - CONFIDENT[0]) / (CONFIDENT[1] - CONFIDENT[0]), 0.0, 1.0)
+    net_step = np.diff(traj.pelvis[:, [0, 2]], axis=0, prepend=traj.pelvis[:1, [0, 2]])
+    if distrust is not None:  # where the network disagrees with the planted feet, the feet decide
+        confidence = np.maximum(confidence, disagreement_confidence(net_step, lock_step, support >= 0, clip.fps,
+                                                                    *distrust[:2], *distrust[2:3]))
     w = np.where(standing, 1.0, np.where(support >= 0, w_stance * confidence, w_flight))
     k = max(1, round(smooth_frames * clip.fps / 100))
     if k > 1:
         w = np.convolve(np.pad(w, (k // 2, k - 1 - k // 2), mode="edge"), np.ones(k) / k, mode="valid")
-    net_step = np.diff(traj.pelvis[:, [0, 2]], axis=0, prepend=traj.pelvis[:1, [0, 2]])
     stance = np.where(support >= 0, confidence, 0.0)
     calibrate = calibrate_s is not None and calibrate_s != 0
     scale = lambda lock: speed_scale(lock, net_step, stance, clip.fps, None if calibrate_s < 0 else calibrate_s,  # noqa: E731
