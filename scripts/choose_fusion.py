@@ -10,7 +10,9 @@ over those sources of its mean end drift (% of path, clips ≥ 1 m), so that eve
 alike whatever its clip count.  For each source S the candidate with the best score on the
 other sources is picked and reported on S: that is the honest estimate of how the choice does
 on a source it has not seen.  The candidate with the best score on every source is the one to
-make the default.  The clips shorter than 1 m are counted apart (ending further off than
+make the default.  With ``--in-distribution``, only candidates that also hold in distribution
+(the shipped u-net on the Bandai test split: at most 7 cm cumulative error at 5 m, issue 13's
+target) are chosen.  The clips shorter than 1 m are counted apart (ending further off than
 lowest-joint locking + 0.5 cm), a second criterion, not part of the score.
 """
 from __future__ import annotations
@@ -44,16 +46,31 @@ def score(table: dict, sources, candidate: str) -> float:
     return float(np.mean([table[s][candidate] for s in sources]))
 
 
-def tables(d: Path) -> list[str]:
-    """The candidates' table and the held-out choice table (markdown lines)."""
+IN_DISTRIBUTION_CM = 7.0  # issue 13: the default's cumulative error at 5 m on the Bandai test split
+
+
+def in_distribution(metrics: Path) -> dict[str, float]:
+    """``{candidate: mean cumulative error at 5 m, cm}`` of a loso_eval run of the shipped model on
+    the Bandai test split (clips that reach 5 m)."""
+    rows = [r for r in json.loads(metrics.read_text())["clips"] if "methods" in r]
+    return {m: float(np.nanmean(np.array([r["methods"][m]["cum_err_5m"] for r in rows], dtype=float)))
+            for m in rows[0]["methods"]}
+
+
+def tables(d: Path, indist: Path | None = None) -> list[str]:
+    """The candidates' table and the held-out choice table (markdown lines).  With ``indist``
+    (:func:`in_distribution`), only candidates within :data:`IN_DISTRIBUTION_CM` there are chosen."""
     table, short = per_source(d)
     sources = sorted(table)
     candidates = sorted(set.intersection(*(set(v) for v in table.values())))
-    out = ["| candidate | " + " | ".join(sources) + " | mean of the sources | clips < 1 m beyond lowest-joint + 0.5 cm |",
-           "|---|" + "---|" * (len(sources) + 2)]
+    bandai = in_distribution(indist) if indist else {}
+    out = ["| candidate | " + " | ".join(sources) + " | mean of the sources | clips < 1 m beyond lowest-joint + 0.5 cm "
+           "| Bandai test, shipped u-net: cum. error 5 m, cm |", "|---|" + "---|" * (len(sources) + 3)]
     for c in sorted(candidates, key=lambda c: score(table, sources, c)):
         out.append(f"| {c} | " + " | ".join(f"{table[s][c]:.2f}" for s in sources)
-                   + f" | {score(table, sources, c):.2f} | {short[c]} |")
+                   + f" | {score(table, sources, c):.2f} | {short[c]} | {bandai.get(c, float('nan')):.2f} |")
+    if bandai:
+        candidates = [c for c in candidates if bandai.get(c, np.inf) <= IN_DISTRIBUTION_CM]
     out += ["", "| held-out source | chosen on the other sources | its mean drift there, % | the fusion before issue 13 |",
             "|---|---|---|---|"]
     for s in sources:
@@ -68,8 +85,10 @@ def tables(d: Path) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("dir", type=Path)
+    ap.add_argument("--in-distribution", type=Path, help="loso_eval metrics.json of the shipped u-net on the Bandai "
+                    "test split: only candidates within 7 cm at 5 m there are chosen")
     args = ap.parse_args(argv)
-    print("\n".join(tables(args.dir)))
+    print("\n".join(tables(args.dir, args.in_distribution)))
     return 0
 
 

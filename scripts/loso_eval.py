@@ -8,7 +8,7 @@ For each clip (window step 1, as ``stride evaluate``; a clip whose root jumps,
 ``DIR/SOURCE/{clip}.npz`` with the horizontal CM tracks (cm, 100 Hz, aligned at frame 0) of the
 reference and of ``unet`` (the network alone), ``fusion`` (the default fuse), ``foot-locking``
 and ``lowest-joint``, the network's ensemble spread and learned contact probabilities, and ``DIR/SOURCE/metrics.json`` with per-clip metrics of each method
-(:func:`stride.evaluation.metrics.evaluate_clip`) and the clip's path length.
+(:data:`KEPT` of :func:`stride.evaluation.metrics.evaluate_clip`) and the clip's path length.
 ``scripts/loso_table.py DIR`` makes the tables from them.
 """
 from __future__ import annotations
@@ -26,17 +26,25 @@ from stride.prediction.core import Runner, expand_inputs, predict_clip, predict_
 from stride.prediction.fusion import fuse
 
 METHODS = ("unet", "fusion", "foot-locking", "lowest-joint")
-_LOWEST = {"standing_lock": "lowest"}
+KEPT = ("end_drift_cm", "end_drift_pct", "cum_err_5m", "foot_sliding")  # per clip and method, in metrics.json
+BASE = {"standing_lock": "lowest", "stance_weight": 0.9, "lock_bias": 1.0, "learned": True, "calibrate_s": 1.0}
+"""Every variant states all of these (not the defaults of the day, which change)."""
+
+
+def _variant(**kw) -> dict:
+    return {**BASE, **kw}
+
+
 VARIANTS = {  # settings of the fusion measured across sources (fuse's keyword arguments)
-    "fusion, before issue 13": {"standing_lock": "lock", "stance_weight": 0.9, "lock_bias": 1.0},
-    "fusion, standing lowest": _LOWEST,
-    **{f"fusion, standing lowest, lock_bias {b}": {**_LOWEST, "lock_bias": b} for b in (1.03, 1.05, 1.1)},
-    "fusion, standing lowest, stance 1": {**_LOWEST, "stance_weight": 1.0},
-    **{f"fusion, standing lowest, stance 1, lock_bias {b}": {**_LOWEST, "stance_weight": 1.0, "lock_bias": b}
+    "fusion, before issue 13": _variant(standing_lock="lock"),
+    "fusion, standing lowest": _variant(),
+    **{f"fusion, standing lowest, lock_bias {b}": _variant(lock_bias=b) for b in (1.03, 1.05, 1.1)},
+    "fusion, standing lowest, stance 1": _variant(stance_weight=1.0),
+    **{f"fusion, standing lowest, stance 1, lock_bias {b}": _variant(stance_weight=1.0, lock_bias=b)
        for b in (1.03, 1.05)},
-    "fusion, standing lowest, stance 0.5": {**_LOWEST, "stance_weight": 0.5},
-    "fusion, standing lowest, no calibration": {**_LOWEST, "calibrate_s": 0},
-    **{f"fusion, standing lowest, pose contacts{n}": {**_LOWEST, "learned": False, **kw} for n, kw in (
+    "fusion, standing lowest, stance 0.5": _variant(stance_weight=0.5),
+    "fusion, standing lowest, no calibration": _variant(calibrate_s=0),
+    **{f"fusion, standing lowest, pose contacts{n}": _variant(learned=False, **kw) for n, kw in (
         ("", {}), (", lock_bias 1.05", {"lock_bias": 1.05}), (", stance 1", {"stance_weight": 1.0}),
         (", stance 1, lock_bias 1.05", {"stance_weight": 1.0, "lock_bias": 1.05}))},
 }
@@ -60,7 +68,7 @@ def evaluate(path: Path, runner, out_dir: Path) -> dict:
     arrays = {"reference": clip.com.astype(np.float32)}
     for m, t in trajs.items():
         r = M.evaluate_clip(t.joints, clip.joints, t.com, clip.com, fps=clip.fps)
-        row["methods"][m] = {k: v for k, v in r.items() if np.isscalar(v)}
+        row["methods"][m] = {k: round(float(r[k]), 4) for k in KEPT}
         arrays[m] = M.align_start(t.com, clip.com).astype(np.float32)
     arrays["uncertainty"] = trajs["unet"].uncertainty.astype(np.float32)
     if trajs["unet"].contact_prob is not None:
@@ -94,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{f}: {e}", file=sys.stderr)
     meta = {"source": args.source, "model": args.model, "clips": rows,
             "command": "python scripts/loso_eval.py " + " ".join(sys.argv[1:] if argv is None else argv)}
-    (out_dir / "metrics.json").write_text(json.dumps(meta, indent=1, default=float))
+    (out_dir / "metrics.json").write_text(json.dumps(meta, default=float))
     print(f"{args.source}: {len(rows)} clips -> {out_dir}")
     return 0
 

@@ -29,6 +29,7 @@ METHODS = (("default (fusion)", DEFAULT), ("fusion before issue 13", "fusion, be
 LONG_CM = 100.0
 PCT_MARGIN = 1.0
 SHORT_CM = 5.0
+LJ_MARGIN_CM = 0.5
 
 
 def clips(folder: Path) -> list[dict]:
@@ -70,7 +71,7 @@ def drift_rows(d: Path, methods=METHODS) -> list[str]:
 
 def bars(d: Path, method: str = DEFAULT, listing: bool = False) -> tuple[list[str], list[str]]:
     out = ["| source | ≥ 1 m: > best(unet, foot-locking) + 1 pt | ≥ 1 m: > lowest-joint + 1 pt | "
-           "< 1 m: > 5 cm | < 1 m: further than lowest-joint |", "|---|---|---|---|---|"]
+           "< 1 m: > 5 cm | < 1 m: beyond lowest-joint + 0.5 cm |", "|---|---|---|---|---|"]
     missed, total = [], np.zeros(6, int)
     for s in SOURCES:
         if not (d / s / "metrics.json").exists():
@@ -81,7 +82,7 @@ def bars(d: Path, method: str = DEFAULT, listing: bool = False) -> tuple[list[st
         parts = [r for r in long if pct(r, method) > min(pct(r, "unet"), pct(r, "foot-locking")) + PCT_MARGIN]
         lj = [r for r in long if pct(r, method) > pct(r, "lowest-joint") + PCT_MARGIN]
         far = [r for r in short if cm(r, method) > SHORT_CM]
-        beyond = [r for r in short if cm(r, method) > cm(r, "lowest-joint")]
+        beyond = [r for r in short if cm(r, method) > cm(r, "lowest-joint") + LJ_MARGIN_CM]
         counts = np.array([len(parts), len(long), len(lj), len(far), len(short), len(beyond)])
         total += counts
         out.append(f"| {s} | {len(parts)} of {len(long)} | {len(lj)} of {len(long)} | "

@@ -25,10 +25,35 @@ def data_line(train: dict) -> str:
     if not sources or set(sources) == {""}:
         return "- data: Bandai only (see above)"
     held = train.get("holdout") or []
-    return ("- data: " + "; ".join(f"{s} ({n} training clips): {LICENCES.get(s, '?')}" for s, n in sorted(sources.items()))
+    return ("- made by `bash scripts/train_sources.sh` (`all`, then its stage 2 at the end of the script), "
+            "from the cache `stride prepare bandai=... lafan1=... lafan1=... cmu-iclone=... xsens=... -o cache/all` "
+            "(split by take and subject)\n"
+            "- data: " + "; ".join(f"{s} ({n} training clips): {LICENCES.get(s, '?')}" for s, n in sorted(sources.items()))
             + (f"; held out: {', '.join(held)}" if held else "")
             + f"; each source's share of the windows ∝ its window count ^ {train.get('source_balance', 1.0)}. "
             "**Licence of the weights: non-commercial use only** (derived from CC BY-NC data)")
+
+
+def loso_lines(results: Path, name: str) -> list[str]:
+    """The figures of a model evaluated by scripts/loso_eval.py (docs/results/loso_{name}_bandai_test.json:
+    the Bandai test split; docs/results/loso/other-rigs: the rigs no model trained on)."""
+    import numpy as np
+
+    out = []
+    bt = results / f"loso_{name}_bandai_test.json"
+    if bt.exists():
+        rows = [r for r in json.loads(bt.read_text())["clips"] if "methods" in r]
+        cum = {m: float(np.nanmean([r["methods"][m]["cum_err_5m"] for r in rows])) for m in ("unet", "fusion")}
+        out.append(f"- Bandai test split ({len(rows)} clips, `scripts/loso_eval.py`): cumulative error at 5 m "
+                   f"{cum['unet']:.1f} cm alone, {cum['fusion']:.1f} cm in the default fusion")
+    rigs = results / "loso" / "other-rigs" / "metrics.json"
+    if rigs.exists() and name in json.loads(rigs.read_text())["model"]:
+        rows = [r for r in json.loads(rigs.read_text())["clips"] if "methods" in r and r["path_cm"] >= 100]
+        drift = {m: float(np.mean([r["methods"][m]["end_drift_pct"] for r in rows])) for m in ("unet", "fusion")}
+        out.append(f"- other rigs ({len(rows)} clips ≥ 1 m, never trained on): end drift {drift['unet']:.1f} % of the "
+                   f"path alone, {drift['fusion']:.1f} % in the default fusion; leave-one-source-out estimates for "
+                   "the sources it was trained on: docs/results.md, \"Leave one source out\"")
+    return out + ([""] if out else [])
 
 
 def main() -> None:
@@ -97,6 +122,7 @@ def main() -> None:
                   f"{best.get('epoch')}; last: {h[-1]['val_loss']:.4f}" if h else "- no history",
                   "- loss per epoch (validation): " + ", ".join(format(r["val_loss"], ".4f") for r in h),
                   f"- convergence: {convergence(name, h)}; loss curve: docs/results/loss_{name}.png", ""]
+        lines += loso_lines(root / "docs" / "results", name)
         m = metrics.get("methods", {}).get(name)
         if m:
             t, c = m["overall"]["table1_pooled_frames"], m["overall"]["clip_mean"]

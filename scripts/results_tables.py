@@ -318,7 +318,7 @@ def loso_tables(d: Path) -> dict[str, str]:
     import loso_table
 
     return {"loso": "\n".join(loso_table.drift_rows(d)), "loso_bars": "\n".join(loso_table.bars(d)[0]),
-            "loso_choice": "\n".join(choose_fusion.tables(d))}
+            "loso_choice": "\n".join(choose_fusion.tables(d, RESULTS / "loso_in_distribution.json"))}
 
 
 def suit_feet(d: dict) -> str:

@@ -24,7 +24,7 @@ def _add_relay(sub) -> None:
     p = sub.add_parser("relay", help="add stride's global position to a live VMC (OSC) stream")
     p.add_argument("--listen", default=DEFAULT_LISTEN, help=f"HOST:PORT to receive on (default {DEFAULT_LISTEN})")
     p.add_argument("--forward", default=DEFAULT_FORWARD, help=f"HOST:PORT to send to (default {DEFAULT_FORWARD})")
-    p.add_argument("--model", default="unet", help="shipped model (unet, cnn, unet-rwi) or checkpoint path")
+    p.add_argument("--model", default="unet", help="shipped model (unet, cnn, unet-rwi, unet-sources) or checkpoint path")
     p.add_argument("--delay", type=int, default=DEFAULT_DELAY,
                    help=f"frames (100 Hz) each frame is held back for a better estimate (default {DEFAULT_DELAY})")
     p.add_argument("--method", choices=("fusion", "unet"), default=None,

@@ -106,7 +106,7 @@ def export_onnx(checkpoint_or_name: str | os.PathLike, out_path: str | os.PathLi
 
 def register_cli(sub) -> None:
     p = sub.add_parser("export", help="export a trained model to ONNX (normalisation included), verified")
-    p.add_argument("model", help="checkpoint .pt or shipped model name (unet, cnn, unet-rwi)")
+    p.add_argument("model", help="checkpoint .pt or shipped model name (unet, cnn, unet-rwi, unet-sources)")
     p.add_argument("-o", "--out", required=True, help="ONNX file to write")
     p.add_argument("--batch", type=int, default=None, help="fixed batch size (default: dynamic)")
 

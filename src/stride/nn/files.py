@@ -11,7 +11,7 @@ import os
 from pathlib import Path
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
-SHIPPED = ("unet", "cnn", "unet-rwi")
+SHIPPED = ("unet", "cnn", "unet-rwi", "unet-sources")
 """Names of the models shipped in ``stride/models/{name}.pt`` and ``.onnx`` (trained on Bandai: ALL and RWI)."""
 
 
