@@ -6,8 +6,9 @@ predicted by a model trained without that source, next to the pose-only baseline
 For each clip (window step 1, as ``stride evaluate``; a clip whose root jumps,
 :func:`stride.features.trim_jumps`, from after the jump) the network runs once; the script writes
 ``DIR/SOURCE/{clip}.npz`` with the horizontal CM tracks (cm, 100 Hz, aligned at frame 0) of the
-reference and of ``unet`` (the network alone), ``fusion`` (the default fuse), ``foot-locking``
-and ``lowest-joint``, the network's ensemble spread and learned contact probabilities, and ``DIR/SOURCE/metrics.json`` with per-clip metrics of each method
+reference and of ``unet`` (the network alone), ``fusion`` (the default fuse), each of
+:data:`VARIANTS`, ``foot-locking`` and ``lowest-joint``, the network's ensemble spread and learned
+contact probabilities; and ``DIR/SOURCE/metrics.json`` with per-clip metrics of each method
 (:data:`KEPT` of :func:`stride.evaluation.metrics.evaluate_clip`) and the clip's path length.
 ``scripts/loso_table.py DIR`` makes the tables from them.
 """

@@ -45,23 +45,26 @@ def cm(r: dict, method: str) -> float:
     return r["methods"][method]["end_drift_cm"]
 
 
+def sources(d: Path):
+    """``(source, model, long clips, short clips)`` of every source folder present in ``d``."""
+    for s in SOURCES:
+        if (d / s / "metrics.json").exists():
+            rows = clips(d / s)
+            yield (s, json.loads((d / s / "metrics.json").read_text())["model"],
+                   [r for r in rows if r["path_cm"] >= LONG_CM], [r for r in rows if r["path_cm"] < LONG_CM])
+
+
 def drift_rows(d: Path, methods=METHODS) -> list[str]:
     out = ["| source (clips ≥ 1 m / < 1 m), model | " + " | ".join(m[0] for m in methods) + " |",
            "|---|" + "---|" * len(methods)]
     pooled = {m: [] for _, m in methods}
-    for s in SOURCES:
-        if not (d / s / "metrics.json").exists():
-            continue
-        rows = clips(d / s)
-        long = [r for r in rows if r["path_cm"] >= LONG_CM]
-        short = [r for r in rows if r["path_cm"] < LONG_CM]
+    for s, model, long, short in sources(d):
         cells = []
         for _, m in methods:
             v = [pct(r, m) for r in long]
             pooled[m] += v
             cell = f"{np.mean(v):.1f} / {np.median(v):.1f}" if v else "–"
             cells.append(cell + (f" · {np.mean([cm(r, m) for r in short]):.1f} cm" if short else ""))
-        model = json.loads((d / s / "metrics.json").read_text())["model"]
         out.append(f"| {s} ({len(long)} / {len(short)}), `{model}` | " + " | ".join(cells) + " |")
     n = len(pooled[methods[0][1]])
     out.append(f"| **all {n} clips ≥ 1 m** | " + " | ".join(
@@ -73,12 +76,7 @@ def bars(d: Path, method: str = DEFAULT, listing: bool = False) -> tuple[list[st
     out = ["| source | ≥ 1 m: > best(unet, foot-locking) + 1 pt | ≥ 1 m: > lowest-joint + 1 pt | "
            "< 1 m: > 5 cm | < 1 m: beyond lowest-joint + 0.5 cm |", "|---|---|---|---|---|"]
     missed, total = [], np.zeros(6, int)
-    for s in SOURCES:
-        if not (d / s / "metrics.json").exists():
-            continue
-        rows = clips(d / s)
-        long = [r for r in rows if r["path_cm"] >= LONG_CM]
-        short = [r for r in rows if r["path_cm"] < LONG_CM]
+    for s, _, long, short in sources(d):
         parts = [r for r in long if pct(r, method) > min(pct(r, "unet"), pct(r, "foot-locking")) + PCT_MARGIN]
         lj = [r for r in long if pct(r, method) > pct(r, "lowest-joint") + PCT_MARGIN]
         far = [r for r in short if cm(r, method) > SHORT_CM]

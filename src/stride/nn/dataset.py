@@ -8,8 +8,9 @@ given the same name count as one) converts every clip once with :func:`stride.fe
 * ``CACHE/frames.npz`` — the per-frame arrays of all clips concatenated (``pose``,
   ``heading``, ``cm``, ``root``; see :func:`~stride.features.frame_arrays`);
 * ``CACHE/manifest.json`` — one entry per clip (name, source, group, content, style, split,
-  first frame in the arrays, frame count, leg length in cm, source units) and the clips that
-  failed, each with the reason.
+  first frame in the arrays, frame count, leg length in cm, source units and up axis, the floor
+  height found, :func:`floor_of`, and the frames kept when its root jumps,
+  :func:`stride.features.trim_jumps`) and the clips that failed, each with the reason.
 
 Labels come from Bandai-style file names ``dataset-N_{content}_{style}_{id}.bvh``; other
 names get content ``unknown``.  The split is deterministic and by **group** (:func:`group_of`:
