@@ -344,3 +344,17 @@ def test_disagreement_confidence_rises_where_the_network_leaves_the_feet():
     c = disagreement_confidence(net, lock, np.ones(F, bool), 100.0, 0.3, 0.5, window_s=0.5)
     assert np.all(c[:140] == 0.0) and np.all(c[260:] == 1.0)  # R = 0 before, sqrt(2) after
     assert np.all(disagreement_confidence(net, lock, np.zeros(F, bool), 100.0, 0.3, 0.5) == 0.0)  # no stance: no evidence
+
+
+def test_switch_drops_the_learned_contacts_of_a_network_far_from_the_feet(samples, tiny_model):
+    """The tiny network walks ~1 cm/frame whatever the pose: on the standing wave clip it is far from
+    the feet (clip_disagreement >> 1), so fuse(switch=...) fuses with the pose-based contacts."""
+    from stride.prediction.fusion import clip_disagreement, fuse
+
+    raw = predict(samples["bandai_wave"], model=tiny_model, method="unet")
+    assert clip_disagreement(raw) > 5.0
+    pose = fuse(raw, learned=False, stance_weight=1.0)
+    np.testing.assert_array_equal(fuse(raw, switch=1.0).pelvis, pose.pelvis)
+    np.testing.assert_array_equal(fuse(raw, switch=1e9).pelvis, fuse(raw).pelvis)  # below the switch: unchanged
+    truth = dataclasses.replace(raw, pelvis=raw.clip.joints[:, 0].copy())  # the file's own root: no disagreement
+    assert clip_disagreement(truth) < 0.5

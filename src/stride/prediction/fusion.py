@@ -81,6 +81,9 @@ or ``"lowest"``, the lowest foot joint of each frame (:func:`stride.feet.footloc
 STANDING_LOCKS = ("lock", "lowest")
 DISTRUST = None
 """``(r0, r1)`` of :func:`disagreement_confidence` (``None``: off)."""
+SWITCH = None
+"""Clip-level disagreement above which the fusion drops the learned contacts (:func:`clip_disagreement`;
+``None``: never).  Measured, not yet the default: docs/results.md, "A per-clip switch"."""
 
 
 def _long_runs(x: np.ndarray, min_len: int) -> np.ndarray:
@@ -126,6 +129,20 @@ def speed_scale(lock_step: np.ndarray, net_step: np.ndarray, weight: np.ndarray,
         num, den = _window_sums(num, k), _window_sums(den, k)
     log_k = np.log(np.clip((num + prior_cm) / (den + prior_cm), *limits))
     return np.exp(np.sign(log_k) * np.maximum(np.abs(log_k) - tolerance, 0.0))
+
+
+def clip_disagreement(traj) -> float:
+    """How far the network's path leaves the feet's over a whole clip:
+    Σ_t |Δpelvis_net − Δpelvis_lock| / (path length of the foot-locking CM), with the lock
+    :func:`stride.feet.footlock.foot_locking` on the pose alone.  In distribution a network's
+    long clips stay below ~0.5; a network on a source it never saw goes above (docs/results.md)."""
+    from stride.feet.footlock import foot_locking
+
+    clip = traj.clip
+    lock = foot_locking(clip.joints, clip.fps)[:, [0, 2]]
+    off = np.linalg.norm(np.diff(traj.pelvis[:, [0, 2]], axis=0) - np.diff(lock, axis=0), axis=1).sum()
+    path = np.linalg.norm(np.diff(lock + clip.com_offset[:, [0, 2]], axis=0), axis=1).sum()
+    return float(off / max(path, 1e-6))
 
 
 def disagreement_confidence(net_step: np.ndarray, lock_step: np.ndarray, stance: np.ndarray, fps: float,
@@ -224,7 +241,8 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
          smooth_frames: int = SMOOTH_FRAMES, standing_frames: int = STANDING_FRAMES, learned: bool = True,
          calibrate_s: float | None = CALIBRATE_S, lock_bias: float = LOCK_BIAS, tolerance: float = TOLERANCE,
          still_point: str | None = STILL_POINT, bridge_flights: bool = BRIDGE_FLIGHTS, lock: str = LOCK,
-         standing_lock: str = STANDING_LOCK, distrust: tuple[float, float] | None = DISTRUST):
+         standing_lock: str = STANDING_LOCK, distrust: tuple[float, float] | None = DISTRUST,
+         switch: float | None = SWITCH):
     """Blend a network :class:`~stride.prediction.core.Trajectory` with foot locking.
 
     Args:
@@ -252,8 +270,14 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
         distrust: ``(r0, r1)`` or ``(r0, r1, window_s)``: in stance, the confidence in the feet rises from the learned one to
             1 as the network's disagreement with the planted feet (:func:`disagreement_confidence`)
             goes from r0 to r1; ``None``: the learned confidence alone.
+        switch: when the clip's :func:`clip_disagreement` exceeds it, fuse with the pose-based
+            contacts and full stance weight instead (``learned=False, stance_weight=1``): a network
+            that far from the feet has not seen this source, and its contacts mislead.
     Returns a new Trajectory (pelvis and CM replaced; uncertainty and contacts kept).
     """
+    if switch is not None and learned and traj.contact_prob is not None and clip_disagreement(traj) > switch:
+        return fuse(traj, 1.0, flight_weight, smooth_frames, standing_frames, False, calibrate_s, lock_bias,
+                    tolerance, still_point, bridge_flights, lock, standing_lock, distrust, None)
     w_stance, w_flight = float(np.clip(stance_weight, 0.0, 1.0)), float(np.clip(flight_weight, 0.0, 1.0))
     clip = traj.clip
     rel = clip.joints - clip.joints[:, :1]
