@@ -16,7 +16,8 @@ planted foot is reliable on every rig (stance is rig-independent by nature).  Pe
    "Baselines on every source").
 2. **Lock step** d_lock: the root step that keeps the supporting foot still — its stillest
    point on the heel → toe line according to the network's velocity (:func:`still_point_steps`),
-   or the lock's ankle/toe joint while standing and when ``still_point`` is off.
+   or the lock's ankle/toe joint when ``still_point`` is off; while standing, the lowest foot
+   joint of each frame (``standing_lock="lowest"``, as lowest-joint locking).
 3. **Speed calibration**: the network's step is scaled by k_t, the ratio of the speed the
    planted feet measure to the network's over ±1 s of stance (:func:`speed_scale`).  A new rig
    or style makes the network run fast or slow; the feet do not care.
@@ -267,8 +268,8 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
             ``foot-locking-v1``, the earlier default, for comparison).
         standing_lock: while standing, the root steps of the lock's support joint (``"lock"``)
             or of the lowest foot joint (``"lowest"``, :data:`STANDING_LOCK`).
-        distrust: ``(r0, r1)`` or ``(r0, r1, window_s)``: in stance, the confidence in the feet rises from the learned one to
-            1 as the network's disagreement with the planted feet (:func:`disagreement_confidence`)
+        distrust: ``(r0, r1)`` or ``(r0, r1, window_s)``: in stance, the confidence in the feet
+            rises from the learned one to 1 as the network's disagreement with the planted feet (:func:`disagreement_confidence`)
             goes from r0 to r1; ``None``: the learned confidence alone.
         switch: when the clip's :func:`clip_disagreement` exceeds it, fuse with the pose-based
             contacts and full stance weight instead (``learned=False, stance_weight=1``): a network
@@ -276,8 +277,10 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
     Returns a new Trajectory (pelvis and CM replaced; uncertainty and contacts kept).
     """
     if switch is not None and learned and traj.contact_prob is not None and clip_disagreement(traj) > switch:
-        return fuse(traj, 1.0, flight_weight, smooth_frames, standing_frames, False, calibrate_s, lock_bias,
-                    tolerance, still_point, bridge_flights, lock, standing_lock, distrust, None)
+        return fuse(traj, stance_weight=1.0, flight_weight=flight_weight, smooth_frames=smooth_frames,
+                    standing_frames=standing_frames, learned=False, calibrate_s=calibrate_s, lock_bias=lock_bias,
+                    tolerance=tolerance, still_point=still_point, bridge_flights=bridge_flights, lock=lock,
+                    standing_lock=standing_lock, distrust=distrust, switch=None)
     w_stance, w_flight = float(np.clip(stance_weight, 0.0, 1.0)), float(np.clip(flight_weight, 0.0, 1.0))
     clip = traj.clip
     rel = clip.joints - clip.joints[:, :1]
