@@ -23,22 +23,20 @@ from pathlib import Path
 
 import numpy as np
 
-LONG_CM = 100.0
+from loso_table import LJ_MARGIN_CM, cm, pct, sources
 
 
 def per_source(d: Path) -> tuple[dict[str, dict[str, float]], dict[str, int]]:
     """``{source: {candidate: mean end drift % over its clips >= 1 m}}`` and, per candidate, on how
     many clips < 1 m of all sources it ends more than 0.5 cm further off than lowest-joint locking."""
     out, short = {}, {}
-    for f in sorted(d.glob("*/metrics.json")):
-        rows = [r for r in json.loads(f.read_text())["clips"] if "methods" in r]
-        long = [r for r in rows if r["path_cm"] >= LONG_CM]
-        names = [m for m in rows[0]["methods"] if m.startswith("fusion,")]  # "fusion": the default of the day
+    for s, _, long, shorter in sources(d):
+        # the plain "fusion" is the default of the day: left out
+        names = [m for m in (long or shorter)[0]["methods"] if m.startswith("fusion,")]
         for m in names:
-            short[m] = short.get(m, 0) + sum(r["methods"][m]["end_drift_cm"] > r["methods"]["lowest-joint"]["end_drift_cm"]
-                                             + 0.5 for r in rows if r["path_cm"] < LONG_CM)
+            short[m] = short.get(m, 0) + sum(cm(r, m) > cm(r, "lowest-joint") + LJ_MARGIN_CM for r in shorter)
         if long:
-            out[f.parent.name] = {m: float(np.mean([r["methods"][m]["end_drift_pct"] for r in long])) for m in names}
+            out[s] = {m: float(np.mean([pct(r, m) for r in long])) for m in names}
     return out, short
 
 

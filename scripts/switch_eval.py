@@ -17,13 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
-A = "fusion, standing lowest, lock_bias 1.05"
+from loso_table import DEFAULT as A
+from stride.evaluation import metrics as M
+
 B = "fusion, standing lowest, pose contacts, stance 1, lock_bias 1.05"
 TAUS = (0.3, 0.4, 0.5, 0.6, 0.8, 1.0)
-
-
-def pathlen(x: np.ndarray) -> float:
-    return float(np.linalg.norm(np.diff(x, axis=0), axis=1).sum())
 
 
 def clips(folder: Path) -> np.ndarray:
@@ -32,11 +30,12 @@ def clips(folder: Path) -> np.ndarray:
     out = []
     for r in rows:
         z = np.load(folder / f"{Path(r['file']).stem}.npz")
-        u, f, ref = (z[k][:, [0, 2]] for k in ("unet", "foot-locking", "reference"))
-        R = np.linalg.norm(np.diff(u, axis=0) - np.diff(f, axis=0), axis=1).sum() / max(pathlen(f), 1e-6)
-        L = pathlen(ref)
-        drift = [100 * np.linalg.norm(z[k][-1, [0, 2]] - ref[-1]) / L if L > 0 else np.nan for k in (A, B)]
-        out.append([R, L, *drift, r["methods"][A]["cum_err_5m"], r["methods"][B]["cum_err_5m"]])
+        u, f = (z[k][:, [0, 2]] for k in ("unet", "foot-locking"))
+        off = np.linalg.norm(np.diff(u, axis=0) - np.diff(f, axis=0), axis=1).sum()
+        R = off / max(M.path_length(z["foot-locking"])[-1], 1e-6)
+        drift = [M.end_drift(z[k], z["reference"])[1] for k in (A, B)]
+        out.append([R, M.path_length(z["reference"])[-1], *drift,
+                    r["methods"][A]["cum_err_5m"], r["methods"][B]["cum_err_5m"]])
     return np.array(out, float)
 
 

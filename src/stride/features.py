@@ -22,7 +22,7 @@ forward = the body's forward at the window's first frame, projected on the groun
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 
@@ -178,8 +178,7 @@ def trim_jumps(clip: Clip, max_step_leg: float = JUMP_LEG) -> tuple[Clip, tuple[
 
 def crop_clip(clip: Clip, first: int, end: int) -> Clip:
     """Frames ``first:end`` of a clip (a new :class:`Clip`; cached properties recomputed)."""
-    return Clip(joints=clip.joints[first:end], lumbar=clip.lumbar[first:end], fps=clip.fps, name=clip.name,
-                scale_cm=clip.scale_cm, units=clip.units, up=clip.up, floor=clip.floor, mapping=clip.mapping)
+    return replace(clip, joints=clip.joints[first:end], lumbar=clip.lumbar[first:end])
 
 
 def frame_arrays(clip: Clip) -> dict[str, np.ndarray]:
