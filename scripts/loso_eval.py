@@ -9,7 +9,8 @@ For each clip (window step 1, as ``stride evaluate``; a clip whose root jumps,
 reference and of ``unet`` (the network alone), ``fusion`` (the default fuse), each of
 :data:`VARIANTS`, ``foot-locking`` and ``lowest-joint``, the network's ensemble spread and learned
 contact probabilities; and ``DIR/SOURCE/metrics.json`` with per-clip metrics of each method
-(:data:`KEPT` of :func:`stride.evaluation.metrics.evaluate_clip`) and the clip's path length.
+(:func:`kept_metrics`: those of :func:`stride.evaluation.metrics.evaluate_clip` it keeps) and the
+clip's path length.
 ``scripts/loso_table.py DIR`` makes the tables from them.
 """
 from __future__ import annotations
@@ -23,11 +24,11 @@ import numpy as np
 
 from stride.evaluation import metrics as M
 from stride.features import DEFAULT_FPS, load_clip, trim_jumps
+from stride.skeleton import FEET
 from stride.prediction.core import Runner, expand_inputs, predict_clip, predict_method
 from stride.prediction.fusion import fuse
 
 METHODS = ("unet", "fusion", "foot-locking", "lowest-joint")
-KEPT = ("end_drift_cm", "end_drift_pct", "cum_err_5m", "foot_sliding")  # per clip and method, in metrics.json
 BASE = {"standing_lock": "lowest", "stance_weight": 0.9, "lock_bias": 1.0, "learned": True, "calibrate_s": 1.0}
 """Every variant states all of these (not the defaults of the day, which change)."""
 
@@ -60,6 +61,17 @@ def tracks(clip, runner) -> dict:
     return out
 
 
+def kept_metrics(traj, clip) -> dict[str, float]:
+    """End drift (cm, % of path), cumulative error at 5 m (cm) and foot sliding of one prediction,
+    computed as :func:`stride.evaluation.metrics.evaluate_clip` does, without the metrics not kept."""
+    cm, pct = M.end_drift(traj.com, clip.com)
+    feet = list(FEET)
+    out = {"end_drift_cm": cm, "end_drift_pct": pct,
+           "cum_err_5m": M.cumulative_error_vs_distance(traj.com, clip.com, (5,))[5],
+           "foot_sliding": M.foot_sliding(traj.joints[:, feet], clip.joints[:, feet], clip.fps)}
+    return {k: round(float(v), 4) for k, v in out.items()}
+
+
 def evaluate(path: Path, runner, out_dir: Path) -> dict:
     full = load_clip(path, fps=DEFAULT_FPS)
     clip, kept = trim_jumps(full)  # the CMU clips' prepended T-pose elsewhere: evaluated after it
@@ -68,8 +80,7 @@ def evaluate(path: Path, runner, out_dir: Path) -> dict:
            "methods": {}, **({"kept_frames": list(kept)} if kept != (0, full.n_frames) else {})}
     arrays = {"reference": clip.com.astype(np.float32)}
     for m, t in trajs.items():
-        r = M.evaluate_clip(t.joints, clip.joints, t.com, clip.com, fps=clip.fps)
-        row["methods"][m] = {k: round(float(r[k]), 4) for k in KEPT}
+        row["methods"][m] = kept_metrics(t, clip)
         arrays[m] = M.align_start(t.com, clip.com).astype(np.float32)
     arrays["uncertainty"] = trajs["unet"].uncertainty.astype(np.float32)
     if trajs["unet"].contact_prob is not None:

@@ -276,6 +276,8 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
             that far from the feet has not seen this source, and its contacts mislead.
     Returns a new Trajectory (pelvis and CM replaced; uncertainty and contacts kept).
     """
+    if standing_lock not in STANDING_LOCKS:
+        raise ValueError(f"standing_lock must be one of {STANDING_LOCKS}, got {standing_lock!r}")
     if switch is not None and learned and traj.contact_prob is not None and clip_disagreement(traj) > switch:
         return fuse(traj, stance_weight=1.0, flight_weight=flight_weight, smooth_frames=smooth_frames,
                     standing_frames=standing_frames, learned=False, calibrate_s=calibrate_s, lock_bias=lock_bias,
@@ -313,8 +315,6 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
         lock_step = np.where(walking[:, None], still_point_steps(rel, support, guide), lock_step)
     if calibrate:
         net_step = net_step * scale(lock_step)
-    if standing_lock not in STANDING_LOCKS:
-        raise ValueError(f"standing_lock must be one of {STANDING_LOCKS}, got {standing_lock!r}")
     if standing_lock == "lowest":
         lock_step = np.where(standing[:, None], lowest_joint_steps(rel)[0], lock_step)
     step = w[:, None] * lock_step + (1.0 - w[:, None]) * net_step
