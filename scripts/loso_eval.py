@@ -29,7 +29,8 @@ from stride.prediction.core import Runner, expand_inputs, predict_clip, predict_
 from stride.prediction.fusion import fuse
 
 METHODS = ("unet", "fusion", "foot-locking", "lowest-joint")
-BASE = {"standing_lock": "lowest", "stance_weight": 0.9, "lock_bias": 1.0, "learned": True, "calibrate_s": 1.0}
+BASE = {"standing_lock": "lowest", "stance_weight": 0.9, "lock_bias": 1.0, "learned": True, "calibrate_s": 1.0,
+        "switch": None}
 """Every variant states all of these (not the defaults of the day, which change)."""
 
 
@@ -41,6 +42,7 @@ VARIANTS = {  # settings of the fusion measured across sources (fuse's keyword a
     "fusion, before issue 13": _variant(standing_lock="lock"),
     "fusion, standing lowest": _variant(),
     **{f"fusion, standing lowest, lock_bias {b}": _variant(lock_bias=b) for b in (1.03, 1.05, 1.1)},
+    "fusion, standing lowest, lock_bias 1.05, switch 0.4-0.8": _variant(lock_bias=1.05, switch=(0.4, 0.8)),
     "fusion, standing lowest, stance 1": _variant(stance_weight=1.0),
     **{f"fusion, standing lowest, stance 1, lock_bias {b}": _variant(stance_weight=1.0, lock_bias=b)
        for b in (1.03, 1.05)},

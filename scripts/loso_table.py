@@ -21,10 +21,13 @@ from pathlib import Path
 import numpy as np
 
 SOURCES = ("bandai60", "lafan1", "cmu-iclone", "xsens", "other-rigs")
-DEFAULT = "fusion, standing lowest, lock_bias 1.05"
+DEFAULT = "fusion, standing lowest, lock_bias 1.05, switch 0.4-0.8"
 """The fusion's default settings (stride.prediction.fusion), by their explicit name in loso_eval's
 VARIANTS: the ``fusion`` entry of a run is whatever the default was when it ran."""
-METHODS = (("default (fusion)", DEFAULT), ("fusion before issue 13", "fusion, before issue 13"), ("unet", "unet"),
+NO_SWITCH = "fusion, standing lowest, lock_bias 1.05"
+"""The default before the per-clip switch (session 4 of issue 13)."""
+METHODS = (("default (fusion)", DEFAULT), ("fusion without the switch", NO_SWITCH),
+           ("fusion before issue 13", "fusion, before issue 13"), ("unet", "unet"),
            ("foot-locking", "foot-locking"), ("lowest-joint", "lowest-joint"))
 LONG_CM = 100.0
 PCT_MARGIN = 1.0

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from loso_table import DEFAULT as A
+from loso_table import NO_SWITCH as A
 from stride.evaluation import metrics as M
 
 B = "fusion, standing lowest, pose contacts, stance 1, lock_bias 1.05"

@@ -310,6 +310,35 @@ def test_live_fusion_follows_the_offline_fusion(samples):
     assert end[(16, "fusion")] < 0.75 * end[(16, "unet")]  # measured 10.7 vs 22.2 cm
 
 
+class _BackwardsRunner(Runner):
+    """The shipped u-net with its forward velocity negated: a network far from the feet."""
+
+    def __call__(self, x):
+        out = super().__call__(x).copy()
+        out[..., 0] *= -1.0  # (windows, T, channels): forward, lateral, height, contacts
+        return out
+
+
+def test_live_fusion_switches_on_the_streams_disagreement(samples):
+    """The live per-clip switch decides on the disagreement of the stream so far: it follows the
+    offline R (the shipped u-net: 0.12 vs 0.11 on a walk, below r0), and for a network walking
+    backwards (R ≈ 2) the stream, like the offline default, fuses with the pose-based contacts."""
+    from stride.prediction.fusion import SWITCH, clip_disagreement, fuse
+    from stride.prediction.core import predict_clip
+
+    clip = load_clip(samples["bandai_walk"])
+    for runner, low in ((Runner("unet", threads=1), True), (_BackwardsRunner("unet", threads=1), False)):
+        raw = predict_clip(clip, runner, step=1)
+        sp = StreamingPredictor(runner, delay=64, start=clip.com[0])
+        com = np.array([e.com for e in streamed(sp, clip)])
+        assert sp.disagreement == pytest.approx(clip_disagreement(raw), abs=0.03)
+        assert (sp.disagreement < SWITCH[0]) == low and (sp.disagreement > SWITCH[1]) != low
+        expected = fuse(raw, switch=None) if low else fuse(raw, learned=False, stance_weight=1.0)
+        np.testing.assert_array_equal(fuse(raw).com, expected.com)
+        assert np.abs(com - expected.com).max() < 2.0  # cm (measured 0.4 and 0.8)
+    assert np.abs(fuse(raw, switch=None).com - expected.com).max() > 100.0  # the switch matters there
+
+
 def test_live_fusion_needs_a_contact_head(tiny_model):
     assert StreamingPredictor(tiny_model).method == "unet"  # no contact head: the network alone
     with pytest.raises(ValueError, match="contact head"):
@@ -355,6 +384,26 @@ def test_switch_drops_the_learned_contacts_of_a_network_far_from_the_feet(sample
     assert clip_disagreement(raw) > 5.0
     pose = fuse(raw, learned=False, stance_weight=1.0)
     np.testing.assert_array_equal(fuse(raw, switch=1.0).pelvis, pose.pelvis)
-    np.testing.assert_array_equal(fuse(raw, switch=1e9).pelvis, fuse(raw).pelvis)  # below the switch: unchanged
+    np.testing.assert_array_equal(fuse(raw).pelvis, pose.pelvis)  # the default switch, (0.4, 0.8)
+    np.testing.assert_array_equal(fuse(raw, switch=1e9).pelvis, fuse(raw, switch=None).pelvis)  # below it: unchanged
     truth = dataclasses.replace(raw, pelvis=raw.clip.joints[:, 0].copy())  # the file's own root: no disagreement
     assert clip_disagreement(truth) < 0.5
+
+
+def test_switch_blends_the_two_fusions_between_r0_and_r1(samples):
+    """The shipped u-net in distribution stays below r0 (the default is its own fusion); a given R
+    between r0 and r1 gives exactly the blend of the two fusions, which differ by cm on a walk."""
+    from stride.prediction.fusion import SWITCH, clip_disagreement, fuse, switch_weight
+
+    raw = predict(samples["bandai_walk"], method="unet")
+    assert clip_disagreement(raw) < SWITCH[0]
+    own, pose = fuse(raw, switch=None), fuse(raw, learned=False, stance_weight=1.0)
+    assert np.abs(own.pelvis - pose.pelvis).max() > 10.0
+    np.testing.assert_array_equal(fuse(raw).pelvis, own.pelvis)
+    half = fuse(raw, disagreement=0.6)
+    assert switch_weight(0.6, SWITCH) == pytest.approx(0.5)
+    np.testing.assert_allclose(half.pelvis, (own.pelvis + pose.pelvis) / 2, atol=1e-9)
+    np.testing.assert_allclose(half.com, (own.com + pose.com) / 2, atol=1e-9)
+    assert switch_weight(0.39, SWITCH) == 0.0 and switch_weight(0.81, SWITCH) == 1.0
+    with pytest.raises(ValueError, match="r0 <= r1"):
+        switch_weight(0.5, (0.8, 0.4))

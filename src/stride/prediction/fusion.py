@@ -82,9 +82,12 @@ or ``"lowest"``, the lowest foot joint of each frame (:func:`stride.feet.footloc
 STANDING_LOCKS = ("lock", "lowest")
 DISTRUST = None
 """``(r0, r1)`` of :func:`disagreement_confidence` (``None``: off)."""
-SWITCH = None
-"""Clip-level disagreement above which the fusion drops the learned contacts (:func:`clip_disagreement`;
-``None``: never).  Measured, not yet the default: docs/results.md, "A per-clip switch"."""
+SWITCH = (0.4, 0.8)
+"""``(r0, r1)``: as the clip's disagreement R (:func:`clip_disagreement`) goes from r0 to r1, the fusion
+hands over from the learned contacts to the pose-based ones at full stance weight
+(:func:`switch_weight`; ``None``: never).  Chosen across sources by leave one source out
+(docs/results.md, "A per-clip switch"): the mean drift of the held-out sources 9.1 → 7.4 %, the
+Bandai test split 6.6 → 6.8 cm after 5 m."""
 
 
 def _long_runs(x: np.ndarray, min_len: int) -> np.ndarray:
@@ -132,18 +135,38 @@ def speed_scale(lock_step: np.ndarray, net_step: np.ndarray, weight: np.ndarray,
     return np.exp(np.sign(log_k) * np.maximum(np.abs(log_k) - tolerance, 0.0))
 
 
-def clip_disagreement(traj) -> float:
-    """How far the network's path leaves the feet's over a whole clip:
-    Σ_t |Δpelvis_net − Δpelvis_lock| / (path length of the foot-locking CM), with the lock
-    :func:`stride.feet.footlock.foot_locking` on the pose alone.  In distribution a network's
-    long clips stay below ~0.5; a network on a source it never saw goes above (docs/results.md)."""
+def disagreement_steps(traj) -> tuple[np.ndarray, np.ndarray]:
+    """Per step t → t + 1, ``(off, path)`` ``(F − 1,)`` cm: |Δpelvis_net − Δpelvis_lock| and the step
+    of the foot-locking CM, with the lock :func:`stride.feet.footlock.foot_locking` on the pose
+    alone.  :func:`clip_disagreement` is Σ off / Σ path; a stream adds them up as it goes."""
     from stride.feet.footlock import foot_locking
 
     clip = traj.clip
     lock = foot_locking(clip.joints, clip.fps)[:, [0, 2]]
-    off = np.linalg.norm(np.diff(traj.pelvis[:, [0, 2]], axis=0) - np.diff(lock, axis=0), axis=1).sum()
-    path = np.linalg.norm(np.diff(lock + clip.com_offset[:, [0, 2]], axis=0), axis=1).sum()
-    return float(off / max(path, 1e-6))
+    off = np.linalg.norm(np.diff(traj.pelvis[:, [0, 2]], axis=0) - np.diff(lock, axis=0), axis=1)
+    path = np.linalg.norm(np.diff(lock + clip.com_offset[:, [0, 2]], axis=0), axis=1)
+    return off, path
+
+
+def clip_disagreement(traj) -> float:
+    """How far the network's path leaves the feet's over a whole clip, R = Σ off / Σ path of
+    :func:`disagreement_steps`.  In distribution a network's long clips stay below ~0.4; a network
+    on a source it never saw often goes above (docs/results.md, "A per-clip switch")."""
+    off, path = disagreement_steps(traj)
+    return float(off.sum() / max(path.sum(), 1e-6))
+
+
+def switch_weight(disagreement: float, switch: float | tuple[float, float] | None) -> float:
+    """λ in [0, 1], the share of the pose-contact fusion: 0 up to r0, 1 from r1, linear between
+    (``switch`` = (r0, r1); a number τ is the hard switch (τ, τ): 1 only above τ)."""
+    if switch is None:
+        return 0.0
+    r0, r1 = (switch, switch) if np.isscalar(switch) else switch
+    if r1 < r0:
+        raise ValueError(f"switch must be (r0, r1) with r0 <= r1, got {switch!r}")
+    if disagreement <= r0:
+        return 0.0
+    return 1.0 if disagreement >= r1 else float((disagreement - r0) / (r1 - r0))
 
 
 def disagreement_confidence(net_step: np.ndarray, lock_step: np.ndarray, stance: np.ndarray, fps: float,
@@ -243,7 +266,7 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
          calibrate_s: float | None = CALIBRATE_S, lock_bias: float = LOCK_BIAS, tolerance: float = TOLERANCE,
          still_point: str | None = STILL_POINT, bridge_flights: bool = BRIDGE_FLIGHTS, lock: str = LOCK,
          standing_lock: str = STANDING_LOCK, distrust: tuple[float, float] | None = DISTRUST,
-         switch: float | None = SWITCH):
+         switch: float | tuple[float, float] | None = SWITCH, disagreement: float | None = None):
     """Blend a network :class:`~stride.prediction.core.Trajectory` with foot locking.
 
     Args:
@@ -271,18 +294,37 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
         distrust: ``(r0, r1)`` or ``(r0, r1, window_s)``: in stance, the confidence in the feet
             rises from the learned one to 1 as the network's disagreement with the planted feet (:func:`disagreement_confidence`)
             goes from r0 to r1; ``None``: the learned confidence alone.
-        switch: when the clip's :func:`clip_disagreement` exceeds it, fuse with the pose-based
-            contacts and full stance weight instead (``learned=False, stance_weight=1``): a network
-            that far from the feet has not seen this source, and its contacts mislead.
+        switch: ``(r0, r1)`` (:data:`SWITCH`) or a hard threshold τ: with the learned contacts, the
+            result is (1 − λ) · this fusion + λ · the fusion with the pose-based contacts at full
+            stance weight (``learned=False, stance_weight=1``), λ = :func:`switch_weight` of the
+            disagreement R: a network far from the feet has not seen this source, and its
+            contacts mislead.  ``None``: λ = 0.
+        disagreement: R to decide on; default :func:`clip_disagreement` of ``traj`` (the whole
+            clip).  The live fusion passes the stream's R so far.
     Returns a new Trajectory (pelvis and CM replaced; uncertainty and contacts kept).
     """
     if standing_lock not in STANDING_LOCKS:
         raise ValueError(f"standing_lock must be one of {STANDING_LOCKS}, got {standing_lock!r}")
-    if switch is not None and learned and traj.contact_prob is not None and clip_disagreement(traj) > switch:
-        return fuse(traj, stance_weight=1.0, flight_weight=flight_weight, smooth_frames=smooth_frames,
-                    standing_frames=standing_frames, learned=False, calibrate_s=calibrate_s, lock_bias=lock_bias,
+    settings = dict(stance_weight=stance_weight, flight_weight=flight_weight, smooth_frames=smooth_frames,
+                    standing_frames=standing_frames, learned=learned, calibrate_s=calibrate_s, lock_bias=lock_bias,
                     tolerance=tolerance, still_point=still_point, bridge_flights=bridge_flights, lock=lock,
-                    standing_lock=standing_lock, distrust=distrust, switch=None)
+                    standing_lock=standing_lock, distrust=distrust)
+    lam = 0.0
+    if switch is not None and learned and traj.contact_prob is not None:
+        lam = switch_weight(clip_disagreement(traj) if disagreement is None else disagreement, switch)
+    if lam == 0.0:
+        return _fuse_once(traj, **settings)
+    pose = _fuse_once(traj, **{**settings, "learned": False, "stance_weight": 1.0})
+    if lam == 1.0:
+        return pose
+    own = _fuse_once(traj, **settings)
+    pelvis = (1.0 - lam) * own.pelvis + lam * pose.pelvis
+    return dataclasses.replace(own, pelvis=pelvis, com=pelvis + traj.clip.com_offset)
+
+
+def _fuse_once(traj, stance_weight, flight_weight, smooth_frames, standing_frames, learned, calibrate_s,
+               lock_bias, tolerance, still_point, bridge_flights, lock, standing_lock, distrust):
+    """One fusion with the given settings (those of :func:`fuse`, without the switch)."""
     w_stance, w_flight = float(np.clip(stance_weight, 0.0, 1.0)), float(np.clip(flight_weight, 0.0, 1.0))
     clip = traj.clip
     rel = clip.joints - clip.joints[:, :1]

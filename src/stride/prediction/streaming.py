@@ -69,7 +69,9 @@ class StreamingPredictor:
             network alone).  The live fusion is the offline fusion
             (:func:`stride.prediction.fusion.fuse`) run, each time a window runs, on the last
             ``history`` frames up to the newest; a frame takes the fused step of the last run
-            before it is emitted, i.e. with D − k + 1 … D frames of look-ahead.
+            before it is emitted, i.e. with D − k + 1 … D frames of look-ahead.  Its per-clip
+            switch (:data:`stride.prediction.fusion.SWITCH`) decides on the disagreement of the
+            whole stream so far, not of the window alone.
         history: frames the live fusion sees (default :data:`FUSION_HISTORY`).
     """
 
@@ -104,6 +106,12 @@ class StreamingPredictor:
     def fps(self) -> float:
         return self.runner.fps
 
+    @property
+    def disagreement(self) -> float:
+        """R of the stream so far, on which the live fusion's per-clip switch decides
+        (:func:`stride.prediction.fusion.clip_disagreement` of the frames fused up to now)."""
+        return self._off_sum / max(self._path_sum, 1e-6)
+
     def reset(self) -> None:
         """Forget the stream (e.g. after a gap or a sender restart)."""
         L = self._ring = max(2 * self.T, self.history + self.T) + self.stride + 1
@@ -121,6 +129,8 @@ class StreamingPredictor:
         self._fused = np.zeros((L, 3))  # live fusion: pelvis (x step, height, z step) per pending frame
         self._pos = None  # integrated horizontal position of the last emitted frame
         self._pelvis_xz = None  # the same for the fused pelvis
+        self._off_sum = self._path_sum = 0.0  # the per-clip switch's disagreement sums so far
+        self._counted = 0  # the last frame whose step they hold
 
     def push(self, joints: np.ndarray, lumbar: np.ndarray | None = None) -> list[Estimate]:
         """Add one frame; returns the estimates finalised by it (usually one, or none).
@@ -239,9 +249,21 @@ class StreamingPredictor:
         clip = Clip(joints=self._joints[idx], lumbar=self._lumbar[idx], fps=self.fps, floor=self.floor)
         traj = Trajectory(com=pelvis + offset, pelvis=pelvis, uncertainty=np.zeros((len(frames), 3)), fps=self.fps,
                           clip=clip, method="unet", contact_prob=contact)
-        fused = fuse(traj).pelvis
+        fused = fuse(traj, disagreement=self._disagreement(traj, frames)).pelvis
         step = np.diff(fused[:, [0, 2]], axis=0, prepend=fused[:1, [0, 2]])
         self._fused[idx[pending]] = np.stack([step[pending, 0], fused[pending, 1], step[pending, 1]], axis=1)
+
+    def _disagreement(self, traj, frames: np.ndarray) -> float:
+        """The stream's R so far (:func:`stride.prediction.fusion.clip_disagreement` of every frame
+        fused up to now): the steps into frames not counted before are added to the running sums."""
+        from stride.prediction.fusion import disagreement_steps
+
+        off, path = disagreement_steps(traj)
+        new = frames[1:] > self._counted
+        self._off_sum += float(off[new].sum())
+        self._path_sum += float(path[new].sum())
+        self._counted = int(frames[-1])
+        return self.disagreement
 
     def _fused_pelvis(self, f: int, k: int, net_pelvis: np.ndarray) -> np.ndarray:
         """The fused pelvis of frame ``f`` (ring slot ``k``), integrated from the previous one."""
