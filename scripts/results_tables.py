@@ -308,7 +308,24 @@ def render(save: bool = True) -> dict[str, str]:
         out.update(loso_tables(RESULTS / "loso"))
     if load("suit_feet.json"):
         out["suit_feet"] = suit_feet(load("suit_feet.json"))
+    if load("loso_switch.json"):
+        out["switch"] = switch(load("loso_switch.json"))
     return out
+
+
+def switch(d: dict) -> str:
+    """The per-clip switch's candidates and the held-out choice (scripts/switch_eval.py --json)."""
+    drift, cum = d["drift"], d["bandai_test_cum_err_5m"]
+    srcs = list(next(iter(drift.values())))
+    rows = [[f"**{c}**" if c == d["chosen"] else c, *(f(v[s], 2) for s in srcs),
+             f(sum(v.values()) / len(v), 2), f(cum[c], 2)] for c, v in drift.items()]
+    held = [[s, h["chosen"], f(h["drift"], 2), f(h["off"], 2)] for s, h in d["held_out"].items()]
+    n = len(held)
+    held.append(["**mean**", "", f(sum(h["drift"] for h in d["held_out"].values()) / n, 2),
+                 f(sum(h["off"] for h in d["held_out"].values()) / n, 2)])
+    return (table(["switch r0–r1 (one number: hard)", *srcs, "mean", "Bandai test in distribution, cm at 5 m"], rows)
+            + "\n\n" + table(["held-out source", "switch chosen on the others", "its drift there, %",
+                                "without the switch, %"], held))
 
 
 def loso_tables(d: Path) -> dict[str, str]:

@@ -1,60 +1,98 @@
-"""A per-clip switch between the learned and the pose-based contacts, measured by leave one source
+"""The per-clip switch between the learned and the pose-based contacts, measured by leave one source
 out on ``scripts/loso_eval.py`` outputs (docs/results.md, "A per-clip switch").
 
-    python scripts/switch_eval.py LOSO_DIR INDIST_DIR
+    python scripts/switch_eval.py LOSO_DIR INDIST_DIR [--json OUT]
 
 For every clip: R, how far the network's path leaves the foot-locking path (the offline form of
-:func:`stride.prediction.fusion.clip_disagreement`, on the stored CM tracks), and the end drift of
-the default fusion (A) and of the fusion with pose-based contacts and stance weight 1 (B).  For
-each threshold τ, the switch takes B where R > τ.  LOSO_DIR holds one folder per source (the
-held-out models' runs), INDIST_DIR the shipped u-net's run on the Bandai test split (``bandai-test``).
+:func:`stride.prediction.fusion.clip_disagreement`, on the stored CM tracks), and the tracks of the
+fusion without the switch (A) and of the fusion with pose-based contacts and stance weight 1 (B).
+A candidate switch (r0, r1) gives λ = :func:`stride.prediction.fusion.switch_weight` (R) and the
+track A + λ (B − A), which is exactly what ``fuse(..., switch=(r0, r1))`` returns (a blend of the
+two pelvis tracks; the CM is the pelvis plus the pose's offset).  LOSO_DIR holds one folder per
+source (the held-out models' runs), INDIST_DIR the shipped u-net's run on the Bandai test split
+(``bandai-test``).  The candidate of the default is chosen as the fusion's other settings are
+(``scripts/choose_fusion.py``): the best mean of the source means among those within 7 cm after
+5 m on the Bandai test split; and for each source, the candidate chosen without it.
 """
 from __future__ import annotations
 
+import argparse
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 
+from choose_fusion import IN_DISTRIBUTION_CM
 from loso_table import NO_SWITCH as A
 from stride.evaluation import metrics as M
+from stride.prediction.fusion import switch_weight
 
 B = "fusion, standing lowest, pose contacts, stance 1, lock_bias 1.05"
-TAUS = (0.3, 0.4, 0.5, 0.6, 0.8, 1.0)
+CANDIDATES = (*((t, t) for t in (0.3, 0.4, 0.5, 0.6, 0.8, 1.0)),
+              *((r0, r0 + w) for r0 in (0.3, 0.4, 0.5, 0.6) for w in (0.2, 0.4)), None)
 
 
-def clips(folder: Path) -> np.ndarray:
-    """``(clips, 6)``: R, reference path cm, drift % of A and B, cum. error 5 m of A and B."""
+def name(c) -> str:
+    return "off" if c is None else (f"{c[0]:g}" if c[0] == c[1] else f"{c[0]:g}-{c[1]:g}")
+
+
+def clips(folder: Path) -> list[dict]:
+    """Per clip: R, the reference path (cm) and the CM tracks ``ref``, ``a``, ``b`` (F, 3)."""
     rows = [r for r in json.loads((folder / "metrics.json").read_text())["clips"] if "methods" in r]
     out = []
     for r in rows:
         z = np.load(folder / f"{Path(r['file']).stem}.npz")
         u, f = (z[k][:, [0, 2]] for k in ("unet", "foot-locking"))
         off = np.linalg.norm(np.diff(u, axis=0) - np.diff(f, axis=0), axis=1).sum()
-        R = off / max(M.path_length(z["foot-locking"])[-1], 1e-6)
-        drift = [M.end_drift(z[k], z["reference"])[1] for k in (A, B)]
-        out.append([R, M.path_length(z["reference"])[-1], *drift,
-                    r["methods"][A]["cum_err_5m"], r["methods"][B]["cum_err_5m"]])
-    return np.array(out, float)
+        out.append({"R": off / max(M.path_length(z["foot-locking"])[-1], 1e-6),
+                    "path": M.path_length(z["reference"])[-1], "ref": z["reference"], "a": z[A], "b": z[B]})
+    return out
+
+
+def track(c: dict, cand) -> np.ndarray:
+    lam = switch_weight(c["R"], cand)
+    return c["a"] + lam * (c["b"] - c["a"])
+
+
+def source_drift(cs: list[dict], cand) -> float:
+    """Mean end drift, % of path, of the clips ≥ 1 m."""
+    return float(np.mean([M.end_drift(track(c, cand), c["ref"])[1] for c in cs if c["path"] >= 100]))
+
+
+def bandai_cum(cs: list[dict], cand) -> float:
+    """Mean cumulative error at 5 m, cm, of the clips that travel 5 m."""
+    return float(np.nanmean([M.cumulative_error_vs_distance(track(c, cand), c["ref"], (5,))[5] for c in cs]))
 
 
 def main(argv: list[str] | None = None) -> int:
-    loso, indist = (Path(a) for a in (argv or sys.argv[1:])[:2])
-    data = {p.name: clips(p) for p in sorted(loso.iterdir()) if (p / "metrics.json").exists()}
-    bandai = clips(indist / "bandai-test")
-    drift = lambda a, tau: float(np.where(a[:, 0] > tau, a[:, 3], a[:, 2])[a[:, 1] >= 100].mean())  # noqa: E731
-    cum = lambda tau: float(np.nanmean(np.where(bandai[:, 0] > tau, bandai[:, 5], bandai[:, 4])))  # noqa: E731
-    print("| τ | " + " | ".join(data) + " | mean | Bandai test in distribution, cm at 5 m |")
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("loso", type=Path)
+    ap.add_argument("indist", type=Path)
+    ap.add_argument("--json", type=Path, help="also write the table as JSON")
+    args = ap.parse_args(argv)
+    data = {p.name: clips(p) for p in sorted(args.loso.iterdir()) if (p / "metrics.json").exists()}
+    bandai = clips(args.indist / "bandai-test")
+    drift = {name(c): {s: source_drift(cs, c) for s, cs in data.items()} for c in CANDIDATES}
+    cum = {name(c): bandai_cum(bandai, c) for c in CANDIDATES}
+    mean = lambda c, skip=None: float(np.mean([v for s, v in drift[c].items() if s != skip]))  # noqa: E731
+    print("| switch (r0-r1) | " + " | ".join(data) + " | mean | Bandai test in distribution, cm at 5 m |")
     print("|---|" + "---|" * (len(data) + 2))
-    for tau in (*TAUS, np.inf):
-        d = [drift(a, tau) for a in data.values()]
-        print(f"| {tau:g} | " + " | ".join(f"{v:.2f}" for v in d) + f" | {np.mean(d):.2f} | {cum(tau):.2f} |")
-    ok = [t for t in TAUS if cum(t) <= 7.0]  # issue 13's in-distribution target
-    print("\n| held-out source | τ chosen on the others | its drift there | without the switch |\n|---|---|---|---|")
-    for s, a in data.items():
-        t = min(ok, key=lambda t: np.mean([drift(b, t) for o, b in data.items() if o != s]))
-        print(f"| {s} | {t:g} | {drift(a, t):.2f} | {drift(a, np.inf):.2f} |")
+    for c in drift:
+        print(f"| {c} | " + " | ".join(f"{v:.2f}" for v in drift[c].values()) + f" | {mean(c):.2f} | {cum[c]:.2f} |")
+    ok = [c for c in drift if cum[c] <= IN_DISTRIBUTION_CM]
+    print("\n| held-out source | switch chosen on the others | its drift there | without the switch |\n|---|---|---|---|")
+    held = {}
+    for s in data:
+        c = min(ok, key=lambda c: mean(c, skip=s))
+        held[s] = {"chosen": c, "drift": drift[c][s], "off": drift["off"][s]}
+        print(f"| {s} | {c} | {drift[c][s]:.2f} | {drift['off'][s]:.2f} |")
+    best = min(ok, key=mean)
+    print(f"\nChosen on every source: **{best}** ({mean(best):.2f} %, Bandai test {cum[best]:.2f} cm); the held-out "
+          f"rows average {np.mean([h['drift'] for h in held.values()]):.2f} % (without the switch "
+          f"{np.mean([h['off'] for h in held.values()]):.2f} %).")
+    if args.json:
+        args.json.write_text(json.dumps({"drift": drift, "bandai_test_cum_err_5m": cum, "held_out": held,
+                                         "chosen": best}, indent=1))
     return 0
 
 

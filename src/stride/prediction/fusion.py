@@ -28,6 +28,10 @@ planted foot is reliable on every rig (stance is rig-independent by nature).  Pe
    is interpolated between take-off and landing (:func:`bridge_flight_steps`).
 6. Heights come from the network with a **floor clamp**: the lowest foot joint may not go below
    the floor.
+7. **Per-clip switch**: where the network's steps leave the feet's over the whole clip (R of
+   :func:`clip_disagreement` above r0), it has not seen this source and its contacts mislead; the
+   result hands over, up to R = r1, to the same fusion with the pose-based contacts at full stance
+   weight (:data:`SWITCH`, :func:`switch_weight`).  Live, R is the stream's so far.
 """
 from __future__ import annotations
 
