@@ -1,5 +1,5 @@
 """The per-clip switch between the learned and the pose-based contacts, measured by leave one source
-out on ``scripts/loso_eval.py`` outputs (docs/results.md, "A per-clip switch").
+out on ``scripts/loso_eval.py`` outputs (docs/results.md, "The per-clip switch").
 
     python scripts/switch_eval.py LOSO_DIR INDIST_DIR [--json OUT]
 

@@ -90,7 +90,7 @@ SWITCH = (0.4, 0.8)
 """``(r0, r1)``: as the clip's disagreement R (:func:`clip_disagreement`) goes from r0 to r1, the fusion
 hands over from the learned contacts to the pose-based ones at full stance weight
 (:func:`switch_weight`; ``None``: never).  Chosen across sources by leave one source out
-(docs/results.md, "A per-clip switch"): the mean drift of the held-out sources 9.1 → 7.4 %, the
+(docs/results.md, "The per-clip switch"): the mean drift of the held-out sources 9.1 → 7.4 %, the
 Bandai test split 6.6 → 6.8 cm after 5 m."""
 
 
@@ -155,7 +155,7 @@ def disagreement_steps(traj) -> tuple[np.ndarray, np.ndarray]:
 def clip_disagreement(traj) -> float:
     """How far the network's path leaves the feet's over a whole clip, R = Σ off / Σ path of
     :func:`disagreement_steps`.  In distribution a network's long clips stay below ~0.4; a network
-    on a source it never saw often goes above (docs/results.md, "A per-clip switch")."""
+    on a source it never saw often goes above (docs/results.md, "The per-clip switch")."""
     off, path = disagreement_steps(traj)
     return float(off.sum() / max(path.sum(), 1e-6))
 
