@@ -306,6 +306,11 @@ def render(save: bool = True) -> dict[str, str]:
         out["sweep"] = sweep(load("fusion_sweep.json"))
     if (RESULTS / "loso").is_dir():
         out.update(loso_tables(RESULTS / "loso"))
+    if (RESULTS / "unseen-sources").is_dir():
+        import loso_table
+
+        out["unseen"] = "\n".join(loso_table.drift_rows(RESULTS / "unseen-sources"))
+        out["unseen_bars"] = "\n".join(loso_table.bars(RESULTS / "unseen-sources")[0])
     if load("suit_feet.json"):
         out["suit_feet"] = suit_feet(load("suit_feet.json"))
     if load("loso_switch.json"):
