@@ -64,8 +64,10 @@ def test_page_is_self_contained(walk_page):
     assert "connect-src 'none'" in html
     data = json.loads(re.search(r'<script type="application/json" id="stride-data">(.*?)</script>', html, re.S)[1])
     assert [p["label"] for p in data["predictions"]] == ["walk_unet", "walk_lock (foot-locking)"]
-    report_page = render_html(data, three_js="three.js")
-    assert '<script src="three.js"></script>' in report_page and "STRIDE_THREE = " not in report_page
+    report_page = render_html(data, assets="stride-viewer.js")
+    assert '<script src="stride-viewer.js"></script>' in report_page and "STRIDE_THREE = " not in report_page
+    assert "requestAnimationFrame" in html and "requestAnimationFrame" not in report_page  # the app: shared
+    assert "grid-template-columns" in html and "grid-template-columns" not in report_page  # its style too
 
 
 def _browser():
@@ -124,5 +126,32 @@ def test_viewer_plays_in_headless_chromium(walk_page, tmp_path):
         errors = browser.execute_script("return window.strideViewer.errors")
         logs = [e for e in browser.get_log("browser") if e["level"] == "SEVERE"]
         assert errors == [] and logs == [], (errors, logs)
+    finally:
+        browser.quit()
+
+
+def test_report_pages_share_the_viewer_and_play(walk_page, tmp_path):
+    """A report page holds only its data; three.js, the application and its style come from the one
+    shared script beside it (``stride evaluate --report``), and the page plays as the inline one."""
+    from stride.viewer import ASSETS_FILE, assets_script, write_page
+
+    html = walk_page[0].read_text()
+    data = json.loads(re.search(r'<script type="application/json" id="stride-data">(.*?)</script>', html, re.S)[1])
+    (tmp_path / ASSETS_FILE).write_text(assets_script(), encoding="utf-8")
+    page = write_page(tmp_path / "walk.html", data, assets=ASSETS_FILE)
+    assert page.stat().st_size < 0.5 * walk_page[0].stat().st_size
+    lonely = write_page(tmp_path / "alone" / "walk.html", data, assets=ASSETS_FILE)  # no shared script beside it
+    browser = _browser()
+    try:
+        browser.get(page.as_uri())
+        until(browser, "!!(window.strideViewer && window.strideViewer.ready)")
+        browser.execute_script("window.strideViewer.setFrame(250);")
+        until(browser, "window.strideViewer.frame == 250")
+        assert len(browser.find_elements("css selector", "#info tr")) == 4
+        assert browser.execute_script("return getComputedStyle(document.body).backgroundColor") == "rgb(21, 23, 28)"
+        assert browser.execute_script("return window.strideViewer.errors") == []
+        browser.get(lonely.as_uri())
+        until(browser, "document.body.textContent.includes('did not load')")
+        assert ASSETS_FILE in browser.find_element("tag name", "body").text
     finally:
         browser.quit()

@@ -12,9 +12,10 @@ or predicted motion files (``.bvh``, ``.fbx``: their own root is the prediction)
 the page shows the default method's prediction, computed on the spot.
 
 Pages are built from :func:`page_data` (plain JSON: lengths in mm as integers, 100 Hz) by
-:func:`render_html`.  ``three_js="inline"`` puts three.js in the page; ``three_js=PATH`` refers to
-a shared ``three.js`` script beside it (``stride evaluate --report`` writes one per report, so
-that a report with hundreds of clips does not carry hundreds of copies).
+:func:`render_html`.  ``assets="inline"`` puts three.js and the viewer's application in the page;
+``assets=PATH`` refers to a shared script beside it (:func:`assets_script`; ``stride evaluate
+--report`` writes one per report, so that a report with hundreds of clips does not carry hundreds
+of copies of either).
 """
 from __future__ import annotations
 
@@ -133,41 +134,62 @@ def page_data(clip, predictions: list[dict], title: str = "") -> dict:
 
 
 # ----------------------------------------------------------------------------- HTML
+ASSETS_FILE = "stride-viewer.js"
+"""The shared assets script of report pages (:func:`assets_script`), written once per report."""
+_LOADER = """<script type="module">
+try {
+  document.head.insertAdjacentHTML("beforeend", "<style>" + window.STRIDE_CSS + "</style>");
+  await import("data:text/javascript;base64," + window.STRIDE_APP);
+} catch (e) {
+  document.body.textContent = "stride view: the viewer (%s, beside this page) did not load: " + e;
+}
+</script>""" % ASSETS_FILE
+
+
 @lru_cache(maxsize=1)
 def three_base64() -> str:
     """three.js (the package's one minified module build) as base64, for a ``data:`` import."""
     return base64.b64encode(THREE_FILE.read_bytes()).decode("ascii")
 
 
-def three_script() -> str:
-    """The shared ``three.js`` classic script of report pages: it only holds three.js's source."""
-    return f'window.STRIDE_THREE = "{three_base64()}";\n'
+def _asset(name: str) -> str:
+    return (HERE / name).read_text(encoding="utf-8")
 
 
-def render_html(data: dict, three_js: str = "inline") -> str:
-    """The page for :func:`page_data` ``data``; ``three_js``: ``"inline"`` or the relative URL of
-    a :func:`three_script` file."""
-    template = (HERE / "template.html").read_text(encoding="utf-8")
-    app = (HERE / "viewer.js").read_text(encoding="utf-8")
+def assets_script() -> str:
+    """The classic script report pages share (:data:`ASSETS_FILE`): three.js and the viewer's
+    application as base64 (each imported as a ``data:`` module by the page, since a module script
+    does not load from ``file://``) and its style sheet."""
+    app = base64.b64encode(_asset("viewer.js").encode("utf-8")).decode("ascii")
+    return (f'window.STRIDE_THREE = "{three_base64()}";\nwindow.STRIDE_APP = "{app}";\n'
+            f"window.STRIDE_CSS = {json.dumps(_asset('viewer.css'))};\n")
+
+
+def render_html(data: dict, assets: str = "inline") -> str:
+    """The page for :func:`page_data` ``data``.  ``assets``: ``"inline"`` (one self-contained page:
+    three.js, the application and its style in it) or the relative URL of an
+    :func:`assets_script` file that pages share (the page then holds only its data)."""
     payload = json.dumps(data, separators=(",", ":")).replace("</", "<\\/")
-    if three_js == "inline":
-        three = f"<script>{three_script()}</script>"
+    if assets == "inline":
+        parts = {"{{STYLE}}": f"<style>\n{_asset('viewer.css')}</style>",
+                 "{{ASSETS}}": f'<script>window.STRIDE_THREE = "{three_base64()}";</script>',
+                 "{{APP}}": f'<script type="module">\n{_asset("viewer.js")}\n</script>'}
     else:
-        three = f'<script src="{three_js}"></script>'
-    return (template.replace("{{TITLE}}", _escape(data.get("title", "stride")))
-            .replace("{{THREE}}", three)
-            .replace("{{DATA}}", payload)
-            .replace("{{APP}}", app))
+        parts = {"{{STYLE}}": "", "{{ASSETS}}": f'<script src="{assets}"></script>', "{{APP}}": _LOADER}
+    html = _asset("template.html").replace("{{TITLE}}", _escape(data.get("title", "stride")))
+    for key, value in parts.items():
+        html = html.replace(key, value)
+    return html.replace("{{DATA}}", payload)
 
 
 def _escape(s: str) -> str:
     return s.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
 
 
-def write_page(path: str | os.PathLike, data: dict, three_js: str = "inline") -> Path:
+def write_page(path: str | os.PathLike, data: dict, assets: str = "inline") -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(render_html(data, three_js), encoding="utf-8")
+    path.write_text(render_html(data, assets), encoding="utf-8")
     return path
 
 
@@ -250,7 +272,7 @@ def register_cli(sub) -> None:
 
 
 def report_pages(records: list[dict], methods, report: str | os.PathLike) -> list[str]:
-    """One viewer page per evaluated clip in ``report/viewer/`` (sharing one ``three.js``), for
+    """One viewer page per evaluated clip in ``report/viewer/`` (sharing one :data:`ASSETS_FILE`), for
     ``stride evaluate --report``; returns the report's Markdown lines linking them.
 
     ``records``: :func:`stride.evaluation.report.evaluate_files` records (each method's predicted CM,
@@ -260,7 +282,7 @@ def report_pages(records: list[dict], methods, report: str | os.PathLike) -> lis
 
     folder = Path(report) / "viewer"
     folder.mkdir(parents=True, exist_ok=True)
-    (folder / "three.js").write_text(three_script(), encoding="ascii")
+    (folder / ASSETS_FILE).write_text(assets_script(), encoding="utf-8")
     lines = ["", "## Viewer (one page per clip: the skeleton on its own root and on each method's path)", ""]
     for r in records:
         if "error" in r or "path" not in r:
@@ -273,6 +295,6 @@ def report_pages(records: list[dict], methods, report: str | os.PathLike) -> lis
         preds = [{"label": m, "cm": r["pred_com"][m], "pelvis": np.asarray(r["pred_com"][m]) - clip.com_offset,
                   "uncertainty": None, "contact": None} for m in methods if m in r.get("pred_com", {})]
         name = f"{Path(r['file']).stem}.html"
-        write_page(folder / name, page_data(clip, preds, title=r["file"]), three_js="three.js")
+        write_page(folder / name, page_data(clip, preds, title=r["file"]), assets=ASSETS_FILE)
         lines.append(f"- [{r['file']}](viewer/{name})")
     return lines + [""]
