@@ -57,6 +57,8 @@ a few tenths of a millimetre per frame while planted.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from stride.feet.contacts import SPEED_THRESHOLD_CM_S, clean_contacts
@@ -271,25 +273,47 @@ def lock_relative(joints_rel, fps, contacts=None, contact_height=CONTACT_HEIGHT_
     hist = max(1, round(history_s * fps))
     max_flight, min_stance = round(max_flight_s * fps), round(min_stance_s * fps)
 
-    F = len(rel)
-    support, root_step = np.full(F, -1), np.zeros((F, 2))
+    support, root_step = _support_loop(step.tolist(), near.tolist(), v_land, hist, max_flight, min_stance)
+    support = np.where(support >= 0, idx[np.maximum(support, 0)], -1)
     support[0] = idx[int(np.argmin(h[0]))]
-    recent: list[np.ndarray] = []
+    return support, root_step, lowest, contacts
+
+
+def _support_loop(step: list, near: list, v_land: float, hist: int, max_flight: int,
+                  min_stance: int) -> tuple[np.ndarray, np.ndarray]:
+    """The frame-by-frame part of :func:`lock_relative` (a hot path: the live fusion runs it on every
+    window), in plain Python floats: ``step`` (F, 4, 2) and ``near`` (F, 4) as nested lists.
+    Returns the support as an index 0–3 into the four foot joints (-1 in flight; frame 0 is left
+    to the caller) and the root steps (F, 2) cm/frame.  The arithmetic is numpy's for the same
+    values (sums in order, √(x² + y²)), so the result is the same to the bit."""
+    F = len(step)
+    support, root_step = np.full(F, -1), np.zeros((F, 2))
+    recent: list[tuple[float, float]] = []
     flight, stance = 0, min_stance
     for t in range(1, F):
-        v_root = np.mean(recent, axis=0) if recent else np.zeros(2)
-        speed = np.where(near[t], np.linalg.norm(step[t] + v_root, axis=1), np.inf)
-        k = int(np.argmin(speed))
-        if speed[k] > v_land and recent and flight < max_flight and (flight > 0 or stance >= min_stance):
+        vx = vy = 0.0
+        if recent:
+            for rx, ry in recent:
+                vx += rx
+                vy += ry
+            vx, vy = vx / len(recent), vy / len(recent)
+        best, k = math.inf, 0
+        for j, (sx, sy) in enumerate(step[t]):
+            if near[t][j]:
+                ax, ay = sx + vx, sy + vy
+                speed = math.sqrt(ax * ax + ay * ay)
+                if speed < best:
+                    best, k = speed, j
+        if best > v_land and recent and flight < max_flight and (flight > 0 or stance >= min_stance):
             flight += 1
-            root_step[t] = v_root
+            root_step[t] = vx, vy
             continue
         stance = stance + 1 if flight == 0 else 1
         flight = 0
-        support[t] = idx[k]
-        root_step[t] = -step[t, k]
-        recent = (recent + [root_step[t]])[-hist:]
-    return support, root_step, lowest, contacts
+        support[t] = k
+        root_step[t] = -step[t][k][0], -step[t][k][1]
+        recent = (recent + [(-step[t][k][0], -step[t][k][1])])[-hist:]
+    return support, root_step
 
 
 def foot_locking(joints_rel, fps, floor=0.0, start=None, **kw) -> np.ndarray:
