@@ -129,6 +129,16 @@ def test_foot_locking_walk_drift_and_height(walk):
                                atol=1e-9)
 
 
+def test_lock_relative_steps_on_walk_are_the_recorded_ones(walk):
+    """The lock's frame loop (a hot path, in plain Python floats) keeps its arithmetic: the root
+    steps of the bundled walk sum to the values recorded before it was rewritten (cm)."""
+    from stride.feet.footlock import lock_relative
+
+    support, step, _, _ = lock_relative(walk - walk[:, :1], FPS)
+    np.testing.assert_allclose(step.sum(axis=0), [5.19761396, 667.53279376], atol=1e-6)
+    assert np.abs(step).sum() == pytest.approx(740.2435441514374, abs=1e-6) and (support >= 0).all()
+
+
 def test_foot_locking_support_alternates_on_walk(walk):
     support, lowest, contacts = support_joints(walk - walk[:, :1], FPS)
     foot = np.where(np.isin(support, [LEFT_ANKLE, LEFT_TOE]), 0, np.where(support >= 0, 1, -1))
