@@ -306,6 +306,8 @@ def render(save: bool = True) -> dict[str, str]:
         out["sweep"] = sweep(load("fusion_sweep.json"))
     if (RESULTS / "loso").is_dir():
         out.update(loso_tables(RESULTS / "loso"))
+    if (RESULTS / "loso-only-bandai").is_dir():
+        out["loso_recipe"] = recipe_table()
     if (RESULTS / "unseen-sources").is_dir():
         import loso_table
 
@@ -316,6 +318,31 @@ def render(save: bool = True) -> dict[str, str]:
     if load("loso_switch.json"):
         out["switch"] = switch(load("loso_switch.json"))
     return out
+
+
+RECIPE_RUNS = (  # (network, trained on, windows, folder of its loso_eval LAFAN1 run)
+    ("`no-lafan1` (the LOSO table)", "Bandai, CMU-on-CC, Xsens", "1.6 M", "loso"),
+    ("`no-lafan1-2` (longer)", "Bandai, CMU-on-CC, Xsens", "5.2 M", "loso-longer"),
+    ("`bandai-cmu`", "Bandai, CMU-on-CC", "1.8 M", "loso-bandai-cmu"),
+    ("`bandai-xsens`", "Bandai, Xsens", "1.8 M", "loso-bandai-xsens"),
+    ("`only-bandai`", "Bandai", "3.0 M", "loso-only-bandai"),
+    ("the shipped `unet`", "Bandai (its own recipe, model card)", "5.4 M", "unseen-sources"),
+)
+
+
+def recipe_table() -> str:
+    """What makes a held-out network weak: its LAFAN1 drift by training data and length."""
+    import loso_table
+
+    rows = []
+    for name, data, windows, folder in RECIPE_RUNS:
+        d = RESULTS / folder / "lafan1"
+        if not (d / "metrics.json").exists():
+            continue
+        long = [r for r in loso_table.clips(d) if r["path_cm"] >= loso_table.LONG_CM]
+        mean = lambda m: f(sum(loso_table.pct(r, m) for r in long) / len(long))  # noqa: E731
+        rows.append([name, data, windows, mean("unet"), mean(loso_table.NO_SWITCH), mean(loso_table.DEFAULT)])
+    return table(["network", "trained on", "windows", "u-net alone", "fusion without the switch", "default"], rows)
 
 
 def switch(d: dict) -> str:
