@@ -19,6 +19,14 @@ LICENCES = {  # the sources of `stride prepare NAME=...` (scripts/train_sources.
 }
 
 
+CAVEATS = {  # what a measurement found out about a shipped model after it was trained
+    "unet-sources": "it was trained with the Xsens take, whose reference (the suit's own root) slides the planted "
+                    "feet; a network trained with it generalises worse to a source it never saw (on LAFAN1 the same "
+                    "recipe gives 4.6 % end drift with Bandai and the take, 2.6 % with Bandai alone: docs/results.md, "
+                    "\"What makes a held-out network weak\"). A retrain without it is the next step.",
+}
+
+
 def data_line(train: dict) -> str:
     """Which sources a checkpoint was trained on, with their licences (multi-source caches only)."""
     sources = train.get("sources")
@@ -130,6 +138,8 @@ def main() -> None:
                   "- loss per epoch (validation): " + ", ".join(format(r["val_loss"], ".4f") for r in h),
                   f"- convergence: {convergence(name, h)}; loss curve: docs/results/loss_{name}.png", ""]
         lines += loso_lines(root / "docs" / "results", name)
+        if name in CAVEATS:
+            lines += [f"- **caveat**: {CAVEATS[name]}", ""]
         m = metrics.get("methods", {}).get(name)
         if m:
             t, c = m["overall"]["table1_pooled_frames"], m["overall"]["clip_mean"]
