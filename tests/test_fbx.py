@@ -132,4 +132,4 @@ def test_evaluate_scores_each_fbx_against_its_own_root(fbx_files, tmp_path):
     write_report(records, ["unet"], tmp_path / "report", command="test", figure_clips=0)
     text = (tmp_path / "report" / "report.md").read_text()
     assert "(viewer/cmu_08_02.html)" in text and (tmp_path / "report" / "viewer" / "cmu_09_11.html").is_file()
-    assert (tmp_path / "report" / "viewer" / "three.js").is_file()
+    assert (tmp_path / "report" / "viewer" / "stride-viewer.js").is_file()  # the pages share the viewer
