@@ -25,7 +25,7 @@ import numpy as np
 from choose_fusion import IN_DISTRIBUTION_CM
 from loso_table import NO_SWITCH as A
 from stride.evaluation import metrics as M
-from stride.prediction.fusion import switch_weight
+from stride.prediction.fusion import switch_weight, track_disagreement
 
 B = "fusion, standing lowest, pose contacts, stance 1, lock_bias 1.05"
 CANDIDATES = (*((t, t) for t in (0.3, 0.4, 0.5, 0.6, 0.8, 1.0)),
@@ -42,9 +42,9 @@ def clips(folder: Path) -> list[dict]:
     out = []
     for r in rows:
         z = np.load(folder / f"{Path(r['file']).stem}.npz")
-        u, f = (z[k][:, [0, 2]] for k in ("unet", "foot-locking"))
-        off = np.linalg.norm(np.diff(u, axis=0) - np.diff(f, axis=0), axis=1).sum()
-        out.append({"R": off / max(M.path_length(z["foot-locking"])[-1], 1e-6),
+        u, f = (z[k][:, [0, 2]].astype(float) for k in ("unet", "foot-locking"))
+        off, path = track_disagreement(u, f, f)  # CM tracks: net and lock steps differ as the pelvis's do
+        out.append({"R": off.sum() / max(path.sum(), 1e-6),
                     "path": M.path_length(z["reference"])[-1], "ref": z["reference"], "a": z[A], "b": z[B]})
     return out
 

@@ -139,17 +139,23 @@ def speed_scale(lock_step: np.ndarray, net_step: np.ndarray, weight: np.ndarray,
     return np.exp(np.sign(log_k) * np.maximum(np.abs(log_k) - tolerance, 0.0))
 
 
+def track_disagreement(net: np.ndarray, lock: np.ndarray, lock_cm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per step t → t + 1, ``(off, path)`` ``(F − 1,)`` cm: |Δnet − Δlock| and |Δlock_cm|, for
+    horizontal tracks ``(F, 2)`` cm of the network and of foot locking (the same point of the body
+    in both, pelvis or CM) and the foot-locking CM."""
+    off = np.linalg.norm(np.diff(net, axis=0) - np.diff(lock, axis=0), axis=1)
+    return off, np.linalg.norm(np.diff(lock_cm, axis=0), axis=1)
+
+
 def disagreement_steps(traj) -> tuple[np.ndarray, np.ndarray]:
-    """Per step t → t + 1, ``(off, path)`` ``(F − 1,)`` cm: |Δpelvis_net − Δpelvis_lock| and the step
-    of the foot-locking CM, with the lock :func:`stride.feet.footlock.foot_locking` on the pose
-    alone.  :func:`clip_disagreement` is Σ off / Σ path; a stream adds them up as it goes."""
+    """:func:`track_disagreement` of a trajectory's pelvis and the pelvis of foot locking
+    (:func:`stride.feet.footlock.foot_locking`) on the pose alone.  :func:`clip_disagreement` is
+    Σ off / Σ path; a stream adds them up as it goes."""
     from stride.feet.footlock import foot_locking
 
     clip = traj.clip
     lock = foot_locking(clip.joints, clip.fps)[:, [0, 2]]
-    off = np.linalg.norm(np.diff(traj.pelvis[:, [0, 2]], axis=0) - np.diff(lock, axis=0), axis=1)
-    path = np.linalg.norm(np.diff(lock + clip.com_offset[:, [0, 2]], axis=0), axis=1)
-    return off, path
+    return track_disagreement(traj.pelvis[:, [0, 2]], lock, lock + clip.com_offset[:, [0, 2]])
 
 
 def clip_disagreement(traj) -> float:
