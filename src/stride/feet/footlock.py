@@ -58,6 +58,7 @@ a few tenths of a millimetre per frame while planted.
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 
@@ -288,7 +289,7 @@ def _support_loop(step: list, near: list, v_land: float, hist: int, max_flight: 
     values (sums in order, √(x² + y²)), so the result is the same to the bit."""
     F = len(step)
     support, root_step = np.full(F, -1), np.zeros((F, 2))
-    recent: list[tuple[float, float]] = []
+    recent: deque[tuple[float, float]] = deque(maxlen=hist)  # root steps of the last supported frames
     flight, stance = 0, min_stance
     for t in range(1, F):
         vx = vy = 0.0
@@ -311,8 +312,8 @@ def _support_loop(step: list, near: list, v_land: float, hist: int, max_flight: 
         stance = stance + 1 if flight == 0 else 1
         flight = 0
         support[t] = k
-        root_step[t] = -step[t][k][0], -step[t][k][1]
-        recent = (recent + [(-step[t][k][0], -step[t][k][1])])[-hist:]
+        root_step[t] = held = (-step[t][k][0], -step[t][k][1])
+        recent.append(held)
     return support, root_step
 
 
