@@ -42,6 +42,14 @@ def data_line(train: dict) -> str:
             "**Licence of the weights: non-commercial use only** (derived from CC BY-NC data)")
 
 
+RIG_RUNS = (  # docs/results folders with a loso_eval run on the other rigs, and what else they hold
+    ("loso", "leave-one-source-out estimates for the sources it was trained on: docs/results.md, "
+             "\"Leave one source out\""),
+    ("unseen-sources", "on LAFAN1, CMU-on-CC and the Xsens take, which it never saw either: docs/results.md, "
+                       "\"The shipped model on sources it never saw\""),
+)
+
+
 def loso_lines(results: Path, name: str) -> list[str]:
     """The figures of a model evaluated by scripts/loso_eval.py (docs/results/loso_{name}_bandai_test.json:
     the Bandai test split; docs/results/loso/other-rigs: the rigs no model trained on)."""
@@ -55,19 +63,15 @@ def loso_lines(results: Path, name: str) -> list[str]:
         out.append(f"- Bandai test split ({len(rows)} clips, `scripts/loso_eval.py`): cumulative error at 5 m "
                    f"{cum['unet']:.1f} cm alone, {cum['fusion']:.1f} cm in the default fusion")
     # the run of this very model on the other rigs: "unet-sources (runs/...)" is unet-sources', not unet's
-    runs = [p for p in (results / "loso" / "other-rigs" / "metrics.json",
-                        results / "unseen-sources" / "other-rigs" / "metrics.json")
-            if p.exists() and json.loads(p.read_text())["model"].split(" (")[0] == name]
-    if runs:
-        rigs = runs[0]
+    for folder, more in RIG_RUNS:
+        rigs = results / folder / "other-rigs" / "metrics.json"
+        if not rigs.exists() or json.loads(rigs.read_text())["model"].split(" (")[0] != name:
+            continue
         rows = [r for r in json.loads(rigs.read_text())["clips"] if "methods" in r and r["path_cm"] >= 100]
         drift = {m: float(np.mean([r["methods"][m]["end_drift_pct"] for r in rows])) for m in ("unet", "fusion")}
-        more = ("leave-one-source-out estimates for the sources it was trained on: docs/results.md, \"Leave one "
-                "source out\"" if rigs.parts[-3] == "loso" else
-                "on LAFAN1, CMU-on-CC and the Xsens take, which it never saw either: docs/results.md, \"The shipped "
-                "model on sources it never saw\"")
         out.append(f"- other rigs ({len(rows)} clips ≥ 1 m, never trained on): end drift {drift['unet']:.1f} % of the "
                    f"path alone, {drift['fusion']:.1f} % in the default fusion; {more}")
+        break
     return out + ([""] if out else [])
 
 

@@ -336,10 +336,9 @@ def recipe_table() -> str:
 
     rows = []
     for name, data, windows, folder in RECIPE_RUNS:
-        d = RESULTS / folder / "lafan1"
-        if not (d / "metrics.json").exists():
+        long = next((lng for s, _, lng, _ in loso_table.sources(RESULTS / folder) if s == "lafan1"), None)
+        if not long:
             continue
-        long = [r for r in loso_table.clips(d) if r["path_cm"] >= loso_table.LONG_CM]
         mean = lambda m: f(sum(loso_table.pct(r, m) for r in long) / len(long))  # noqa: E731
         rows.append([name, data, windows, mean("unet"), mean(loso_table.NO_SWITCH), mean(loso_table.DEFAULT)])
     return table(["network", "trained on", "windows", "u-net alone", "fusion without the switch", "default"], rows)
