@@ -86,12 +86,13 @@ or ``"lowest"``, the lowest foot joint of each frame (:func:`stride.feet.footloc
 STANDING_LOCKS = ("lock", "lowest")
 DISTRUST = None
 """``(r0, r1)`` of :func:`disagreement_confidence` (``None``: off)."""
-SWITCH = (0.4, 0.8)
+SWITCH = (0.8, 1.2)
 """``(r0, r1)``: as the clip's disagreement R (:func:`clip_disagreement`) goes from r0 to r1, the fusion
 hands over from the learned contacts to the pose-based ones at full stance weight
-(:func:`switch_weight`; ``None``: never).  Chosen across sources by leave one source out
-(docs/results.md, "The per-clip switch"): the mean drift of the held-out sources 9.1 → 7.4 %, the
-Bandai test split 6.6 → 6.8 cm after 5 m."""
+(:func:`switch_weight`; ``None``: never).  Chosen across sources by leave one source out, on networks
+trained without the Xsens take (docs/results.md, "The per-clip switch"): the mean drift of the
+held-out sources 5.88 → 5.75 % (CMU-on-CC 7.3 → 6.7 %), the Bandai test split unchanged (6.6 cm
+after 5 m)."""
 
 
 def _long_runs(x: np.ndarray, min_len: int) -> np.ndarray:
@@ -147,22 +148,24 @@ def track_disagreement(net: np.ndarray, lock: np.ndarray, lock_cm: np.ndarray) -
     return off, np.linalg.norm(np.diff(lock_cm, axis=0), axis=1)
 
 
-def disagreement_steps(traj) -> tuple[np.ndarray, np.ndarray]:
+def disagreement_steps(traj, pose_lock=None) -> tuple[np.ndarray, np.ndarray]:
     """:func:`track_disagreement` of a trajectory's pelvis and the pelvis of foot locking
     (:func:`stride.feet.footlock.foot_locking`) on the pose alone.  :func:`clip_disagreement` is
-    Σ off / Σ path; a stream adds them up as it goes."""
-    from stride.feet.footlock import foot_locking
-
+    Σ off / Σ path; a stream adds them up as it goes.  ``pose_lock``: that lock's
+    :func:`foot_support` (``learned=False``) if already computed."""
     clip = traj.clip
-    lock = foot_locking(clip.joints, clip.fps)[:, [0, 2]]
+    if pose_lock is None:
+        pose_lock = foot_support(traj, learned=False)
+    lock = np.cumsum(pose_lock[1], axis=0)  # the foot-locking pelvis, from the origin (row 0 steps 0)
     return track_disagreement(traj.pelvis[:, [0, 2]], lock, lock + clip.com_offset[:, [0, 2]])
 
 
-def clip_disagreement(traj) -> float:
+def clip_disagreement(traj, pose_lock=None) -> float:
     """How far the network's path leaves the feet's over a whole clip, R = Σ off / Σ path of
-    :func:`disagreement_steps`.  In distribution a network's long clips stay below ~0.4; a network
-    on a source it never saw often goes above (docs/results.md, "The per-clip switch")."""
-    off, path = disagreement_steps(traj)
+    :func:`disagreement_steps` (``pose_lock``: as there).  In distribution a network's long clips
+    stay below ~0.4; a network on a source it never saw often goes above (docs/results.md, "The
+    per-clip switch")."""
+    off, path = disagreement_steps(traj, pose_lock)
     return float(off.sum() / max(path.sum(), 1e-6))
 
 
@@ -276,7 +279,8 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
          calibrate_s: float | None = CALIBRATE_S, lock_bias: float = LOCK_BIAS, tolerance: float = TOLERANCE,
          still_point: str | None = STILL_POINT, bridge_flights: bool = BRIDGE_FLIGHTS, lock: str = LOCK,
          standing_lock: str = STANDING_LOCK, distrust: tuple[float, float] | None = DISTRUST,
-         switch: float | tuple[float, float] | None = SWITCH, disagreement: float | None = None):
+         switch: float | tuple[float, float] | None = SWITCH, disagreement: float | None = None,
+         pose_lock=None):
     """Blend a network :class:`~stride.prediction.core.Trajectory` with foot locking.
 
     Args:
@@ -311,6 +315,9 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
             contacts mislead.  ``None``: λ = 0.
         disagreement: R to decide on; default :func:`clip_disagreement` of ``traj`` (the whole
             clip).  The live fusion passes the stream's R so far.
+        pose_lock: :func:`foot_support` of ``traj`` with ``learned=False`` if already computed
+            (the live fusion's R needs it too); it serves R and, with ``lock="relative"``, the
+            pose-contact fusion, so the lock runs once.
     Returns a new Trajectory (pelvis and CM replaced; uncertainty and contacts kept).
     """
     if standing_lock not in STANDING_LOCKS:
@@ -321,10 +328,14 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
                     standing_lock=standing_lock, distrust=distrust)
     lam = 0.0
     if switch is not None and learned and traj.contact_prob is not None:
-        lam = switch_weight(clip_disagreement(traj) if disagreement is None else disagreement, switch)
+        if disagreement is None:
+            pose_lock = foot_support(traj, learned=False) if pose_lock is None else pose_lock
+            disagreement = clip_disagreement(traj, pose_lock)
+        lam = switch_weight(disagreement, switch)
     if lam == 0.0:
         return _fuse_once(traj, **settings)
-    pose = _fuse_once(traj, **{**settings, "learned": False, "stance_weight": 1.0})
+    pose = _fuse_once(traj, **{**settings, "learned": False, "stance_weight": 1.0},
+                      support=pose_lock if lock == "relative" else None)
     if lam == 1.0:
         return pose
     own = _fuse_once(traj, **settings)
@@ -333,13 +344,14 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
 
 
 def _fuse_once(traj, stance_weight, flight_weight, smooth_frames, standing_frames, learned, calibrate_s,
-               lock_bias, tolerance, still_point, bridge_flights, lock, standing_lock, distrust):
-    """One fusion with the given settings (those of :func:`fuse`, without the switch)."""
+               lock_bias, tolerance, still_point, bridge_flights, lock, standing_lock, distrust, support=None):
+    """One fusion with the given settings (those of :func:`fuse`, without the switch); ``support``:
+    :func:`foot_support` ``(traj, learned, lock)`` if already computed."""
     w_stance, w_flight = float(np.clip(stance_weight, 0.0, 1.0)), float(np.clip(flight_weight, 0.0, 1.0))
     clip = traj.clip
     rel = clip.joints - clip.joints[:, :1]
     prob = traj.contact_prob if learned else None
-    support, lock_step, lowest, contacts = foot_support(traj, learned, lock)
+    support, lock_step, lowest, contacts = foot_support(traj, learned, lock) if support is None else support
     standing = _long_runs(contacts.all(axis=1) & (support >= 0), max(1, round(standing_frames * clip.fps / 100)))
     if prob is None:
         confidence = np.ones(clip.n_frames)

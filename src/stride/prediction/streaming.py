@@ -236,7 +236,7 @@ class StreamingPredictor:
         for every frame not emitted yet, its fused pelvis step and height."""
         from stride.features import Clip
         from stride.prediction.core import Trajectory
-        from stride.prediction.fusion import fuse
+        from stride.prediction.fusion import foot_support, fuse
 
         t = self._last_window
         frames = np.arange(max(0, t - self.history + 1), t + 1)
@@ -249,16 +249,17 @@ class StreamingPredictor:
         clip = Clip(joints=self._joints[idx], lumbar=self._lumbar[idx], fps=self.fps, floor=self.floor)
         traj = Trajectory(com=pelvis + offset, pelvis=pelvis, uncertainty=np.zeros((len(frames), 3)), fps=self.fps,
                           clip=clip, method="unet", contact_prob=contact)
-        fused = fuse(traj, disagreement=self._disagreement(traj, frames)).pelvis
+        pose_lock = foot_support(traj, learned=False)  # serves both R and, when λ > 0, the pose-contact fusion
+        fused = fuse(traj, disagreement=self._disagreement(traj, frames, pose_lock), pose_lock=pose_lock).pelvis
         step = np.diff(fused[:, [0, 2]], axis=0, prepend=fused[:1, [0, 2]])
         self._fused[idx[pending]] = np.stack([step[pending, 0], fused[pending, 1], step[pending, 1]], axis=1)
 
-    def _disagreement(self, traj, frames: np.ndarray) -> float:
+    def _disagreement(self, traj, frames: np.ndarray, pose_lock) -> float:
         """The stream's R so far (:func:`stride.prediction.fusion.clip_disagreement` of every frame
         fused up to now): the steps into frames not counted before are added to the running sums."""
         from stride.prediction.fusion import disagreement_steps
 
-        off, path = disagreement_steps(traj)
+        off, path = disagreement_steps(traj, pose_lock)
         new = frames[1:] > self._counted
         self._off_sum += float(off[new].sum())
         self._path_sum += float(path[new].sum())
