@@ -42,7 +42,8 @@ VARIANTS = {  # settings of the fusion measured across sources (fuse's keyword a
     "fusion, before issue 13": _variant(standing_lock="lock"),
     "fusion, standing lowest": _variant(),
     **{f"fusion, standing lowest, lock_bias {b}": _variant(lock_bias=b) for b in (1.03, 1.05, 1.1)},
-    "fusion, standing lowest, lock_bias 1.05, switch 0.4-0.8": _variant(lock_bias=1.05, switch=(0.4, 0.8)),
+    **{f"fusion, standing lowest, lock_bias 1.05, switch {a:g}-{b:g}": _variant(lock_bias=1.05, switch=(a, b))
+       for a, b in ((0.4, 0.8), (0.8, 1.2))},
     "fusion, standing lowest, stance 1": _variant(stance_weight=1.0),
     **{f"fusion, standing lowest, stance 1, lock_bias {b}": _variant(stance_weight=1.0, lock_bias=b)
        for b in (1.03, 1.05)},

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 SOURCES = ("bandai60", "lafan1", "cmu-iclone", "xsens", "other-rigs")
-DEFAULT = "fusion, standing lowest, lock_bias 1.05, switch 0.4-0.8"
+DEFAULT = "fusion, standing lowest, lock_bias 1.05, switch 0.8-1.2"
 """The fusion's default settings (stride.prediction.fusion), by their explicit name in loso_eval's
 VARIANTS: the ``fusion`` entry of a run is whatever the default was when it ran."""
 NO_SWITCH = "fusion, standing lowest, lock_bias 1.05"

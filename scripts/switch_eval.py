@@ -12,7 +12,8 @@ two pelvis tracks; the CM is the pelvis plus the pose's offset).  LOSO_DIR holds
 source (the held-out models' runs), INDIST_DIR the shipped u-net's run on the Bandai test split
 (``bandai-test``).  The candidate of the default is chosen as the fusion's other settings are
 (``scripts/choose_fusion.py``): the best mean of the source means among those within 7 cm after
-5 m on the Bandai test split; and for each source, the candidate chosen without it.
+5 m on the Bandai test split, where candidates within :data:`TIE_PT` of the best are tied and the
+widest ramp of them wins; and for each source, the candidate chosen the same way without it.
 """
 from __future__ import annotations
 
@@ -28,8 +29,20 @@ from stride.evaluation import metrics as M
 from stride.prediction.fusion import switch_weight, track_disagreement
 
 B = "fusion, standing lowest, pose contacts, stance 1, lock_bias 1.05"
-CANDIDATES = (*((t, t) for t in (0.3, 0.4, 0.5, 0.6, 0.8, 1.0)),
-              *((r0, r0 + w) for r0 in (0.3, 0.4, 0.5, 0.6) for w in (0.2, 0.4)), None)
+CANDIDATES = (*((t, t) for t in (0.3, 0.4, 0.5, 0.6, 0.8, 1.0, 1.2, 1.5)),
+              *((r0, r0 + w) for r0 in (0.3, 0.4, 0.5, 0.6, 0.8, 1.0) for w in (0.2, 0.4)), None)
+
+
+TIE_PT = 0.05
+"""Candidates within this many points of the best mean are tied; of those the widest ramp wins, because
+live R changes as the stream goes on, and a hard threshold would flip the output back and forth."""
+
+
+def choose(cands: list, mean) -> object:
+    """The candidate with the lowest ``mean(c)``, up to :data:`TIE_PT`; among the tied, the widest ramp."""
+    best = min(mean(c) for c in cands)
+    tied = [c for c in cands if mean(c) <= best + TIE_PT]
+    return min(tied, key=lambda c: (-(c[1] - c[0]) if c else 0.0, mean(c)))
 
 
 def name(c) -> str:
@@ -74,6 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     bandai = clips(args.indist / "bandai-test")
     drift = {name(c): {s: source_drift(cs, c) for s, cs in data.items()} for c in CANDIDATES}
     cum = {name(c): bandai_cum(bandai, c) for c in CANDIDATES}
+    by_name = {name(c): c for c in CANDIDATES}
     mean = lambda c, skip=None: float(np.mean([v for s, v in drift[c].items() if s != skip]))  # noqa: E731
     print("| switch (r0-r1) | " + " | ".join(data) + " | mean | Bandai test in distribution, cm at 5 m |")
     print("|---|" + "---|" * (len(data) + 2))
@@ -83,10 +97,10 @@ def main(argv: list[str] | None = None) -> int:
     print("\n| held-out source | switch chosen on the others | its drift there | without the switch |\n|---|---|---|---|")
     held = {}
     for s in data:
-        c = min(ok, key=lambda c: mean(c, skip=s))
+        c = name(choose([by_name[c] for c in ok], lambda c: mean(name(c), skip=s)))
         held[s] = {"chosen": c, "drift": drift[c][s], "off": drift["off"][s]}
         print(f"| {s} | {c} | {drift[c][s]:.2f} | {drift['off'][s]:.2f} |")
-    best = min(ok, key=mean)
+    best = name(choose([by_name[c] for c in ok], lambda c: mean(name(c))))
     print(f"\nChosen on every source: **{best}** ({mean(best):.2f} %, Bandai test {cum[best]:.2f} cm); the held-out "
           f"rows average {np.mean([h['drift'] for h in held.values()]):.2f} % (without the switch "
           f"{np.mean([h['off'] for h in held.values()]):.2f} %).")

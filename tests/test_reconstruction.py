@@ -384,7 +384,7 @@ def test_switch_drops_the_learned_contacts_of_a_network_far_from_the_feet(sample
     assert clip_disagreement(raw) > 5.0
     pose = fuse(raw, learned=False, stance_weight=1.0)
     np.testing.assert_array_equal(fuse(raw, switch=1.0).pelvis, pose.pelvis)
-    np.testing.assert_array_equal(fuse(raw).pelvis, pose.pelvis)  # the default switch, (0.4, 0.8)
+    np.testing.assert_array_equal(fuse(raw).pelvis, pose.pelvis)  # the default switch, SWITCH
     np.testing.assert_array_equal(fuse(raw, switch=1e9).pelvis, fuse(raw, switch=None).pelvis)  # below it: unchanged
     truth = dataclasses.replace(raw, pelvis=raw.clip.joints[:, 0].copy())  # the file's own root: no disagreement
     assert clip_disagreement(truth) < 0.5
@@ -400,10 +400,11 @@ def test_switch_blends_the_two_fusions_between_r0_and_r1(samples):
     own, pose = fuse(raw, switch=None), fuse(raw, learned=False, stance_weight=1.0)
     assert np.abs(own.pelvis - pose.pelvis).max() > 10.0
     np.testing.assert_array_equal(fuse(raw).pelvis, own.pelvis)
-    half = fuse(raw, disagreement=0.6)
-    assert switch_weight(0.6, SWITCH) == pytest.approx(0.5)
+    mid = (SWITCH[0] + SWITCH[1]) / 2
+    half = fuse(raw, disagreement=mid)
+    assert switch_weight(mid, SWITCH) == pytest.approx(0.5)
     np.testing.assert_allclose(half.pelvis, (own.pelvis + pose.pelvis) / 2, atol=1e-9)
     np.testing.assert_allclose(half.com, (own.com + pose.com) / 2, atol=1e-9)
-    assert switch_weight(0.39, SWITCH) == 0.0 and switch_weight(0.81, SWITCH) == 1.0
+    assert switch_weight(SWITCH[0] - 0.01, SWITCH) == 0.0 and switch_weight(SWITCH[1] + 0.01, SWITCH) == 1.0
     with pytest.raises(ValueError, match="r0 <= r1"):
         switch_weight(0.5, (0.8, 0.4))
