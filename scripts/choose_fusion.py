@@ -11,7 +11,7 @@ alike whatever its clip count.  For each source S the candidate with the best sc
 other sources is picked and reported on S: that is the honest estimate of how the choice does
 on a source it has not seen.  The candidate with the best score on every source is the one to
 make the default.  With ``--in-distribution``, only candidates that also hold in distribution
-(the shipped u-net on the Bandai test split: at most 7 cm cumulative error at 5 m, issue 13's
+(the default network, `stride.nn.files.DEFAULT_MODEL`, on the Bandai test split: at most 7 cm cumulative error at 5 m, issue 13's
 target) are chosen.  The clips shorter than 1 m are counted apart (ending further off than
 lowest-joint locking + 0.5 cm), a second criterion, not part of the score.
 """
@@ -63,7 +63,7 @@ def tables(d: Path, indist: Path | None = None) -> list[str]:
     candidates = sorted(set.intersection(*(set(v) for v in table.values())))
     bandai = in_distribution(indist) if indist else {}
     out = ["| candidate | " + " | ".join(sources) + " | mean of the sources | clips < 1 m beyond lowest-joint + 0.5 cm "
-           "| Bandai test, shipped u-net: cum. error 5 m, cm |", "|---|" + "---|" * (len(sources) + 3)]
+           "| Bandai test, default network: cum. error 5 m, cm |", "|---|" + "---|" * (len(sources) + 3)]
     for c in sorted(candidates, key=lambda c: score(table, sources, c)):
         out.append(f"| {c} | " + " | ".join(f"{table[s][c]:.2f}" for s in sources)
                    + f" | {score(table, sources, c):.2f} | {short[c]} | {bandai.get(c, float('nan')):.2f} |")
@@ -83,7 +83,7 @@ def tables(d: Path, indist: Path | None = None) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("dir", type=Path)
-    ap.add_argument("--in-distribution", type=Path, help="loso_eval metrics.json of the shipped u-net on the Bandai "
+    ap.add_argument("--in-distribution", type=Path, help="loso_eval metrics.json of the default network on the Bandai "
                     "test split: only candidates within 7 cm at 5 m there are chosen")
     args = ap.parse_args(argv)
     print("\n".join(tables(args.dir, args.in_distribution)))

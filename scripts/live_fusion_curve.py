@@ -18,6 +18,7 @@ from latency_curves import clip_metrics, summary, test_clips  # noqa: E402
 
 from stride.evaluation import metrics as M  # noqa: E402
 from stride.features import load_clip  # noqa: E402
+from stride.nn.files import DEFAULT_MODEL  # noqa: E402
 from stride.prediction.core import Runner, predict_method  # noqa: E402
 from stride.prediction.streaming import StreamingPredictor  # noqa: E402
 
@@ -37,8 +38,9 @@ def main() -> None:
     ap.add_argument("other_rigs")
     ap.add_argument("--clips-max", type=int, default=60)
     ap.add_argument("--out", default="docs/results/live_fusion.json")
+    ap.add_argument("--model", default=DEFAULT_MODEL, help=f"the network of both (default {DEFAULT_MODEL})")
     args = ap.parse_args()
-    runner = Runner("unet", threads=1)
+    runner = Runner(args.model, threads=1)
     rows = {(m, d): [] for m in ("fusion", "unet") for d in DELAYS} | {("offline fusion", None): []}
     for path in test_clips(args.clips, args.manifest, args.clips_max):
         clip = load_clip(path)
@@ -55,7 +57,7 @@ def main() -> None:
         for m, d in rigs:
             com = predict_method(clip, "fusion", runner, step=1).com if d is None else stream(runner, clip, d, m)
             rigs[(m, d)].append(M.end_drift(com, clip.com)[1])
-    out = {"clips": len(rows[("fusion", 0)]), "rig_clips": len(rigs[("fusion", 0)]), "rows": []}
+    out = {"model": args.model, "clips": len(rows[("fusion", 0)]), "rig_clips": len(rigs[("fusion", 0)]), "rows": []}
     for (m, d), r in rows.items():
         s = summary(r)
         row = {"method": m, "delay": d, "cum_err_2m": s["cum_err_2m"], "cum_err_5m": s["cum_err_5m"],

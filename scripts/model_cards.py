@@ -8,7 +8,7 @@ from pathlib import Path
 
 import torch
 
-from stride.nn.files import SHIPPED
+from stride.nn.files import DEFAULT_MODEL, SHIPPED
 
 LICENCES = {  # the sources of `stride prepare NAME=...` (scripts/train_sources.sh) and their terms
     "bandai": "Bandai Namco Research Motion datasets 1 and 2, 3 actors, CC BY-NC 4.0",
@@ -19,11 +19,11 @@ LICENCES = {  # the sources of `stride prepare NAME=...` (scripts/train_sources.
 }
 
 
-CAVEATS = {  # what a measurement found out about a shipped model after it was trained
-    "unet-sources": "it was trained with the Xsens take, whose reference (the suit's own root) slides the planted "
-                    "feet; a network trained with it generalises worse to a source it never saw (on LAFAN1 the same "
-                    "recipe gives 4.6 % end drift with Bandai and the take, 2.6 % with Bandai alone: docs/results.md, "
-                    "\"What makes a held-out network weak\"). A retrain without it is the next step.",
+NOTES = {  # what a reader of a card must know about how a shipped model came to be
+    "unet-sources": "the Xsens take is in the cache but was kept out of the training (validation only): its reference, "
+                    "the suit's own root, slides the planted feet, and a network trained with it generalises worse to "
+                    "every source it never saw (docs/results.md, \"What makes a held-out network weak\"; the "
+                    "previous `unet-sources`, trained with it, drifted 7.4 % alone on the other rigs).",
 }
 
 
@@ -33,11 +33,11 @@ def data_line(train: dict) -> str:
     if not sources or set(sources) == {""}:
         return "- data: Bandai only (see above)"
     held = train.get("holdout") or []
-    return ("- made by `bash scripts/train_sources.sh` (`all`, then its stage 2 at the end of the script), "
+    return ("- made by `bash scripts/train_sources.sh` (`no-xsens`, then its stage 2 `no-xsens-2`), "
             "from the cache `stride prepare bandai=... lafan1=... lafan1=... cmu-iclone=... xsens=... -o cache/all` "
             "(split by take and subject)\n"
             "- data: " + "; ".join(f"{s} ({n} training clips): {LICENCES.get(s, '?')}" for s, n in sorted(sources.items()))
-            + (f"; held out: {', '.join(held)}" if held else "")
+            + (f"; held out (validation only): {', '.join(held)}" if held else "")
             + f"; each source's share of the windows ∝ its window count ^ {train.get('source_balance', 1.0)}. "
             "**Licence of the weights: non-commercial use only** (derived from CC BY-NC data)")
 
@@ -115,6 +115,9 @@ def main() -> None:
         best = min(h, key=lambda r: r["val_loss"]) if h else {}
         train = cfg.get("train", {})
         lines += [f"## `{name}`", "",
+                  *([f"- **the default network** (`stride.nn.files.DEFAULT_MODEL`) of the default method, the "
+                     "fusion, offline and live: docs/results.md, \"Choosing the default network\""]
+                    if name == DEFAULT_MODEL else []),
                   f"- architecture: {ck['arch']} ({', '.join(f'{k}={cfg[k]}' for k in ('width', 'kernel', 'depth') if k in cfg)}), "
                   f"window {cfg.get('window')}, target {cfg.get('target')}, vertical {cfg.get('vertical')}, subset {cfg.get('subset')}",
                   f"- size: {p.stat().st_size / 1e6:.1f} MB (.pt), {(models / f'{name}.onnx').stat().st_size / 1e6:.1f} MB (.onnx)",
@@ -142,8 +145,8 @@ def main() -> None:
                   "- loss per epoch (validation): " + ", ".join(format(r["val_loss"], ".4f") for r in h),
                   f"- convergence: {convergence(name, h)}; loss curve: docs/results/loss_{name}.png", ""]
         lines += loso_lines(root / "docs" / "results", name)
-        if name in CAVEATS:
-            lines += [f"- **caveat**: {CAVEATS[name]}", ""]
+        if name in NOTES:
+            lines += [f"- note: {NOTES[name]}", ""]
         m = metrics.get("methods", {}).get(name)
         if m:
             t, c = m["overall"]["table1_pooled_frames"], m["overall"]["clip_mean"]

@@ -17,6 +17,8 @@ import re
 import sys
 from pathlib import Path
 
+from stride.nn.files import DEFAULT_MODEL
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"
 DOC = ROOT / "docs" / "results.md"
@@ -308,6 +310,10 @@ def render(save: bool = True) -> dict[str, str]:
         out.update(loso_tables(RESULTS / "loso"))
     if (RESULTS / "loso-only-bandai").is_dir():
         out["loso_recipe"] = recipe_table()
+    if (RESULTS / "unseen-sources").is_dir() and (RESULTS / "loso").is_dir():
+        out["default_network"] = network_table()
+    if (RESULTS / "loso-with-xsens").is_dir():
+        out["loso_xsens"] = xsens_table(RESULTS / "loso-with-xsens", RESULTS / "loso")
     if (RESULTS / "unseen-sources").is_dir():
         import loso_table
 
@@ -321,9 +327,9 @@ def render(save: bool = True) -> dict[str, str]:
 
 
 RECIPE_RUNS = (  # (network, trained on, windows, folder of its loso_eval LAFAN1 run)
-    ("`no-lafan1` (the LOSO table)", "Bandai, CMU-on-CC, Xsens", "1.6 M", "loso"),
+    ("`no-lafan1` (the earlier LOSO table)", "Bandai, CMU-on-CC, Xsens", "1.6 M", "loso-with-xsens"),
     ("`no-lafan1-2` (longer)", "Bandai, CMU-on-CC, Xsens", "5.2 M", "loso-longer"),
-    ("`bandai-cmu`", "Bandai, CMU-on-CC", "1.8 M", "loso-bandai-cmu"),
+    ("`bandai-cmu` (the LOSO table)", "Bandai, CMU-on-CC", "1.8 M", "loso"),
     ("`bandai-xsens`", "Bandai, Xsens", "1.8 M", "loso-bandai-xsens"),
     ("`only-bandai`", "Bandai", "3.0 M", "loso-only-bandai"),
     ("the shipped `unet`", "Bandai (its own recipe, model card)", "5.4 M", "unseen-sources"),
@@ -342,6 +348,58 @@ def recipe_table() -> str:
         mean = lambda m: f(sum(loso_table.pct(r, m) for r in long) / len(long))  # noqa: E731
         rows.append([name, data, windows, mean("unet"), mean(loso_table.NO_SWITCH), mean(loso_table.DEFAULT)])
     return table(["network", "trained on", "windows", "u-net alone", "fusion without the switch", "default"], rows)
+
+
+def network_table() -> str:
+    """Choosing the default network: the Bandai-only u-net on the sources it never saw against the
+    recipe of unet-sources held out from each (the LOSO table), and both on the Bandai test split."""
+    import loso_table as L
+
+    def drift(folder: str) -> dict[str, tuple[float, str]]:
+        return {s: (sum(L.pct(r, L.DEFAULT) for r in long) / len(long), model)
+                for s, model, long, _ in L.sources(RESULTS / folder) if long}
+
+    def bandai(name: str) -> str:
+        m = load(f"loso_{name}_bandai_test.json")
+        if not m:
+            return "–"
+        rows = [r["methods"][L.DEFAULT]["cum_err_5m"] for r in m["clips"] if "methods" in r]
+        rows = [v for v in rows if v == v]  # clips that travel 5 m
+        return f"{f(sum(rows) / len(rows))} cm (`{name}`)"
+
+    unet, recipe = drift("unseen-sources"), drift("loso")
+    rows = [["Bandai test split, cumulative error at 5 m", bandai("unet"), bandai("unet-sources")]]
+    both = [s for s in L.SOURCES if s in unet and s in recipe]
+    rows += [[f"{s}, end drift % of path (clips ≥ 1 m)", *(f"{f(d[s][0])} (`{d[s][1]}`)" for d in (unet, recipe))]
+             for s in both]
+    rows.append([f"**mean of these {len(both)} sources**, %", *(f"**{f(sum(d[s][0] for s in both) / len(both))}**"
+                                                               for d in (unet, recipe))])
+    return table(["the default fusion with", "`unet`: Bandai only", "`unet-sources`' recipe: Bandai, LAFAN1, CMU-on-CC "
+                  "(held out from the source)"], rows)
+
+
+def xsens_table(before: Path, after: Path) -> str:
+    """Leave one source out with and without the Xsens take in training: per source, the mean end
+    drift (% of path, clips ≥ 1 m) of the default and of the u-net alone, and the clips where the
+    default is worse than lowest-joint locking + 1 point."""
+    import loso_table as L
+
+    def summary(d: Path) -> dict:
+        out = {s: (model, long) for s, model, long, _ in L.sources(d)}
+        return {**out, "all": ("", [r for _, long in out.values() for r in long])}
+
+    mean = lambda rows, m: f(sum(L.pct(r, m) for r in rows) / len(rows))  # noqa: E731
+    worse = lambda rows: str(sum(L.pct(r, L.DEFAULT) > L.pct(r, "lowest-joint") + L.PCT_MARGIN for r in rows))  # noqa: E731
+    a, b = summary(before), summary(after)
+    rows = []
+    for s in (*L.SOURCES, "all"):
+        if s in a and s in b:
+            (ma, ra), (mb, rb) = a[s], b[s]
+            label = f"**all {len(rb)} clips ≥ 1 m**" if s == "all" else f"{s} ({len(rb)}): `{ma}` → `{mb}`"
+            rows.append([label, mean(ra, L.DEFAULT), mean(rb, L.DEFAULT), mean(ra, "unet"), mean(rb, "unet"),
+                         f"{worse(ra)} → {worse(rb)}"])
+    return table(["source: network with the take → without it", "default, with the take", "default, without",
+                  "u-net alone, with the take", "u-net alone, without", "clips > lowest-joint + 1 pt"], rows)
 
 
 def switch(d: dict) -> str:
@@ -366,7 +424,7 @@ def loso_tables(d: Path) -> dict[str, str]:
     import loso_table
 
     return {"loso": "\n".join(loso_table.drift_rows(d)), "loso_bars": "\n".join(loso_table.bars(d)[0]),
-            "loso_choice": "\n".join(choose_fusion.tables(d, RESULTS / "loso_in_distribution.json"))}
+            "loso_choice": "\n".join(choose_fusion.tables(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json"))}
 
 
 def suit_feet(d: dict) -> str:

@@ -1,7 +1,7 @@
 """Feet on IMU suits (issue 13, item 6; docs/results.md "Feet on suits"): does stride's output slide
 the feet more than the suit's own root?
 
-    python scripts/suit_feet.py CLIPS... [--model unet] [--json OUT]
+    python scripts/suit_feet.py CLIPS... [--model M] [--json OUT]     (default: the default network)
 
 For each clip, at the file's own rate: the foot joints (ankles, toes) of the suit's own motion,
 of stride's default output written into the file (:func:`stride.prediction.core.apply_to_motion`,
@@ -24,6 +24,7 @@ from stride.evaluation import metrics as M
 from stride.feet.cleanup import clean_feet
 from stride.features import DEFAULT_FPS, load_clip
 from stride.io import read_motion
+from stride.nn.files import DEFAULT_MODEL
 from stride.prediction.core import apply_to_motion, expand_inputs, predict_method, shared_runner
 
 FEET = list(sk.FEET)
@@ -52,7 +53,7 @@ def evaluate(path: Path, model: str) -> dict:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("inputs", nargs="+")
-    ap.add_argument("--model", default="unet")
+    ap.add_argument("--model", default=DEFAULT_MODEL)
     ap.add_argument("--json")
     args = ap.parse_args(argv)
     rows = [evaluate(f, args.model) for f in expand_inputs(args.inputs)]

@@ -9,7 +9,7 @@ fusion without the switch (A) and of the fusion with pose-based contacts and sta
 A candidate switch (r0, r1) gives λ = :func:`stride.prediction.fusion.switch_weight` (R) and the
 track A + λ (B − A), which is exactly what ``fuse(..., switch=(r0, r1))`` returns (a blend of the
 two pelvis tracks; the CM is the pelvis plus the pose's offset).  LOSO_DIR holds one folder per
-source (the held-out models' runs), INDIST_DIR the shipped u-net's run on the Bandai test split
+source (the held-out models' runs), INDIST_DIR the default network's run on the Bandai test split
 (``bandai-test``).  The candidate of the default is chosen as the fusion's other settings are
 (``scripts/choose_fusion.py``): the best mean of the source means among those within 7 cm after
 5 m on the Bandai test split, where candidates within :data:`TIE_PT` of the best are tied and the

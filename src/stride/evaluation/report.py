@@ -1,10 +1,11 @@
 """``stride evaluate``: every method on the same clips with the metrics of peers.md.
 
-Methods: ``unet`` (the shipped u-net, or ``--model``), ``cnn`` (the paper's CNN baseline),
-``unet-rwi`` (u-net trained on run/walk/idle only), ``foot-locking`` (what IMU suits do
-live) and ``fusion`` (u-net velocity calibrated by and blended with the planted feet,
-:mod:`stride.prediction.fusion`).  Inputs are BVH clips that carry a real global root (the reference); every method
-sees only their pose.  Metric definitions: :mod:`stride.evaluation.metrics`.
+Methods: ``unet`` (the shipped Bandai-only u-net, or ``--model``), ``cnn`` (the paper's CNN
+baseline), ``unet-rwi`` (u-net trained on run/walk/idle only), ``foot-locking`` (what IMU suits do
+live) and ``fusion`` (the velocity of the default network, ``unet-sources``, or ``--model``,
+calibrated by and blended with the planted feet, :mod:`stride.prediction.fusion`).  Inputs are BVH
+clips that carry a real global root (the reference); every method sees only their pose.  Metric
+definitions: :mod:`stride.evaluation.metrics`.
 """
 from __future__ import annotations
 
@@ -308,7 +309,8 @@ def register_cli(sub) -> None:
     p.add_argument("--methods", default="fusion,unet,cnn,foot-locking",
                    help=f"comma-separated, from {','.join(METHODS)}; LABEL=CHECKPOINT adds a u-net checkpoint, "
                         "LABEL=METHOD:CHECKPOINT a method run with that checkpoint")
-    p.add_argument("--model", help="checkpoint for the 'unet' and 'fusion' methods (default: the shipped u-net)")
+    p.add_argument("--model", help="checkpoint for the 'unet' and 'fusion' methods (default: the method's own, "
+                   "unet for 'unet', unet-sources for 'fusion')")
     p.add_argument("--report", required=True, help="folder for report.md, metrics.json and figures")
     p.add_argument("--manifest", help="cache manifest.json: evaluate only the clips of --split")
     p.add_argument("--split", default="test", choices=["train", "val", "test"])

@@ -9,6 +9,7 @@ from pathlib import Path
 from stride.live.relay import DEFAULT_IDLE_FLUSH, DEFAULT_MAX_GAP, VMCRelay
 from stride.live.replay import VMCReplayer
 from stride.live.vmc import DEFAULT_FORWARD, DEFAULT_LISTEN
+from stride.nn.files import DEFAULT_MODEL
 from stride.prediction.streaming import DEFAULT_DELAY, DEFAULT_STRIDE
 
 __all__ = ["register_cli", "run_relay", "run_replay"]
@@ -24,11 +25,12 @@ def _add_relay(sub) -> None:
     p = sub.add_parser("relay", help="add stride's global position to a live VMC (OSC) stream")
     p.add_argument("--listen", default=DEFAULT_LISTEN, help=f"HOST:PORT to receive on (default {DEFAULT_LISTEN})")
     p.add_argument("--forward", default=DEFAULT_FORWARD, help=f"HOST:PORT to send to (default {DEFAULT_FORWARD})")
-    p.add_argument("--model", default="unet", help="shipped model (unet, cnn, unet-rwi, unet-sources) or checkpoint path")
+    p.add_argument("--model", default=DEFAULT_MODEL,
+                   help=f"shipped model (unet, cnn, unet-rwi, unet-sources; default {DEFAULT_MODEL}) or checkpoint path")
     p.add_argument("--delay", type=int, default=DEFAULT_DELAY,
                    help=f"frames (100 Hz) each frame is held back for a better estimate (default {DEFAULT_DELAY})")
     p.add_argument("--method", choices=("fusion", "unet"), default=None,
-                   help="fusion (default with the shipped u-net: the network blended with the feet, live) or unet")
+                   help="fusion (default with the shipped u-nets: the network blended with the feet, live) or unet")
     p.add_argument("--stride", type=int, default=None,
                    help=f"frames between network windows (default {DEFAULT_STRIDE}, at most delay + 1)")
     p.add_argument("--status-every", type=float, default=1.0, help="seconds between status lines (0: none)")

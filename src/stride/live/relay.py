@@ -42,6 +42,7 @@ from stride import skeleton as sk
 from stride.live.humanoid import MIN_LEG_CM, IncompleteFrame, canonical_to_unity, forward_kinematics
 from stride.live.vmc import (DEFAULT_FORWARD, DEFAULT_LISTEN, TIME_ADDRESS, DroppedPacket, MalformedPacket,
                              is_loopback, parse_address, parse_packet, with_root_position)
+from stride.nn.files import DEFAULT_MODEL
 from stride.prediction.streaming import DEFAULT_DELAY, StreamingPredictor
 from stride.skeleton.body import leg_length
 
@@ -112,7 +113,7 @@ class RelayCore:
         sink: where forwarded datagrams go, a callable taking ``bytes`` (required here;
             :class:`VMCRelay` sends over UDP without one).
         method: ``"fusion"`` or ``"unet"`` (default: see :class:`~stride.prediction.streaming.StreamingPredictor`:
-            the fusion for a network with a contact head, as the shipped u-net).
+            the fusion for a network with a contact head, as the shipped u-nets).
         stride: frames between network windows (default and cap: see
             :class:`~stride.prediction.streaming.StreamingPredictor`).
 
@@ -121,7 +122,7 @@ class RelayCore:
     :attr:`stats`; latencies (s) in :attr:`latency`, :attr:`latency_steady` and :attr:`hold`.
     """
 
-    def __init__(self, model="unet", delay: int = DEFAULT_DELAY, *, max_gap: int = DEFAULT_MAX_GAP,
+    def __init__(self, model=DEFAULT_MODEL, delay: int = DEFAULT_DELAY, *, max_gap: int = DEFAULT_MAX_GAP,
                  reorder: int = 0, idle_flush: float = DEFAULT_IDLE_FLUSH, leg: float | None = None,
                  status_every: float | None = 1.0, status_stream=None, sink=None, stride: int | None = None,
                  method: str | None = None):
@@ -484,7 +485,7 @@ class VMCRelay(RelayCore):
             explicit times, the relay runs without a network and on an injected clock (tests).
     """
 
-    def __init__(self, listen=DEFAULT_LISTEN, forward=DEFAULT_FORWARD, model="unet", delay: int = DEFAULT_DELAY,
+    def __init__(self, listen=DEFAULT_LISTEN, forward=DEFAULT_FORWARD, model=DEFAULT_MODEL, delay: int = DEFAULT_DELAY,
                  *, max_gap: int = DEFAULT_MAX_GAP, reorder: int = 0, idle_flush: float = DEFAULT_IDLE_FLUSH,
                  leg: float | None = None, status_every: float | None = 1.0, status_stream=None,
                  allow_remote: bool = False, recv_buffer: int = 4 << 20, sink=None, stride: int | None = None,

@@ -12,7 +12,13 @@ from pathlib import Path
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 SHIPPED = ("unet", "cnn", "unet-rwi", "unet-sources")
-"""Names of the models shipped in ``stride/models/{name}.pt`` and ``.onnx`` (trained on Bandai: ALL and RWI)."""
+"""Names of the models shipped in ``stride/models/{name}.pt`` and ``.onnx``: ``unet``, ``cnn`` and
+``unet-rwi`` trained on Bandai (ALL and RWI inputs), ``unet-sources`` on Bandai, LAFAN1 and CMU-on-CC."""
+DEFAULT_MODEL = "unet-sources"
+"""The network of the default method (``fusion``, offline and live).  Chosen by leave one source out
+(docs/results.md, "Choosing the default network"): its recipe generalises better to a source it
+never saw than the Bandai-only ``unet`` (CMU-on-CC 6.7 against 10.0 %, the Xsens take 10.6 against
+11.7 %), at 6.7 cm after 5 m on the Bandai test split (``unet``: 6.6 cm)."""
 
 
 def resolve_model_path(path_or_name: str | os.PathLike) -> Path:

@@ -32,7 +32,7 @@ from stride import skeleton as sk
 from stride.io.atomic import atomic_write
 from stride.extras import require
 from stride.features import N_CONTACTS, WINDOW, Clip, frame_arrays, load_clip, retarget_pose, window_inputs
-from stride.nn.files import resolve_model_path
+from stride.nn.files import DEFAULT_MODEL, resolve_model_path
 from stride.prediction.ensemble import WindowSums
 
 DEFAULT_STEP = 8
@@ -265,17 +265,19 @@ lowest-joint locking (:func:`stride.feet.footlock.lowest_joint_locking`, the sim
 and the cm-threshold state machine (:func:`stride.feet.footlock.foot_locking_v1`, the earlier baseline;
 the fusion's lock with ``fuse(..., lock="v1")``)."""
 DEFAULT_METHOD = "fusion"
-"""The default: the u-net's velocity calibrated by and blended with the planted feet (stride.prediction.fusion)."""
+"""The default: a u-net's (:data:`~stride.nn.files.DEFAULT_MODEL`) velocity calibrated by and blended with the
+planted feet (stride.prediction.fusion)."""
 
 
 def method_model(method: str, model=None):
     """The model a method runs: ``model`` if given, else the method's own shipped network
-    (the u-net for fusion); ``None`` for foot locking.  Raises ValueError for unknown methods."""
+    (:data:`~stride.nn.files.DEFAULT_MODEL` for fusion); ``None`` for foot locking.  Raises
+    ValueError for unknown methods."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
     if method in FOOT_METHODS:
         return None
-    return model or ("unet" if method == "fusion" else method)
+    return model or (DEFAULT_MODEL if method == "fusion" else method)
 
 
 @functools.lru_cache(maxsize=None)
@@ -289,7 +291,7 @@ def predict_method(clip: Clip, method: str = DEFAULT_METHOD, model=None, step: i
     """Trajectory of a canonical clip (at 100 Hz) by one method.
 
     Methods: ``unet``, ``cnn``, ``unet-rwi`` (a network alone; ``model`` overrides which
-    checkpoint), ``fusion`` (the network — ``model``, default the u-net — blended with the feet,
+    checkpoint), ``fusion`` (the network — ``model``, default :data:`~stride.nn.files.DEFAULT_MODEL` — blended with the feet,
     :func:`stride.prediction.fusion.fuse`) and the methods without a network (:data:`FOOT_METHODS`,
     :mod:`stride.feet.footlock`): ``foot-locking``, ``lowest-joint``, ``foot-locking-v1``.
     """
@@ -319,7 +321,7 @@ def predict(source, model=None, method: str = DEFAULT_METHOD, step: int = DEFAUL
         source: BVH path, :class:`~stride.io.Motion`, or :class:`~stride.features.Clip`
             (at 100 Hz).
         model: shipped model name (``"unet"``, ``"cnn"``, ``"unet-rwi"``), a checkpoint path,
-            or a :class:`Runner`; default: the one the method names (the u-net for fusion).
+            or a :class:`Runner`; default: the one the method names (:data:`~stride.nn.files.DEFAULT_MODEL` for fusion).
         method: see :func:`predict_method`; default ``"fusion"``.
         step: frames between window starts (1 = the paper's full ensemble).
         start: ``(3,)`` start position in cm (canonical frame); default: the input's own CM at

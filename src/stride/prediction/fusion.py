@@ -54,7 +54,7 @@ from stride.skeleton import LEFT_ANKLE, LEFT_TOE, RIGHT_ANKLE, RIGHT_TOE
 STANCE_WEIGHT = 0.9
 """Default w during single stance (TransPose's upper clamp).  The settings below were chosen with
 ``scripts/fusion_sweep.py`` on 80 Bandai validation clips and the 7 other-rig clips that travel
-≥ 1 m (docs/results.md: the table and what each setting costs).  With the shipped u-net the network alone
+≥ 1 m (docs/results.md: the table and what each setting costs).  With the Bandai-only ``unet`` the network alone
 reaches 6.2 cm cumulative error at 5 m on the validation clips and the default fusion 10.8 cm, but
 on the other rigs 11.8 % vs 3.0 % end drift (foot locking: 58.3 cm, 5.5 %); guiding the still
 point by the speed-calibrated velocity instead ("calibrated") favours the rigs further (2.3 %)
@@ -91,8 +91,8 @@ SWITCH = (0.8, 1.2)
 hands over from the learned contacts to the pose-based ones at full stance weight
 (:func:`switch_weight`; ``None``: never).  Chosen across sources by leave one source out, on networks
 trained without the Xsens take (docs/results.md, "The per-clip switch"): the mean drift of the
-held-out sources 5.88 → 5.75 % (CMU-on-CC 7.3 → 6.7 %), the Bandai test split unchanged (6.6 cm
-after 5 m)."""
+held-out sources 5.93 → 5.80 % (CMU-on-CC 7.3 → 6.7 %, the only source with long clips above
+0.8), the Bandai test split unchanged (6.6 cm after 5 m)."""
 
 
 def _long_runs(x: np.ndarray, min_len: int) -> np.ndarray:

@@ -1,6 +1,6 @@
 """One object for offline and live prediction.
 
->>> p = stride.Predictor(method="fusion")          # the default method, the shipped u-net
+>>> p = stride.Predictor(method="fusion")          # the default method and network
 >>> traj = p.predict("take.bvh")                   # offline: a Trajectory (cm, Y up, 100 Hz)
 >>> live = p.stream(delay=16)                      # live: a StreamingPredictor, one frame at a time
 
@@ -24,7 +24,7 @@ class Predictor:
         method: ``"fusion"`` (default), ``"unet"``, ``"cnn"``, ``"unet-rwi"``, or a network-free
             baseline (``"foot-locking"``, ``"lowest-joint"``, ``"foot-locking-v1"``; offline only).
         model: shipped model name, checkpoint or ``.onnx`` path, or a :class:`Runner`; default:
-            the method's own network (the u-net for the fusion).
+            the method's own network (:data:`~stride.nn.files.DEFAULT_MODEL` for the fusion).
         step: offline window step (frames at 100 Hz).
         backend: ``"auto"``, ``"onnx"`` or ``"torch"``.
     """

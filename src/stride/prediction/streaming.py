@@ -28,6 +28,7 @@ from stride import skeleton as sk
 from stride.skeleton import LUMBAR_FRACTION
 from stride.skeleton.body import centre_of_mass, leg_length
 from stride.features import heading_angles, window_inputs
+from stride.nn.files import DEFAULT_MODEL
 from stride.prediction.core import Runner, integrate_track
 from stride.prediction.ensemble import WindowSums
 
@@ -58,14 +59,15 @@ class StreamingPredictor:
     """Incremental trajectory prediction for a live pose stream at the model's rate.
 
     Args:
-        model: shipped model name, checkpoint path, or a :class:`~stride.prediction.core.Runner`.
+        model: shipped model name, checkpoint path, or a :class:`~stride.prediction.core.Runner`;
+            default :data:`~stride.nn.files.DEFAULT_MODEL`.
         delay: D, frames between a frame's arrival and its estimate (0 … T).
         leg: leg length in cm; taken from the first frame when omitted.
         start: ``(3,)`` start position of the tracked point (cm); default: the first frame's own.
         floor: floor height (cm, canonical frame).
         stride: k, frames between windows (default :data:`DEFAULT_STRIDE`); capped at D + 1.
         method: ``"fusion"`` (the default method, and the default here for a network with a
-            contact head, as the shipped u-net has; otherwise ``"unet"``) or ``"unet"`` (the
+            contact head, as the shipped u-nets have; otherwise ``"unet"``) or ``"unet"`` (the
             network alone).  The live fusion is the offline fusion
             (:func:`stride.prediction.fusion.fuse`) run, each time a window runs, on the last
             ``history`` frames up to the newest; a frame takes the fused step of the last run
@@ -75,7 +77,7 @@ class StreamingPredictor:
         history: frames the live fusion sees (default :data:`FUSION_HISTORY`).
     """
 
-    def __init__(self, model="unet", delay: int = DEFAULT_DELAY, leg: float | None = None,
+    def __init__(self, model=DEFAULT_MODEL, delay: int = DEFAULT_DELAY, leg: float | None = None,
                  start: np.ndarray | None = None, floor: float = 0.0, stride: int | None = None,
                  method: str | None = None, history: int = FUSION_HISTORY):
         self.runner = model if isinstance(model, Runner) else Runner(model, threads=1)
@@ -91,7 +93,7 @@ class StreamingPredictor:
             raise ValueError(f"method must be 'unet' or 'fusion', got {method!r}")
         if method == "fusion" and not self.runner.n_contacts:
             raise ValueError(f"{self.runner.path}: the live fusion needs a network with a contact head "
-                             "(stride train --contacts), as the shipped u-net has")
+                             "(stride train --contacts), as the shipped u-nets have")
         if history < self.T:
             raise ValueError(f"history must be at least the window length {self.T}, got {history}")
         self.method, self.history = method, int(history)
