@@ -23,7 +23,8 @@ NOTES = {  # what a reader of a card must know about how a shipped model came to
     "unet-sources": "the Xsens take is in the cache but was kept out of the training (validation only): its reference, "
                     "the suit's own root, slides the planted feet, and a network trained with it generalises worse to "
                     "every source it never saw (docs/results.md, \"What makes a held-out network weak\"; the "
-                    "previous `unet-sources`, trained with it, drifted 7.4 % alone on the other rigs).",
+                    "previous `unet-sources`, trained with it, ended 8.9 cm after 5 m on the Bandai test split in "
+                    "the fusion, this one 6.7 cm).",
 }
 
 
