@@ -364,7 +364,7 @@ def network_table() -> str:
         if not m:
             return "–"
         rows = [r["methods"][L.DEFAULT]["cum_err_5m"] for r in m["clips"] if "methods" in r]
-        rows = [v for v in rows if v == v]  # clips that travel 5 m
+        rows = [v for v in rows if not math.isnan(v)]  # the clips that travel 5 m
         return f"{f(sum(rows) / len(rows))} cm (`{name}`)"
 
     unet, recipe = drift("unseen-sources"), drift("loso")
