@@ -313,7 +313,9 @@ def render(save: bool = True) -> dict[str, str]:
     if (RESULTS / "unseen-sources").is_dir() and (RESULTS / "loso").is_dir():
         out["default_network"] = network_table()
     if (RESULTS / "loso-with-xsens").is_dir():
-        out["loso_xsens"] = xsens_table(RESULTS / "loso-with-xsens", RESULTS / "loso")
+        out["loso_xsens"] = compare_table(RESULTS / "loso-with-xsens", RESULTS / "loso", "with the take", "without")
+    if (RESULTS / "loso-stage2").is_dir():
+        out["loso_stage2"] = compare_table(RESULTS / "loso", RESULTS / "loso-stage2", "one stage", "two stages")
     if (RESULTS / "unseen-sources").is_dir():
         import loso_table
 
@@ -378,8 +380,8 @@ def network_table() -> str:
                   "(held out from the source)"], rows)
 
 
-def xsens_table(before: Path, after: Path) -> str:
-    """Leave one source out with and without the Xsens take in training: per source, the mean end
+def compare_table(before: Path, after: Path, was: str, now: str) -> str:
+    """Two leave-one-source-out runs of the same sources (``was`` → ``now``): per source, the mean end
     drift (% of path, clips ≥ 1 m) of the default and of the u-net alone, and the clips where the
     default is worse than lowest-joint locking + 1 point."""
     import loso_table as L
@@ -391,15 +393,17 @@ def xsens_table(before: Path, after: Path) -> str:
     mean = lambda rows, m: f(sum(L.pct(r, m) for r in rows) / len(rows))  # noqa: E731
     worse = lambda rows: str(sum(L.pct(r, L.DEFAULT) > L.pct(r, "lowest-joint") + L.PCT_MARGIN for r in rows))  # noqa: E731
     a, b = summary(before), summary(after)
+    common = [s for s in L.SOURCES if s in a and s in b]
+    if len(common) > 1:
+        a["all"], b["all"] = (("", [r for s in common for r in d[s][1]]) for d in (a, b))
     rows = []
-    for s in (*L.SOURCES, "all"):
-        if s in a and s in b:
-            (ma, ra), (mb, rb) = a[s], b[s]
-            label = f"**all {len(rb)} clips ≥ 1 m**" if s == "all" else f"{s} ({len(rb)}): `{ma}` → `{mb}`"
-            rows.append([label, mean(ra, L.DEFAULT), mean(rb, L.DEFAULT), mean(ra, "unet"), mean(rb, "unet"),
-                         f"{worse(ra)} → {worse(rb)}"])
-    return table(["source: network with the take → without it", "default, with the take", "default, without",
-                  "u-net alone, with the take", "u-net alone, without", "clips > lowest-joint + 1 pt"], rows)
+    for s in (*common, *(["all"] if len(common) > 1 else [])):
+        (ma, ra), (mb, rb) = a[s], b[s]
+        label = f"**all {len(rb)} clips ≥ 1 m**" if s == "all" else f"{s} ({len(rb)}): `{ma}` → `{mb}`"
+        rows.append([label, mean(ra, L.DEFAULT), mean(rb, L.DEFAULT), mean(ra, "unet"), mean(rb, "unet"),
+                     f"{worse(ra)} → {worse(rb)}"])
+    return table([f"source: network {was} → {now}", f"default, {was}", f"default, {now}", f"u-net alone, {was}",
+                  f"u-net alone, {now}", "clips > lowest-joint + 1 pt"], rows)
 
 
 def switch(d: dict) -> str:

@@ -36,3 +36,7 @@ run() {  # NAME MINUTES ANNEAL ARGS...
   run no-xsens-2 35 15 --lr 0.0003 --holdout xsens --init runs/sources/no-xsens/best.pt
 ) &
 wait
+# The second-stage experiment of docs/results.md ("What makes a held-out network weak"): the same
+# second stage for the held-out models, e.g.
+#   run bandai-cmu-2 35 15 --lr 0.0003 --holdout lafan1,xsens --init runs/sources/bandai-cmu/best.pt
+# (likewise no-cmu-no-xsens-2 and no-bandai-no-xsens-2); they do no better on the source they never saw.
