@@ -6,6 +6,7 @@ whatever the shipped weights; the shipped models are tested in test_model.py.
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -408,3 +409,27 @@ def test_switch_blends_the_two_fusions_between_r0_and_r1(samples):
     assert switch_weight(SWITCH[0] - 0.01, SWITCH) == 0.0 and switch_weight(SWITCH[1] + 0.01, SWITCH) == 1.0
     with pytest.raises(ValueError, match="r0 <= r1"):
         switch_weight(0.5, (0.8, 0.4))
+
+
+def test_the_default_method_runs_the_default_network_offline_and_live(samples):
+    """The fusion's network is DEFAULT_MODEL (unet-sources, chosen by leave one source out), offline,
+    in a Predictor, live and in the relay's CLI; `--method unet` is still the Bandai-only u-net."""
+    import argparse
+
+    from stride.live.commands import register_cli
+    from stride.nn.files import DEFAULT_MODEL
+    from stride.prediction.core import method_model
+    from stride.prediction.predictor import Predictor
+    from stride.prediction.streaming import StreamingPredictor
+
+    assert DEFAULT_MODEL == "unet-sources"
+    assert method_model("fusion") == DEFAULT_MODEL and method_model("unet") == "unet"
+    default = predict(samples["bandai_walk"])
+    np.testing.assert_array_equal(default.com, predict(samples["bandai_walk"], model=DEFAULT_MODEL).com)
+    assert np.abs(default.com - predict(samples["bandai_walk"], model="unet", method="fusion").com).max() > 1.0
+    assert Path(Predictor().runner.path).stem == DEFAULT_MODEL
+    live = StreamingPredictor()
+    assert Path(live.runner.path).stem == DEFAULT_MODEL and live.method == "fusion"
+    p = argparse.ArgumentParser()
+    register_cli(p.add_subparsers())
+    assert p.parse_args(["relay"]).model == DEFAULT_MODEL
