@@ -312,10 +312,11 @@ def render(save: bool = True) -> dict[str, str]:
         out["loso_recipe"] = recipe_table()
     if (RESULTS / "unseen-sources").is_dir() and (RESULTS / "loso").is_dir():
         out["default_network"] = network_table()
-    if (RESULTS / "loso-with-xsens").is_dir():
-        out["loso_xsens"] = compare_table(RESULTS / "loso-with-xsens", RESULTS / "loso", "with the take", "without")
-    if (RESULTS / "loso-stage2").is_dir():
-        out["loso_stage2"] = compare_table(RESULTS / "loso", RESULTS / "loso-stage2", "one stage", "two stages")
+    if (RESULTS / "loso-with-xsens").is_dir() and (RESULTS / "loso-stage1").is_dir():
+        out["loso_xsens"] = compare_table(RESULTS / "loso-with-xsens", RESULTS / "loso-stage1", "with the take",
+                                          "without")
+    if (RESULTS / "loso-stage1").is_dir():
+        out["loso_stage2"] = compare_table(RESULTS / "loso-stage1", RESULTS / "loso", "one stage", "two stages")
     if (RESULTS / "unseen-sources").is_dir():
         import loso_table
 
@@ -331,7 +332,8 @@ def render(save: bool = True) -> dict[str, str]:
 RECIPE_RUNS = (  # (network, trained on, windows, folder of its loso_eval LAFAN1 run)
     ("`no-lafan1` (the earlier LOSO table)", "Bandai, CMU-on-CC, Xsens", "1.6 M", "loso-with-xsens"),
     ("`no-lafan1-2` (longer)", "Bandai, CMU-on-CC, Xsens", "5.2 M", "loso-longer"),
-    ("`bandai-cmu` (the LOSO table)", "Bandai, CMU-on-CC", "1.8 M", "loso"),
+    ("`bandai-cmu`", "Bandai, CMU-on-CC", "1.8 M", "loso-stage1"),
+    ("`bandai-cmu-2` (the LOSO table)", "Bandai, CMU-on-CC", "3.6 M", "loso"),
     ("`bandai-xsens`", "Bandai, Xsens", "1.8 M", "loso-bandai-xsens"),
     ("`only-bandai`", "Bandai", "3.0 M", "loso-only-bandai"),
     ("the shipped `unet`", "Bandai (its own recipe, model card)", "5.4 M", "unseen-sources"),

@@ -6,12 +6,13 @@
 # The Xsens take is validation only, in every run: its reference (the suit's own root) slides the
 # planted feet, and a network trained with it generalises worse to every source it never saw
 # (docs/results.md, "What makes a held-out network weak").  So the model held out from LAFAN1 is
-# `bandai-cmu`, and the model held out from the Xsens take is the first stage of `unet-sources`.
+# `bandai-cmu`, and the model held out from the Xsens take is `unet-sources` itself.  Every model has
+# two stages (`stage2`), as the shipped one.
 # Two runs at a time, one core each, each stopped by its time limit (the cosine anneal ends there).
 #   M=/tmp/more-rigs/more-rigs   # more-rigs.tar.xz unpacked; DATA: Bandai unpacked
 #   stride prepare bandai=$DATA/dataset lafan1=$M/lafan1 lafan1=$M/lafan1-segments \
 #     cmu-iclone=$M/cmu-iclone xsens=$M/xsens-locomotion -o cache/all
-#   bash scripts/train_sources.sh    # runs/sources/{no-bandai-no-xsens,bandai-cmu,no-cmu-no-xsens,no-xsens,no-xsens-2}
+#   bash scripts/train_sources.sh    # runs/sources/{no-bandai-no-xsens,bandai-cmu,no-cmu-no-xsens,no-xsens}{,-2}
 # (The earlier set, trained with the Xsens take, `no-bandai`, `no-lafan1`, `no-cmu-iclone`, `all`, `all-2`,
 # was made by this script's previous version, in git history.)
 set -u
@@ -24,19 +25,20 @@ run() {  # NAME MINUTES ANNEAL ARGS...
   nice -n 5 stride train $COMMON --time-limit $minutes --anneal $anneal --out runs/sources/$name "$@" \
     > runs/sources/$name/log.txt 2>&1
 }
+stage2() {  # NAME HOLDOUT: the second stage, as unet-sources had: 35 more minutes from the first
+  # stage's weights and normalisation, a lower learning rate annealed to 5 % over the last 15
+  run $1-2 35 15 --lr 0.0003 --holdout $2 --init runs/sources/$1/best.pt
+}
 (  # slot A
   run no-bandai-no-xsens 25 10 --lr 0.001 --holdout bandai,xsens
   run bandai-cmu 30 12 --lr 0.001 --holdout lafan1,xsens
+  stage2 no-bandai-no-xsens bandai,xsens
+  stage2 bandai-cmu lafan1,xsens
 ) &
 (  # slot B
   run no-cmu-no-xsens 25 10 --lr 0.001 --holdout cmu-iclone,xsens
   run no-xsens 30 12 --lr 0.001 --holdout xsens
-  # stage 2 of the model trained on every source but the take (shipped as `unet-sources`): 35 more
-  # minutes from its weights and normalisation, a lower learning rate annealed to 5 %
-  run no-xsens-2 35 15 --lr 0.0003 --holdout xsens --init runs/sources/no-xsens/best.pt
+  stage2 no-xsens xsens                       # no-xsens-2, shipped as unet-sources
+  stage2 no-cmu-no-xsens cmu-iclone,xsens
 ) &
 wait
-# The second-stage experiment of docs/results.md ("What makes a held-out network weak"): the same
-# second stage for the held-out models, e.g.
-#   run bandai-cmu-2 35 15 --lr 0.0003 --holdout lafan1,xsens --init runs/sources/bandai-cmu/best.pt
-# (likewise no-cmu-no-xsens-2 and no-bandai-no-xsens-2); they do no better on the source they never saw.

@@ -17,7 +17,7 @@ SHIPPED = ("unet", "cnn", "unet-rwi", "unet-sources")
 DEFAULT_MODEL = "unet-sources"
 """The network of the default method (``fusion``, offline and live).  Chosen by leave one source out
 (docs/results.md, "Choosing the default network"): its recipe generalises better to a source it
-never saw than the Bandai-only ``unet`` (CMU-on-CC 6.7 against 10.0 %, the Xsens take 10.6 against
+never saw than the Bandai-only ``unet`` (CMU-on-CC 6.9 against 10.0 %, the Xsens take 10.6 against
 11.7 %), at 6.7 cm after 5 m on the Bandai test split (``unet``: 6.6 cm)."""
 
 

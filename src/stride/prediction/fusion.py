@@ -91,8 +91,8 @@ SWITCH = (0.8, 1.2)
 hands over from the learned contacts to the pose-based ones at full stance weight
 (:func:`switch_weight`; ``None``: never).  Chosen across sources by leave one source out, on networks
 trained without the Xsens take (docs/results.md, "The per-clip switch"): the mean drift of the
-held-out sources 5.93 → 5.80 % (CMU-on-CC 7.3 → 6.7 %, the only source with long clips above
-0.8), the Bandai test split unchanged (6.6 cm after 5 m)."""
+held-out sources 5.85 → 5.61 % (CMU-on-CC 8.2 → 6.9 %, nearly all of the gain), the Bandai test
+split unchanged (6.7 cm after 5 m with the default network)."""
 
 
 def _long_runs(x: np.ndarray, min_len: int) -> np.ndarray:
