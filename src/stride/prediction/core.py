@@ -265,8 +265,8 @@ lowest-joint locking (:func:`stride.feet.footlock.lowest_joint_locking`, the sim
 and the cm-threshold state machine (:func:`stride.feet.footlock.foot_locking_v1`, the earlier baseline;
 the fusion's lock with ``fuse(..., lock="v1")``)."""
 DEFAULT_METHOD = "fusion"
-"""The default: a u-net's (:data:`~stride.nn.files.DEFAULT_MODEL`) velocity calibrated by and blended with the
-planted feet (stride.prediction.fusion)."""
+"""The default: the velocity of a u-net (:data:`~stride.nn.files.DEFAULT_MODEL`) calibrated by and
+blended with the planted feet (stride.prediction.fusion)."""
 
 
 def method_model(method: str, model=None):
@@ -291,7 +291,8 @@ def predict_method(clip: Clip, method: str = DEFAULT_METHOD, model=None, step: i
     """Trajectory of a canonical clip (at 100 Hz) by one method.
 
     Methods: ``unet``, ``cnn``, ``unet-rwi`` (a network alone; ``model`` overrides which
-    checkpoint), ``fusion`` (the network — ``model``, default :data:`~stride.nn.files.DEFAULT_MODEL` — blended with the feet,
+    checkpoint), ``fusion`` (the network — ``model``, default
+    :data:`~stride.nn.files.DEFAULT_MODEL` — blended with the feet,
     :func:`stride.prediction.fusion.fuse`) and the methods without a network (:data:`FOOT_METHODS`,
     :mod:`stride.feet.footlock`): ``foot-locking``, ``lowest-joint``, ``foot-locking-v1``.
     """
@@ -320,8 +321,9 @@ def predict(source, model=None, method: str = DEFAULT_METHOD, step: int = DEFAUL
     Args:
         source: BVH path, :class:`~stride.io.Motion`, or :class:`~stride.features.Clip`
             (at 100 Hz).
-        model: shipped model name (``"unet"``, ``"cnn"``, ``"unet-rwi"``), a checkpoint path,
-            or a :class:`Runner`; default: the one the method names (:data:`~stride.nn.files.DEFAULT_MODEL` for fusion).
+        model: shipped model name (``"unet"``, ``"cnn"``, ``"unet-rwi"``, ``"unet-sources"``), a
+            checkpoint path, or a :class:`Runner`; default: the one the method names
+            (:data:`~stride.nn.files.DEFAULT_MODEL` for fusion).
         method: see :func:`predict_method`; default ``"fusion"``.
         step: frames between window starts (1 = the paper's full ensemble).
         start: ``(3,)`` start position in cm (canonical frame); default: the input's own CM at
