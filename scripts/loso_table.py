@@ -48,6 +48,16 @@ def cm(r: dict, method: str) -> float:
     return r["methods"][method]["end_drift_cm"]
 
 
+def mean_pct(rows: list[dict], method: str) -> float:
+    """Mean end drift, % of path, of ``method`` over ``rows`` (clips)."""
+    return sum(pct(r, method) for r in rows) / len(rows)
+
+
+def beyond_lowest_joint(rows: list[dict], method: str = DEFAULT) -> list[dict]:
+    """The clips where ``method`` ends more than :data:`PCT_MARGIN` points beyond lowest-joint locking."""
+    return [r for r in rows if pct(r, method) > pct(r, "lowest-joint") + PCT_MARGIN]
+
+
 def sources(d: Path):
     """``(source, model, long clips, short clips)`` of every source folder present in ``d``."""
     for s in SOURCES:
@@ -81,7 +91,7 @@ def bars(d: Path, method: str = DEFAULT, listing: bool = False) -> tuple[list[st
     missed, total = [], np.zeros(6, int)
     for s, _, long, short in sources(d):
         parts = [r for r in long if pct(r, method) > min(pct(r, "unet"), pct(r, "foot-locking")) + PCT_MARGIN]
-        lj = [r for r in long if pct(r, method) > pct(r, "lowest-joint") + PCT_MARGIN]
+        lj = beyond_lowest_joint(long, method)
         far = [r for r in short if cm(r, method) > SHORT_CM]
         beyond = [r for r in short if cm(r, method) > cm(r, "lowest-joint") + LJ_MARGIN_CM]
         counts = np.array([len(parts), len(long), len(lj), len(far), len(short), len(beyond)])

@@ -349,8 +349,8 @@ def recipe_table() -> str:
         long = next((lng for s, _, lng, _ in loso_table.sources(RESULTS / folder) if s == "lafan1"), None)
         if not long:
             continue
-        mean = lambda m: f(sum(loso_table.pct(r, m) for r in long) / len(long))  # noqa: E731
-        rows.append([name, data, windows, mean("unet"), mean(loso_table.NO_SWITCH), mean(loso_table.DEFAULT)])
+        rows.append([name, data, windows, *(f(loso_table.mean_pct(long, m))
+                                            for m in ("unet", loso_table.NO_SWITCH, loso_table.DEFAULT))])
     return table(["network", "trained on", "windows", "u-net alone", "fusion without the switch", "default"], rows)
 
 
@@ -360,8 +360,7 @@ def network_table() -> str:
     import loso_table as L
 
     def drift(folder: str) -> dict[str, tuple[float, str]]:
-        return {s: (sum(L.pct(r, L.DEFAULT) for r in long) / len(long), model)
-                for s, model, long, _ in L.sources(RESULTS / folder) if long}
+        return {s: (L.mean_pct(long, L.DEFAULT), model) for s, model, long, _ in L.sources(RESULTS / folder) if long}
 
     def bandai(name: str) -> str:
         m = load(f"loso_{name}_bandai_test.json")
@@ -389,11 +388,10 @@ def compare_table(before: Path, after: Path, was: str, now: str) -> str:
     import loso_table as L
 
     def summary(d: Path) -> dict:
-        out = {s: (model, long) for s, model, long, _ in L.sources(d)}
-        return {**out, "all": ("", [r for _, long in out.values() for r in long])}
+        return {s: (model, long) for s, model, long, _ in L.sources(d)}
 
-    mean = lambda rows, m: f(sum(L.pct(r, m) for r in rows) / len(rows))  # noqa: E731
-    worse = lambda rows: str(sum(L.pct(r, L.DEFAULT) > L.pct(r, "lowest-joint") + L.PCT_MARGIN for r in rows))  # noqa: E731
+    mean = lambda rows, m: f(L.mean_pct(rows, m))  # noqa: E731
+    worse = lambda rows: str(len(L.beyond_lowest_joint(rows)))  # noqa: E731
     a, b = summary(before), summary(after)
     common = [s for s in L.SOURCES if s in a and s in b]
     if len(common) > 1:
