@@ -38,15 +38,19 @@ TIE_PT = 0.05
 live R changes as the stream goes on, and a hard threshold would flip the output back and forth."""
 
 
-def choose(cands: list, mean) -> object:
-    """The candidate with the lowest ``mean(c)``, up to :data:`TIE_PT`; among the tied, the widest ramp."""
-    best = min(mean(c) for c in cands)
-    tied = [c for c in cands if mean(c) <= best + TIE_PT]
-    return min(tied, key=lambda c: (-(c[1] - c[0]) if c else 0.0, mean(c)))
-
-
 def name(c) -> str:
     return "off" if c is None else (f"{c[0]:g}" if c[0] == c[1] else f"{c[0]:g}-{c[1]:g}")
+
+
+WIDTH = {name(c): 0.0 if c is None else c[1] - c[0] for c in CANDIDATES}
+"""Each candidate's ramp width r1 − r0, by name (0: a hard switch, or none)."""
+
+
+def choose(names: list[str], mean) -> str:
+    """The candidate with the lowest ``mean(name)``, up to :data:`TIE_PT`; among the tied, the widest ramp."""
+    best = min(mean(n) for n in names)
+    tied = [n for n in names if mean(n) <= best + TIE_PT]
+    return min(tied, key=lambda n: (-WIDTH[n], mean(n)))
 
 
 def clips(folder: Path) -> list[dict]:
@@ -87,7 +91,6 @@ def main(argv: list[str] | None = None) -> int:
     bandai = clips(args.indist / "bandai-test")
     drift = {name(c): {s: source_drift(cs, c) for s, cs in data.items()} for c in CANDIDATES}
     cum = {name(c): bandai_cum(bandai, c) for c in CANDIDATES}
-    by_name = {name(c): c for c in CANDIDATES}
     mean = lambda c, skip=None: float(np.mean([v for s, v in drift[c].items() if s != skip]))  # noqa: E731
     print("| switch (r0-r1) | " + " | ".join(data) + " | mean | Bandai test in distribution, cm at 5 m |")
     print("|---|" + "---|" * (len(data) + 2))
@@ -97,10 +100,10 @@ def main(argv: list[str] | None = None) -> int:
     print("\n| held-out source | switch chosen on the others | its drift there | without the switch |\n|---|---|---|---|")
     held = {}
     for s in data:
-        c = name(choose([by_name[c] for c in ok], lambda c: mean(name(c), skip=s)))
+        c = choose(ok, lambda c: mean(c, skip=s))
         held[s] = {"chosen": c, "drift": drift[c][s], "off": drift["off"][s]}
         print(f"| {s} | {c} | {drift[c][s]:.2f} | {drift['off'][s]:.2f} |")
-    best = name(choose([by_name[c] for c in ok], lambda c: mean(name(c))))
+    best = choose(ok, mean)
     print(f"\nChosen on every source: **{best}** ({mean(best):.2f} %, Bandai test {cum[best]:.2f} cm); the held-out "
           f"rows average {np.mean([h['drift'] for h in held.values()]):.2f} % (without the switch "
           f"{np.mean([h['off'] for h in held.values()]):.2f} %).")
