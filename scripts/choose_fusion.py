@@ -5,7 +5,8 @@
 
 DIR is a ``scripts/loso_eval.py`` output (one folder per source, each predicted by the model
 trained without it).  The candidates are the variants of ``scripts/loso_eval.py``
-(``VARIANTS``, explicit settings; its plain ``fusion`` is the default of the day and left out).  The score of a candidate on a set of sources is the mean
+(``VARIANTS``, explicit settings; its plain ``fusion`` is the default of the day and left out, and so
+is the grid of the switch and the stance handover, ``GRID``, which ``scripts/handover_eval.py`` chooses from).  The score of a candidate on a set of sources is the mean
 over those sources of its mean end drift (% of path, clips ≥ 1 m), so that every source counts
 alike whatever its clip count.  For each source S the candidate with the best score on the
 other sources is picked and reported on S: that is the honest estimate of how the choice does
@@ -23,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from loso_eval import GRID
 from loso_table import LJ_MARGIN_CM, cm, pct, sources
 
 
@@ -31,8 +33,8 @@ def per_source(d: Path) -> tuple[dict[str, dict[str, float]], dict[str, int]]:
     many clips < 1 m of all sources it ends more than 0.5 cm further off than lowest-joint locking."""
     out, short = {}, {}
     for s, _, long, shorter in sources(d):
-        # the plain "fusion" is the default of the day: left out
-        names = [m for m in (long or shorter)[0]["methods"] if m.startswith("fusion,")]
+        # the plain "fusion" is the default of the day: left out; the grid is scripts/handover_eval.py's
+        names = [m for m in (long or shorter)[0]["methods"] if m.startswith("fusion,") and m not in GRID]
         for m in names:
             short[m] = short.get(m, 0) + sum(cm(r, m) > cm(r, "lowest-joint") + LJ_MARGIN_CM for r in shorter)
         if long:

@@ -30,7 +30,7 @@ from stride.prediction.fusion import fuse
 
 METHODS = ("unet", "fusion", "foot-locking", "lowest-joint")
 BASE = {"standing_lock": "lowest", "stance_weight": 0.9, "lock_bias": 1.0, "learned": True, "calibrate_s": 1.0,
-        "switch": None}
+        "switch": None, "stance_handover": None}
 """Every variant states all of these (not the defaults of the day, which change)."""
 
 
@@ -38,6 +38,12 @@ def _variant(**kw) -> dict:
     return {**BASE, **kw}
 
 
+SWITCHES = {"off": None, "0.6-1": (0.6, 1.0), "0.8-1.2": (0.8, 1.2), "1-1.4": (1.0, 1.4)}
+HANDOVERS = {"off": None, **{f"{a:g}-{a + w:g}": (a, round(a + w, 2))
+                             for a in (0.2, 0.25, 0.3, 0.35, 0.4, 0.5) for w in (0.2, 0.3, 0.4)}}
+GRID = {f"fusion, standing lowest, lock_bias 1.05, switch {s}, handover {h}": (s, h) for s in SWITCHES for h in HANDOVERS}
+"""The grid of the switch and the stance handover: ``{variant: (switch, handover)}`` (keys of :data:`SWITCHES`
+and :data:`HANDOVERS`)."""
 VARIANTS = {  # settings of the fusion measured across sources (fuse's keyword arguments)
     "fusion, before issue 13": _variant(standing_lock="lock"),
     "fusion, standing lowest": _variant(),
@@ -52,7 +58,10 @@ VARIANTS = {  # settings of the fusion measured across sources (fuse's keyword a
     **{f"fusion, standing lowest, pose contacts{n}": _variant(learned=False, **kw) for n, kw in (
         ("", {}), (", lock_bias 1.05", {"lock_bias": 1.05}), (", stance 1", {"stance_weight": 1.0}),
         (", stance 1, lock_bias 1.05", {"stance_weight": 1.0, "lock_bias": 1.05}))},
+    **{name: _variant(lock_bias=1.05, switch=SWITCHES[s], stance_handover=HANDOVERS[h]) for name, (s, h) in GRID.items()},
 }
+"""The stance handover (``stance_handover``) is measured on a grid, with the switch off and at three
+settings: ``scripts/handover_eval.py`` chooses both by leave one source out."""
 
 
 def tracks(clip, runner) -> dict:

@@ -326,6 +326,8 @@ def render(save: bool = True) -> dict[str, str]:
         out["suit_feet"] = suit_feet(load("suit_feet.json"))
     if load("loso_switch.json"):
         out["switch"] = switch(load("loso_switch.json"))
+    if load("loso_handover.json"):
+        out["handover"] = handover(load("loso_handover.json"))
     return out
 
 
@@ -341,7 +343,8 @@ RECIPE_RUNS = (  # (network, trained on, windows, folder of its loso_eval LAFAN1
 
 
 def recipe_table() -> str:
-    """What makes a held-out network weak: its LAFAN1 drift by training data and length."""
+    """What makes a held-out network weak: its LAFAN1 drift by training data and length (the fusion
+    without the stance handover, which every run knows)."""
     import loso_table
 
     rows = []
@@ -350,8 +353,8 @@ def recipe_table() -> str:
         if not long:
             continue
         rows.append([name, data, windows, *(f(loso_table.mean_pct(long, m))
-                                            for m in ("unet", loso_table.NO_SWITCH, loso_table.DEFAULT))])
-    return table(["network", "trained on", "windows", "u-net alone", "fusion without the switch", "default"], rows)
+                                            for m in ("unet", loso_table.NO_SWITCH, loso_table.NO_HANDOVER))])
+    return table(["network", "trained on", "windows", "u-net alone", "fusion without the switch", "fusion with it"], rows)
 
 
 def network_table() -> str:
@@ -383,15 +386,16 @@ def network_table() -> str:
 
 def compare_table(before: Path, after: Path, was: str, now: str) -> str:
     """Two leave-one-source-out runs of the same sources (``was`` → ``now``): per source, the mean end
-    drift (% of path, clips ≥ 1 m) of the default and of the u-net alone, and the clips where the
-    default is worse than lowest-joint locking + 1 point."""
+    drift (% of path, clips ≥ 1 m) of the fusion (the default before the stance handover, which every
+    run knows: ``loso_table.NO_HANDOVER``) and of the u-net alone, and the clips where the fusion is
+    worse than lowest-joint locking + 1 point."""
     import loso_table as L
 
     def summary(d: Path) -> dict:
         return {s: (model, long) for s, model, long, _ in L.sources(d)}
 
     mean = lambda rows, m: f(L.mean_pct(rows, m))  # noqa: E731
-    worse = lambda rows: str(len(L.beyond_lowest_joint(rows)))  # noqa: E731
+    worse = lambda rows: str(len(L.beyond_lowest_joint(rows, L.NO_HANDOVER)))  # noqa: E731
     a, b = summary(before), summary(after)
     common = [s for s in L.SOURCES if s in a and s in b]
     if len(common) > 1:
@@ -400,9 +404,9 @@ def compare_table(before: Path, after: Path, was: str, now: str) -> str:
     for s in (*common, *(["all"] if len(common) > 1 else [])):
         (ma, ra), (mb, rb) = a[s], b[s]
         label = f"**all {len(rb)} clips ≥ 1 m**" if s == "all" else f"{s} ({len(rb)}): `{ma}` → `{mb}`"
-        rows.append([label, mean(ra, L.DEFAULT), mean(rb, L.DEFAULT), mean(ra, "unet"), mean(rb, "unet"),
+        rows.append([label, mean(ra, L.NO_HANDOVER), mean(rb, L.NO_HANDOVER), mean(ra, "unet"), mean(rb, "unet"),
                      f"{worse(ra)} → {worse(rb)}"])
-    return table([f"source: network {was} → {now}", f"default, {was}", f"default, {now}", f"u-net alone, {was}",
+    return table([f"source: network {was} → {now}", f"fusion, {was}", f"fusion, {now}", f"u-net alone, {was}",
                   f"u-net alone, {now}", "clips > lowest-joint + 1 pt"], rows)
 
 
@@ -419,6 +423,32 @@ def switch(d: dict) -> str:
     return (table(["switch r0–r1 (one number: hard)", *srcs, "mean", "Bandai test in distribution, cm at 5 m"], rows)
             + "\n\n" + table(["held-out source", "switch chosen on the others", "its drift there, %",
                                 "without the switch, %"], held))
+
+
+HANDOVER_ROWS = 12
+
+
+def handover(d: dict) -> str:
+    """The grid of the switch and the stance handover: the best :data:`HANDOVER_ROWS` candidates by the
+    mean of the source means, the default before the handover and the fusion with neither, then the
+    held-out choice (scripts/handover_eval.py --json)."""
+    from loso_eval import GRID
+
+    cands = d["candidates"]
+    mean = lambda c: sum(cands[c]["drift"].values()) / len(cands[c]["drift"])  # noqa: E731
+    srcs = list(cands[d["chosen"]]["drift"])
+    shown = sorted(cands, key=mean)[:HANDOVER_ROWS]
+    shown += [c for c in (d["before"], next(c for c, sh in GRID.items() if sh == ("off", "off"))) if c not in shown]
+    rows = [[*(f"**{x}**" if c == d["chosen"] else x for x in GRID[c]), *(f(cands[c]["drift"][s], 2) for s in srcs),
+             f(mean(c), 2), str(cands[c]["beyond_lowest_joint"]), f(cands[c]["bandai_test_cum_err_5m"], 2)]
+            for c in shown]
+    held = [[s, " / ".join(GRID[h["chosen"]]), f(h["drift"], 2), f(h["before"], 2)] for s, h in d["held_out"].items()]
+    n = len(held)
+    held.append(["**mean**", "", *(f(sum(h[k] for h in d["held_out"].values()) / n, 2) for k in ("drift", "before"))])
+    return (table(["switch r0–r1", "stance handover r0–r1", *srcs, "mean", "clips > lowest-joint + 1 pt",
+                   "Bandai test in distribution, cm at 5 m"], rows)
+            + "\n\n" + table(["held-out source", "switch / handover chosen on the others", "its drift there, %",
+                                "before the handover (switch 0.8–1.2), %"], held))
 
 
 def loso_tables(d: Path) -> dict[str, str]:

@@ -323,7 +323,8 @@ class _BackwardsRunner(Runner):
 def test_live_fusion_switches_on_the_streams_disagreement(samples):
     """The live per-clip switch decides on the disagreement of the stream so far: it follows the
     offline R (the shipped u-net: 0.12 vs 0.11 on a walk, below r0), and for a network walking
-    backwards (R ≈ 2) the stream, like the offline default, fuses with the pose-based contacts."""
+    backwards (R ≈ 2) the stream, like the offline default, fuses with the pose-based contacts; there
+    the stance handover alone already keeps most of the path."""
     from stride.prediction.fusion import SWITCH, clip_disagreement, fuse
     from stride.prediction.core import predict_clip
 
@@ -337,7 +338,10 @@ def test_live_fusion_switches_on_the_streams_disagreement(samples):
         expected = fuse(raw, switch=None) if low else fuse(raw, learned=False, stance_weight=1.0)
         np.testing.assert_array_equal(fuse(raw).com, expected.com)
         assert np.abs(com - expected.com).max() < 2.0  # cm (measured 0.4 and 0.8)
-    assert np.abs(fuse(raw, switch=None).com - expected.com).max() > 100.0  # the switch matters there
+    neither = fuse(raw, switch=None, stance_handover=None).com  # the network's contacts and still points
+    assert np.abs(neither - expected.com).max() > 100.0  # the switch and the stance handover matter there
+    handover = fuse(raw, switch=None).com  # R ≈ 2: single stance is the feet's alone
+    assert np.abs(handover - expected.com).max() < 20.0  # the handover alone mends most of it (measured 10.7)
 
 
 def test_live_fusion_needs_a_contact_head(tiny_model):
@@ -404,11 +408,33 @@ def test_switch_blends_the_two_fusions_between_r0_and_r1(samples):
     mid = (SWITCH[0] + SWITCH[1]) / 2
     half = fuse(raw, disagreement=mid)
     assert switch_weight(mid, SWITCH) == pytest.approx(0.5)
+    # both fusions at that R (where the stance handover is complete in both)
+    own, pose = fuse(raw, switch=None, disagreement=mid), fuse(raw, learned=False, stance_weight=1.0, disagreement=mid)
     np.testing.assert_allclose(half.pelvis, (own.pelvis + pose.pelvis) / 2, atol=1e-9)
     np.testing.assert_allclose(half.com, (own.com + pose.com) / 2, atol=1e-9)
     assert switch_weight(SWITCH[0] - 0.01, SWITCH) == 0.0 and switch_weight(SWITCH[1] + 0.01, SWITCH) == 1.0
     with pytest.raises(ValueError, match="r0 <= r1"):
         switch_weight(0.5, (0.8, 0.4))
+
+
+def test_stance_handover_gives_single_stance_to_the_feet_as_r_rises(samples):
+    """Below r0 of STANCE_HANDOVER the fusion is the network's (its still point, stance weight 0.9);
+    from r1 on, single stance is the lock's joint at full weight, exactly the fusion with those
+    settings; in between it moves from one to the other.  Every R here is below the switch's r0."""
+    from stride.prediction.fusion import STANCE_HANDOVER, SWITCH, fuse
+
+    r0, r1 = STANCE_HANDOVER
+    assert r1 < SWITCH[0]
+    raw = predict(samples["bandai_walk"], method="unet")
+    trusted = fuse(raw, stance_handover=None).pelvis
+    np.testing.assert_array_equal(fuse(raw, disagreement=r0).pelvis, trusted)
+    feet = fuse(raw, stance_handover=None, still_point=None, stance_weight=1.0).pelvis
+    np.testing.assert_array_equal(fuse(raw, disagreement=r1).pelvis, feet)
+    assert np.abs(feet - trusted).max() > 1.0  # cm: the two differ on a walk
+    half = fuse(raw, disagreement=(r0 + r1) / 2).pelvis
+    assert 0.0 < np.abs(half - trusted).max() < np.abs(feet - trusted).max()
+    with pytest.raises(ValueError, match="stance_handover must be"):
+        fuse(raw, stance_handover=(0.6, 0.3))
 
 
 def test_the_default_method_runs_the_default_network_offline_and_live(samples):

@@ -28,10 +28,13 @@ planted foot is reliable on every rig (stance is rig-independent by nature).  Pe
    is interpolated between take-off and landing (:func:`bridge_flight_steps`).
 6. Heights come from the network with a **floor clamp**: the lowest foot joint may not go below
    the floor.
-7. **Per-clip switch**: where the network's steps leave the feet's over the whole clip (R of
-   :func:`clip_disagreement` above r0), it has not seen this source and its contacts mislead; the
-   result hands over, up to R = r1, to the same fusion with the pose-based contacts at full stance
-   weight (:data:`SWITCH`, :func:`switch_weight`).  Live, R is the stream's so far.
+7. **Stance handover**: the further the network's steps leave the feet's over the whole clip (R of
+   :func:`clip_disagreement`), the less it is trusted in stance: as R goes from r0 to r1
+   (:data:`STANCE_HANDOVER`), the lock step moves from the network's still point to the lock's own
+   joint, and the single-stance weight from ``stance_weight`` to 1.
+8. **Per-clip switch**: where R exceeds r0 of :data:`SWITCH`, the network has not seen this source
+   and its contacts mislead too; the result hands over, up to R = r1, to the same fusion with the
+   pose-based contacts at full stance weight (:func:`switch_weight`).  Live, R is the stream's so far.
 """
 from __future__ import annotations
 
@@ -93,6 +96,14 @@ hands over from the learned contacts to the pose-based ones at full stance weigh
 trained without the Xsens take (docs/results.md, "The per-clip switch"): the mean drift of the
 held-out sources 5.85 → 5.61 % (CMU-on-CC 8.2 → 6.9 %, nearly all of the gain), the Bandai test
 split unchanged (6.7 cm after 5 m with the default network)."""
+
+STANCE_HANDOVER = (0.25, 0.65)
+"""``(r0, r1)``: as the clip's disagreement R goes from r0 to r1, single stance hands over from the
+network to the feet (μ = :func:`switch_weight` (R, ``(r0, r1)``)): the lock step is (1 − μ) · the
+network's still point + μ · the lock joint's step, and w = ((1 − μ) · stance_weight + μ) · c.
+``None``: μ = 0.  Chosen with the switch by leave one source out (docs/results.md, "The stance
+handover"): the clips ending more than 1 point beyond lowest-joint locking 45 → 33 of 240, the mean
+of the held-out sources 5.61 → 5.58 %, the Bandai test split 6.72 → 6.61 cm after 5 m."""
 
 
 def _long_runs(x: np.ndarray, min_len: int) -> np.ndarray:
@@ -280,7 +291,7 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
          still_point: str | None = STILL_POINT, bridge_flights: bool = BRIDGE_FLIGHTS, lock: str = LOCK,
          standing_lock: str = STANDING_LOCK, distrust: tuple[float, float] | None = DISTRUST,
          switch: float | tuple[float, float] | None = SWITCH, disagreement: float | None = None,
-         pose_lock=None):
+         pose_lock=None, stance_handover: tuple[float, float] | None = STANCE_HANDOVER):
     """Blend a network :class:`~stride.prediction.core.Trajectory` with foot locking.
 
     Args:
@@ -313,11 +324,15 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
             stance weight (``learned=False, stance_weight=1``), λ = :func:`switch_weight` of the
             disagreement R: a network far from the feet has not seen this source, and its
             contacts mislead.  ``None``: λ = 0.
-        disagreement: R to decide on; default :func:`clip_disagreement` of ``traj`` (the whole
-            clip).  The live fusion passes the stream's R so far.
+        disagreement: R to decide on (the switch and the stance handover); default
+            :func:`clip_disagreement` of ``traj`` (the whole clip).  The live fusion passes the
+            stream's R so far.
         pose_lock: :func:`foot_support` of ``traj`` with ``learned=False`` if already computed
             (the live fusion's R needs it too); it serves R and, with ``lock="relative"``, the
             pose-contact fusion, so the lock runs once.
+        stance_handover: ``(r0, r1)`` (:data:`STANCE_HANDOVER`): as R goes from r0 to r1, single
+            stance moves from the network's still point and ``stance_weight`` to the lock's joint
+            and full weight, in both fusions the switch blends; ``None``: off.
     Returns a new Trajectory (pelvis and CM replaced; uncertainty and contacts kept).
     """
     if standing_lock not in STANDING_LOCKS:
@@ -326,12 +341,14 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
                     standing_frames=standing_frames, learned=learned, calibrate_s=calibrate_s, lock_bias=lock_bias,
                     tolerance=tolerance, still_point=still_point, bridge_flights=bridge_flights, lock=lock,
                     standing_lock=standing_lock, distrust=distrust)
-    lam = 0.0
-    if switch is not None and learned and traj.contact_prob is not None:
-        if disagreement is None:
-            pose_lock = foot_support(traj, learned=False) if pose_lock is None else pose_lock
-            disagreement = clip_disagreement(traj, pose_lock)
-        lam = switch_weight(disagreement, switch)
+    if stance_handover is not None and not np.isscalar(stance_handover) and stance_handover[1] < stance_handover[0]:
+        raise ValueError(f"stance_handover must be (r0, r1) with r0 <= r1, got {stance_handover!r}")
+    switching = switch is not None and learned and traj.contact_prob is not None
+    if disagreement is None and (switching or stance_handover is not None):
+        pose_lock = foot_support(traj, learned=False) if pose_lock is None else pose_lock
+        disagreement = clip_disagreement(traj, pose_lock)
+    lam = switch_weight(disagreement, switch) if switching else 0.0
+    settings["handover"] = switch_weight(disagreement, stance_handover) if stance_handover is not None else 0.0
     if lam == 0.0:
         return _fuse_once(traj, **settings)
     pose = _fuse_once(traj, **{**settings, "learned": False, "stance_weight": 1.0},
@@ -344,9 +361,10 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
 
 
 def _fuse_once(traj, stance_weight, flight_weight, smooth_frames, standing_frames, learned, calibrate_s,
-               lock_bias, tolerance, still_point, bridge_flights, lock, standing_lock, distrust, support=None):
-    """One fusion with the given settings (those of :func:`fuse`, without the switch); ``support``:
-    :func:`foot_support` ``(traj, learned, lock)`` if already computed."""
+               lock_bias, tolerance, still_point, bridge_flights, lock, standing_lock, distrust, handover,
+               support=None):
+    """One fusion with the given settings (those of :func:`fuse`, without the switch; ``handover``: μ of
+    :data:`STANCE_HANDOVER`); ``support``: :func:`foot_support` ``(traj, learned, lock)`` if already computed."""
     w_stance, w_flight = float(np.clip(stance_weight, 0.0, 1.0)), float(np.clip(flight_weight, 0.0, 1.0))
     clip = traj.clip
     rel = clip.joints - clip.joints[:, :1]
@@ -363,6 +381,7 @@ def _fuse_once(traj, stance_weight, flight_weight, smooth_frames, standing_frame
     if distrust is not None:  # where the network disagrees with the planted feet, the feet decide
         confidence = np.maximum(confidence, disagreement_confidence(net_step, lock_step, support >= 0, clip.fps,
                                                                     *distrust[:2], *distrust[2:3]))
+    w_stance += handover * (1.0 - w_stance)
     w = np.where(standing, 1.0, np.where(support >= 0, w_stance * confidence, w_flight))
     k = max(1, round(smooth_frames * clip.fps / 100))
     if k > 1:
@@ -376,7 +395,8 @@ def _fuse_once(traj, stance_weight, flight_weight, smooth_frames, standing_frame
     if still_point:  # the still point as the network's velocity (optionally calibrated by the joint lock) sees it
         guide = net_step * scale(lock_step) if calibrate and still_point == "calibrated" else net_step
         walking = (support >= 0) & ~standing  # standing keeps the lock's joint: its steps telescope
-        lock_step = np.where(walking[:, None], still_point_steps(rel, support, guide), lock_step)
+        still = (1.0 - handover) * still_point_steps(rel, support, guide) + handover * lock_step
+        lock_step = np.where(walking[:, None], still, lock_step)
     if calibrate:
         net_step = net_step * scale(lock_step)
     if standing_lock == "lowest":

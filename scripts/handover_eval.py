@@ -1,0 +1,109 @@
+"""The stance handover and the per-clip switch, chosen together by leave one source out
+(docs/results.md, "The stance handover").
+
+    python scripts/handover_eval.py LOSO_DIR INDIST_METRICS [--json OUT] [--prune DIR]
+
+LOSO_DIR is a ``scripts/loso_eval.py`` output (one folder per source, each predicted by the model
+trained without it), INDIST_METRICS the ``metrics.json`` of the default network's run on the Bandai
+test split.  The candidates are the grid of ``loso_eval.GRID``: every switch of ``SWITCHES`` with
+every stance handover of ``HANDOVERS``.  A candidate's score on a set of sources is the mean of its
+source means (end drift, % of path, clips ≥ 1 m), as in ``scripts/choose_fusion.py``; only
+candidates within 7 cm after 5 m on the Bandai test split are chosen; candidates within
+``switch_eval.TIE_PT`` of the best are tied, and of those the widest handover ramp, then the widest
+switch ramp, wins (live, R changes as the stream goes on).  For each source the candidate chosen the
+same way without it is reported on it.  ``--prune DIR`` copies LOSO_DIR's ``metrics.json`` files to
+DIR without the grid's other candidates (the grid triples their size).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from choose_fusion import IN_DISTRIBUTION_CM, in_distribution
+from loso_eval import GRID, HANDOVERS, SWITCHES
+from loso_table import beyond_lowest_joint, mean_pct, sources
+from switch_eval import TIE_PT
+
+
+def width(ramp) -> float:
+    return 0.0 if ramp is None else ramp[1] - ramp[0]
+
+
+def choose(names: list[str], mean) -> str:
+    """The candidate with the lowest ``mean(name)``, up to :data:`TIE_PT`; among the tied, the widest
+    handover ramp, then the widest switch ramp."""
+    best = min(mean(n) for n in names)
+    tied = [n for n in names if mean(n) <= best + TIE_PT]
+    return min(tied, key=lambda n: (-width(HANDOVERS[GRID[n][1]]), -width(SWITCHES[GRID[n][0]]), mean(n)))
+
+
+def measure(loso: Path, indist: Path) -> dict:
+    """Per candidate: its mean drift per source, its clips beyond lowest-joint + 1 point, and its
+    cumulative error at 5 m on the Bandai test split."""
+    rows = {s: long for s, _, long, _ in sources(loso) if long}
+    bandai = in_distribution(indist)
+    return {c: {"drift": {s: mean_pct(long, c) for s, long in rows.items()},
+                "beyond_lowest_joint": sum(len(beyond_lowest_joint(long, c)) for long in rows.values()),
+                "bandai_test_cum_err_5m": bandai[c]} for c in GRID}
+
+
+def held_out(cands: dict) -> tuple[dict, str]:
+    """The choice without each source, reported on it, and the choice on every source."""
+    ok = [c for c, v in cands.items() if v["bandai_test_cum_err_5m"] <= IN_DISTRIBUTION_CM]
+    srcs = list(next(iter(cands.values()))["drift"])
+    mean = lambda c, skip=None: float(np.mean([v for s, v in cands[c]["drift"].items() if s != skip]))  # noqa: E731
+    held = {}
+    for s in srcs:
+        c = choose(ok, lambda c: mean(c, skip=s))
+        held[s] = {"chosen": c, "drift": cands[c]["drift"][s], "before": cands[BEFORE]["drift"][s]}
+    return held, choose(ok, mean)
+
+
+BEFORE = next(c for c, (s, h) in GRID.items() if s == "0.8-1.2" and h == "off")
+"""The default before the stance handover: switch (0.8, 1.2), no handover."""
+
+
+def prune(loso: Path, out: Path, keep: str) -> None:
+    """Copy every ``metrics.json`` of ``loso`` to ``out`` without the grid's candidates but ``keep``
+    (:data:`BEFORE` is also there as ``loso_table.NO_HANDOVER``)."""
+    drop = set(GRID) - {keep}
+    for f in sorted(loso.glob("*/metrics.json")):
+        d = json.loads(f.read_text())
+        for r in d["clips"]:
+            if "methods" in r:
+                r["methods"] = {m: v for m, v in r["methods"].items() if m not in drop}
+        (out / f.parent.name).mkdir(parents=True, exist_ok=True)
+        (out / f.parent.name / "metrics.json").write_text(json.dumps(d, default=float))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("loso", type=Path)
+    ap.add_argument("indist", type=Path, help="loso_eval metrics.json of the default network on the Bandai test split")
+    ap.add_argument("--json", type=Path, help="also write the candidates and the choice as JSON")
+    ap.add_argument("--prune", type=Path, help="copy LOSO's metrics.json files here without the other candidates")
+    args = ap.parse_args(argv)
+    cands = measure(args.loso, args.indist)
+    held, best = held_out(cands)
+    print("| switch | handover | " + " | ".join(next(iter(cands.values()))["drift"]) + " | mean | > lowest-joint "
+          "+ 1 pt | Bandai test, cm at 5 m |")
+    for c, v in sorted(cands.items(), key=lambda cv: np.mean(list(cv[1]["drift"].values()))):
+        print(f"| {GRID[c][0]} | {GRID[c][1]} | " + " | ".join(f"{x:.2f}" for x in v["drift"].values())
+              + f" | {np.mean(list(v['drift'].values())):.2f} | {v['beyond_lowest_joint']} | "
+              f"{v['bandai_test_cum_err_5m']:.2f} |")
+    for s, h in held.items():
+        print(f"held out {s}: {GRID[h['chosen']]} {h['drift']:.2f} % (before {h['before']:.2f} %)")
+    print(f"Chosen on every source: switch {GRID[best][0]}, handover {GRID[best][1]}")
+    if args.json:
+        args.json.write_text(json.dumps({"candidates": cands, "held_out": held, "chosen": best, "before": BEFORE},
+                                        indent=1))
+    if args.prune:
+        prune(args.loso, args.prune, best)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
