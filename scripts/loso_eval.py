@@ -30,7 +30,7 @@ from stride.prediction.fusion import fuse
 
 METHODS = ("unet", "fusion", "foot-locking", "lowest-joint")
 BASE = {"standing_lock": "lowest", "stance_weight": 0.9, "lock_bias": 1.0, "learned": True, "calibrate_s": 1.0,
-        "switch": None, "stance_handover": None}
+        "switch": None, "stance_handover": None, "still_point": "network", "guide_tolerance": 0.0}
 """Every variant states all of these (not the defaults of the day, which change)."""
 
 
@@ -44,6 +44,8 @@ HANDOVERS = {"off": None, **{f"{a:g}-{a + w:g}": (a, round(a + w, 2))
 GRID = {f"fusion, standing lowest, lock_bias 1.05, switch {s}, handover {h}": (s, h) for s in SWITCHES for h in HANDOVERS}
 """The grid of the switch and the stance handover: ``{variant: (switch, handover)}`` (keys of :data:`SWITCHES`
 and :data:`HANDOVERS`)."""
+GUIDE_TOLERANCES = (0.0, 0.02, 0.03, 0.05, 0.1, 0.2)
+"""The tolerances of the still point's speed-calibrated guide measured (``still_point="calibrated"``)."""
 VARIANTS = {  # settings of the fusion measured across sources (fuse's keyword arguments)
     "fusion, before issue 13": _variant(standing_lock="lock"),
     "fusion, standing lowest": _variant(),
@@ -59,6 +61,9 @@ VARIANTS = {  # settings of the fusion measured across sources (fuse's keyword a
         ("", {}), (", lock_bias 1.05", {"lock_bias": 1.05}), (", stance 1", {"stance_weight": 1.0}),
         (", stance 1, lock_bias 1.05", {"stance_weight": 1.0, "lock_bias": 1.05}))},
     **{name: _variant(lock_bias=1.05, switch=SWITCHES[s], stance_handover=HANDOVERS[h]) for name, (s, h) in GRID.items()},
+    **{f"fusion, standing lowest, lock_bias 1.05, switch 0.8-1.2, handover 0.25-0.65, calibrated still point {t:g}":
+       _variant(lock_bias=1.05, switch=(0.8, 1.2), stance_handover=(0.25, 0.65), still_point="calibrated",
+                guide_tolerance=t) for t in GUIDE_TOLERANCES},
 }
 """The stance handover (``stance_handover``) is measured on a grid, with the switch off and at three
 settings: ``scripts/handover_eval.py`` chooses both by leave one source out."""

@@ -15,7 +15,8 @@ planted foot is reliable on every rig (stance is rig-independent by nature).  Pe
    :func:`stride.feet.footlock.lock_state_machine`, kept for comparison; docs/results.md,
    "Baselines on every source").
 2. **Lock step** d_lock: the root step that keeps the supporting foot still — its stillest
-   point on the heel → toe line according to the network's velocity (:func:`still_point_steps`),
+   point on the heel → toe line according to the network's velocity, speed-calibrated by the
+   planted feet where they disagree by more than :data:`GUIDE_TOLERANCE` (:func:`still_point_steps`),
    or the lock's ankle/toe joint when ``still_point`` is off; while standing, the lowest foot
    joint of each frame (``standing_lock="lowest"``, as lowest-joint locking).
 3. **Speed calibration**: the network's step is scaled by k_t, the ratio of the speed the
@@ -71,7 +72,16 @@ foot-locking path is 2.6–10 % shorter, median per source: feet creep and roll)
 sources (docs/results.md, "Choosing the default across sources"): 9.8 → 6.6 cm after 5 m on the
 Bandai test split, and a better mean of the leave-one-source-out drifts."""
 TOLERANCE = 0.0
-STILL_POINT = "network"  # lock the stillest point of the supporting foot as the network velocity sees it
+STILL_POINT = "calibrated"
+"""Lock the stillest point of the supporting foot as the network's velocity, speed-calibrated by the
+planted feet, sees it (``"network"``: uncalibrated; ``None``: the lock's joint)."""
+GUIDE_TOLERANCE = 0.02
+"""With ``still_point="calibrated"``: the tolerance τ (in log k, :func:`speed_scale`) of the speed
+calibration of the velocity that places the still point.  Chosen across sources (docs/results.md,
+"Choosing the default across sources"; the Bandai-only sweep behind :data:`STANCE_WEIGHT` had found
+the calibrated guide costly in distribution, without a tolerance and with the earlier lock): Bandai
+held out 4.3 → 3.2 %, the mean of the source means 5.54 → 5.28 %, the Bandai test split 6.61 →
+6.91 cm after 5 m (τ = 0: 7.78 cm, past issue 13's 7 cm)."""
 BRIDGE_FLIGHTS = True
 SMOOTH_FRAMES = 5  # at 100 Hz
 STANDING_FRAMES = 30  # both feet down this long (at 100 Hz): standing, the feet alone decide
@@ -288,8 +298,9 @@ def foot_support(traj, learned: bool = True, lock: str = LOCK):
 def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIGHT_WEIGHT,
          smooth_frames: int = SMOOTH_FRAMES, standing_frames: int = STANDING_FRAMES, learned: bool = True,
          calibrate_s: float | None = CALIBRATE_S, lock_bias: float = LOCK_BIAS, tolerance: float = TOLERANCE,
-         still_point: str | None = STILL_POINT, bridge_flights: bool = BRIDGE_FLIGHTS, lock: str = LOCK,
-         standing_lock: str = STANDING_LOCK, distrust: tuple[float, float] | None = DISTRUST,
+         still_point: str | None = STILL_POINT, guide_tolerance: float = GUIDE_TOLERANCE,
+         bridge_flights: bool = BRIDGE_FLIGHTS, lock: str = LOCK, standing_lock: str = STANDING_LOCK,
+         distrust: tuple[float, float] | None = DISTRUST,
          switch: float | tuple[float, float] | None = SWITCH, disagreement: float | None = None,
          pose_lock=None, stance_handover: tuple[float, float] | None = STANCE_HANDOVER):
     """Blend a network :class:`~stride.prediction.core.Trajectory` with foot locking.
@@ -306,6 +317,10 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
             supporting foot (on the ankle → toe line, up to 1.4 × beyond the ankle) that moves
             least in the world (:func:`still_point_steps`) according to the network's velocity
             (``"network"``) or to its speed-calibrated velocity (``"calibrated"``); ``None``: off.
+        guide_tolerance: with ``"calibrated"``, the calibration of that velocity leaves speeds
+            within ±τ (in log k) of the feet's alone (:func:`speed_scale`'s ``tolerance``): a
+            network that knows the source is not corrected for the few per cent its planted feet
+            creep (:data:`GUIDE_TOLERANCE`).
         bridge_flights: in flight (no foot down, at most 0.5 s) the centre of mass moves
             ballistically, its horizontal velocity constant: replace the steps of each flight
             by the CM velocity interpolated between the 5 fused frames before take-off and
@@ -339,8 +354,8 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
         raise ValueError(f"standing_lock must be one of {STANDING_LOCKS}, got {standing_lock!r}")
     settings = dict(stance_weight=stance_weight, flight_weight=flight_weight, smooth_frames=smooth_frames,
                     standing_frames=standing_frames, learned=learned, calibrate_s=calibrate_s, lock_bias=lock_bias,
-                    tolerance=tolerance, still_point=still_point, bridge_flights=bridge_flights, lock=lock,
-                    standing_lock=standing_lock, distrust=distrust)
+                    tolerance=tolerance, still_point=still_point, guide_tolerance=guide_tolerance,
+                    bridge_flights=bridge_flights, lock=lock, standing_lock=standing_lock, distrust=distrust)
     if stance_handover is not None and not np.isscalar(stance_handover) and stance_handover[1] < stance_handover[0]:
         raise ValueError(f"stance_handover must be (r0, r1) with r0 <= r1, got {stance_handover!r}")
     switching = switch is not None and learned and traj.contact_prob is not None
@@ -361,10 +376,11 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
 
 
 def _fuse_once(traj, stance_weight, flight_weight, smooth_frames, standing_frames, learned, calibrate_s,
-               lock_bias, tolerance, still_point, bridge_flights, lock, standing_lock, distrust, handover,
-               support=None):
-    """One fusion with the given settings (those of :func:`fuse`, without the switch; ``handover``: μ of
-    :data:`STANCE_HANDOVER`); ``support``: :func:`foot_support` ``(traj, learned, lock)`` if already computed."""
+               lock_bias, tolerance, still_point, guide_tolerance, bridge_flights, lock, standing_lock, distrust,
+               handover, support=None):
+    """One fusion with the given settings (those of :func:`fuse`, without the switch; ``handover``: μ
+    of :data:`STANCE_HANDOVER`); ``support``: :func:`foot_support` ``(traj, learned, lock)`` if
+    already computed."""
     w_stance, w_flight = float(np.clip(stance_weight, 0.0, 1.0)), float(np.clip(flight_weight, 0.0, 1.0))
     clip = traj.clip
     rel = clip.joints - clip.joints[:, :1]
@@ -388,12 +404,13 @@ def _fuse_once(traj, stance_weight, flight_weight, smooth_frames, standing_frame
         w = np.convolve(np.pad(w, (k // 2, k - 1 - k // 2), mode="edge"), np.ones(k) / k, mode="valid")
     stance = np.where(support >= 0, confidence, 0.0)
     calibrate = calibrate_s is not None and calibrate_s != 0
-    scale = lambda lock: speed_scale(lock, net_step, stance, clip.fps, None if calibrate_s < 0 else calibrate_s,  # noqa: E731
-                                     lock_bias, tolerance=tolerance)[:, None]
+    window = None if calibrate and calibrate_s < 0 else calibrate_s
+    scale = lambda lock, tol=tolerance: speed_scale(lock, net_step, stance, clip.fps, window, lock_bias,  # noqa: E731
+                                                    tolerance=tol)[:, None]
     if still_point not in (None, False, "network", "calibrated"):
         raise ValueError(f"still_point must be 'network', 'calibrated' or None, got {still_point!r}")
     if still_point:  # the still point as the network's velocity (optionally calibrated by the joint lock) sees it
-        guide = net_step * scale(lock_step) if calibrate and still_point == "calibrated" else net_step
+        guide = net_step * scale(lock_step, guide_tolerance) if calibrate and still_point == "calibrated" else net_step
         walking = (support >= 0) & ~standing  # standing keeps the lock's joint: its steps telescope
         still = (1.0 - handover) * still_point_steps(rel, support, guide) + handover * lock_step
         lock_step = np.where(walking[:, None], still, lock_step)
