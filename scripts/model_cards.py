@@ -10,6 +10,9 @@ import torch
 
 from stride.nn.files import DEFAULT_MODEL, SHIPPED
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from loso_table import DEFAULT  # noqa: E402  (the default fusion, by its explicit name in every run)
+
 LICENCES = {  # the sources of `stride prepare NAME=...` (scripts/train_sources.sh) and their terms
     "bandai": "Bandai Namco Research Motion datasets 1 and 2, 3 actors, CC BY-NC 4.0",
     "lafan1": "Ubisoft La Forge LAFAN1, 5 actors, CC BY-NC-ND 4.0",
@@ -24,7 +27,7 @@ NOTES = {  # what a reader of a card must know about how a shipped model came to
                     "the suit's own root, slides the planted feet, and a network trained with it generalises worse to "
                     "every source it never saw (docs/results.md, \"What makes a held-out network weak\"; the "
                     "previous `unet-sources`, trained with it, ended 8.9 cm after 5 m on the Bandai test split in "
-                    "the fusion, this one 6.7 cm).",
+                    "the fusion of the time, this one 6.7 cm).",
 }
 
 
@@ -60,18 +63,18 @@ def loso_lines(results: Path, name: str) -> list[str]:
     bt = results / f"loso_{name}_bandai_test.json"
     if bt.exists():
         rows = [r for r in json.loads(bt.read_text())["clips"] if "methods" in r]
-        cum = {m: float(np.nanmean([r["methods"][m]["cum_err_5m"] for r in rows])) for m in ("unet", "fusion")}
+        cum = {m: float(np.nanmean([r["methods"][m]["cum_err_5m"] for r in rows])) for m in ("unet", DEFAULT)}
         out.append(f"- Bandai test split ({len(rows)} clips, `scripts/loso_eval.py`): cumulative error at 5 m "
-                   f"{cum['unet']:.1f} cm alone, {cum['fusion']:.1f} cm in the default fusion")
+                   f"{cum['unet']:.1f} cm alone, {cum[DEFAULT]:.1f} cm in the default fusion")
     # the run of this very model on the other rigs: "unet-sources (runs/...)" is unet-sources', not unet's
     for folder, more in RIG_RUNS:
         rigs = results / folder / "other-rigs" / "metrics.json"
         if not rigs.exists() or json.loads(rigs.read_text())["model"].split(" (")[0] != name:
             continue
         rows = [r for r in json.loads(rigs.read_text())["clips"] if "methods" in r and r["path_cm"] >= 100]
-        drift = {m: float(np.mean([r["methods"][m]["end_drift_pct"] for r in rows])) for m in ("unet", "fusion")}
+        drift = {m: float(np.mean([r["methods"][m]["end_drift_pct"] for r in rows])) for m in ("unet", DEFAULT)}
         out.append(f"- other rigs ({len(rows)} clips ≥ 1 m, never trained on): end drift {drift['unet']:.1f} % of the "
-                   f"path alone, {drift['fusion']:.1f} % in the default fusion; {more}")
+                   f"path alone, {drift[DEFAULT]:.1f} % in the default fusion; {more}")
         break
     return out + ([""] if out else [])
 
