@@ -358,8 +358,9 @@ def recipe_table() -> str:
 
 
 def network_table() -> str:
-    """Choosing the default network: the Bandai-only u-net on the sources it never saw against the
-    recipe of unet-sources held out from each (the LOSO table), and both on the Bandai test split."""
+    """Choosing the default network: the shipped model of ``unseen-sources`` (the Bandai-only u-net)
+    on the sources it never saw against the recipe of DEFAULT_MODEL held out from each (the LOSO
+    table), and both on the Bandai test split."""
     import loso_table as L
 
     def drift(folder: str) -> dict[str, tuple[float, str]]:
@@ -373,15 +374,16 @@ def network_table() -> str:
         rows = [v for v in rows if not math.isnan(v)]  # the clips that travel 5 m
         return f"{f(sum(rows) / len(rows))} cm (`{name}`)"
 
-    unet, recipe = drift("unseen-sources"), drift("loso")
-    rows = [["Bandai test split, cumulative error at 5 m", bandai("unet"), bandai("unet-sources")]]
-    both = [s for s in L.SOURCES if s in unet and s in recipe]
-    rows += [[f"{s}, end drift % of path (clips ≥ 1 m)", *(f"{f(d[s][0])} (`{d[s][1]}`)" for d in (unet, recipe))]
+    shipped, recipe = drift("unseen-sources"), drift("loso")
+    other = next(iter(shipped.values()))[1]  # the model every unseen-sources run used
+    rows = [["Bandai test split, cumulative error at 5 m", bandai(other), bandai(DEFAULT_MODEL)]]
+    both = [s for s in L.SOURCES if s in shipped and s in recipe]
+    rows += [[f"{s}, end drift % of path (clips ≥ 1 m)", *(f"{f(d[s][0])} (`{d[s][1]}`)" for d in (shipped, recipe))]
              for s in both]
     rows.append([f"**mean of these {len(both)} sources**, %", *(f"**{f(sum(d[s][0] for s in both) / len(both))}**"
-                                                               for d in (unet, recipe))])
-    return table(["the default fusion with", "`unet`: Bandai only", "`unet-sources`' recipe: Bandai, LAFAN1, CMU-on-CC "
-                  "(held out from the source)"], rows)
+                                                               for d in (shipped, recipe))])
+    return table(["the default fusion with", f"`{other}` (shipped), on sources it never saw",
+                  f"`{DEFAULT_MODEL}`'s recipe (held out from the source)"], rows)
 
 
 def compare_table(before: Path, after: Path, was: str, now: str) -> str:
