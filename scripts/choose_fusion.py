@@ -4,10 +4,10 @@
     python scripts/choose_fusion.py DIR
 
 DIR is a ``scripts/loso_eval.py`` output (one folder per source, each predicted by the model
-trained without it).  The candidates are the variants of ``scripts/loso_eval.py``
-(``VARIANTS``, explicit settings; its plain ``fusion`` is the default of the day and left out, and so
-is the grid of the switch and the stance handover, ``GRID``, which ``scripts/handover_eval.py`` chooses from).  The score of a candidate on a set of sources is the mean
-over those sources of its mean end drift (% of path, clips ≥ 1 m), so that every source counts
+trained without it).  The candidates are the variants of ``scripts/loso_eval.py`` (``VARIANTS``,
+explicit settings; its plain ``fusion`` is the default of the day and left out, and so is the grid
+of the switch and the stance handover, ``GRID``, which ``scripts/handover_eval.py`` chooses from).
+The score of a candidate on a set of sources is the mean over those sources of its mean end drift (% of path, clips ≥ 1 m), so that every source counts
 alike whatever its clip count.  For each source S the candidate with the best score on the
 other sources is picked and reported on S: that is the honest estimate of how the choice does
 on a source it has not seen.  The candidate with the best score on every source is the one to
