@@ -381,34 +381,21 @@ def _fuse_once(traj, stance_weight, flight_weight, smooth_frames, standing_frame
     """One fusion with the given settings (those of :func:`fuse`, without the switch; ``handover``: μ
     of :data:`STANCE_HANDOVER`); ``support``: :func:`foot_support` ``(traj, learned, lock)`` if
     already computed."""
-    w_stance, w_flight = float(np.clip(stance_weight, 0.0, 1.0)), float(np.clip(flight_weight, 0.0, 1.0))
+    if still_point not in (None, False, "network", "calibrated"):
+        raise ValueError(f"still_point must be 'network', 'calibrated' or None, got {still_point!r}")
     clip = traj.clip
     rel = clip.joints - clip.joints[:, :1]
-    prob = traj.contact_prob if learned else None
     support, lock_step, lowest, contacts = foot_support(traj, learned, lock) if support is None else support
     standing = _long_runs(contacts.all(axis=1) & (support >= 0), max(1, round(standing_frames * clip.fps / 100)))
-    if prob is None:
-        confidence = np.ones(clip.n_frames)
-    else:
-        foot = np.where(np.isin(support, (LEFT_ANKLE, LEFT_TOE)), 0, 1)
-        p = prob[np.arange(clip.n_frames), foot]
-        confidence = np.clip((p - CONFIDENT[0]) / (CONFIDENT[1] - CONFIDENT[0]), 0.0, 1.0)
     net_step = np.diff(traj.pelvis[:, [0, 2]], axis=0, prepend=traj.pelvis[:1, [0, 2]])
-    if distrust is not None:  # where the network disagrees with the planted feet, the feet decide
-        confidence = np.maximum(confidence, disagreement_confidence(net_step, lock_step, support >= 0, clip.fps,
-                                                                    *distrust[:2], *distrust[2:3]))
-    w_stance += handover * (1.0 - w_stance)
-    w = np.where(standing, 1.0, np.where(support >= 0, w_stance * confidence, w_flight))
-    k = max(1, round(smooth_frames * clip.fps / 100))
-    if k > 1:
-        w = np.convolve(np.pad(w, (k // 2, k - 1 - k // 2), mode="edge"), np.ones(k) / k, mode="valid")
+    confidence = _stance_confidence(traj.contact_prob if learned else None, support, net_step, lock_step, distrust,
+                                    clip.fps)
+    w = _blend_weights(standing, support, confidence, stance_weight, flight_weight, handover, smooth_frames, clip.fps)
     stance = np.where(support >= 0, confidence, 0.0)
     calibrate = calibrate_s is not None and calibrate_s != 0
     window = None if calibrate and calibrate_s < 0 else calibrate_s
     scale = lambda lock, tol=tolerance: speed_scale(lock, net_step, stance, clip.fps, window, lock_bias,  # noqa: E731
                                                     tolerance=tol)[:, None]
-    if still_point not in (None, False, "network", "calibrated"):
-        raise ValueError(f"still_point must be 'network', 'calibrated' or None, got {still_point!r}")
     if still_point:  # the still point as the network's velocity (optionally calibrated by the joint lock) sees it
         guide = net_step * scale(lock_step, guide_tolerance) if calibrate and still_point == "calibrated" else net_step
         walking = (support >= 0) & ~standing  # standing keeps the lock's joint: its steps telescope
@@ -426,3 +413,32 @@ def _fuse_once(traj, stance_weight, flight_weight, smooth_frames, standing_frame
     pelvis[:, [0, 2]] = traj.pelvis[0, [0, 2]] + np.cumsum(step, axis=0)
     pelvis[:, 1] = np.maximum(traj.pelvis[:, 1], clip.floor - lowest)  # floor clamp
     return dataclasses.replace(traj, pelvis=pelvis, com=pelvis + clip.com_offset, method=f"{traj.method}+fusion")
+
+
+def _stance_confidence(prob, support, net_step, lock_step, distrust, fps) -> np.ndarray:
+    """``(F,)`` confidence c_t in the supporting foot: from the learned contact probability ``prob``
+    ``(F, 2)`` of its foot (1 without one), raised by ``distrust`` (:func:`disagreement_confidence`)."""
+    if prob is None:
+        confidence = np.ones(len(support))
+    else:
+        foot = np.where(np.isin(support, (LEFT_ANKLE, LEFT_TOE)), 0, 1)
+        p = prob[np.arange(len(support)), foot]
+        confidence = np.clip((p - CONFIDENT[0]) / (CONFIDENT[1] - CONFIDENT[0]), 0.0, 1.0)
+    if distrust is not None:  # where the network disagrees with the planted feet, the feet decide
+        confidence = np.maximum(confidence, disagreement_confidence(net_step, lock_step, support >= 0, fps,
+                                                                    *distrust[:2], *distrust[2:3]))
+    return confidence
+
+
+def _blend_weights(standing, support, confidence, stance_weight, flight_weight, handover, smooth_frames,
+                   fps) -> np.ndarray:
+    """``(F,)`` w_t, the feet's share of each step: 1 while standing, ((1 − μ) · stance_weight + μ) · c_t
+    in single stance (μ = ``handover``), ``flight_weight`` in flight; smoothed over ``smooth_frames``
+    (at 100 Hz)."""
+    w_stance, w_flight = float(np.clip(stance_weight, 0.0, 1.0)), float(np.clip(flight_weight, 0.0, 1.0))
+    w_stance += handover * (1.0 - w_stance)
+    w = np.where(standing, 1.0, np.where(support >= 0, w_stance * confidence, w_flight))
+    k = max(1, round(smooth_frames * fps / 100))
+    if k > 1:
+        w = np.convolve(np.pad(w, (k // 2, k - 1 - k // 2), mode="edge"), np.ones(k) / k, mode="valid")
+    return w
