@@ -290,7 +290,7 @@ def foot_support(traj, learned: bool = True, lock: str = LOCK):
     contacts = None if prob is None else clean_contacts(prob > 0.5, fps=clip.fps)
     rel = clip.joints - clip.joints[:, :1]
     if lock == "relative":
-        return lock_relative(rel, clip.fps, contacts=contacts)
+        return lock_relative(rel, clip.fps, contacts=contacts, leg=clip.leg)
     return lock_state_machine(rel, clip.fps, None, CONTACT_HEIGHT_CM, HYSTERESIS_CM,
                               SPEED_THRESHOLD_CM_S, LANDING_SPEED_CM_S, contacts=contacts)
 
