@@ -45,6 +45,10 @@ def measure(loso: Path, indist: Path) -> dict:
     cumulative error at 5 m on the Bandai test split."""
     rows = {s: long for s, _, long, _ in sources(loso) if long}
     bandai = in_distribution(indist)
+    missing = [c for c in GRID if c not in bandai or any(c not in r["methods"] for long in rows.values() for r in long)]
+    if missing:
+        raise SystemExit(f"{loso} or {indist} lacks {len(missing)} of the grid's {len(GRID)} candidates (e.g. "
+                         f"{missing[0]!r}): run scripts/loso_eval.py into a fresh folder (docs/results/loso is pruned)")
     return {c: {"drift": {s: mean_pct(long, c) for s, long in rows.items()},
                 "beyond_lowest_joint": sum(len(beyond_lowest_joint(long, c)) for long in rows.values()),
                 "bandai_test_cum_err_5m": bandai[c]} for c in GRID}
