@@ -190,14 +190,15 @@ def clip_disagreement(traj, pose_lock=None) -> float:
     return float(off.sum() / max(path.sum(), 1e-6))
 
 
-def switch_weight(disagreement: float, switch: float | tuple[float, float] | None) -> float:
+def switch_weight(disagreement: float, switch: float | tuple[float, float] | None, name: str = "switch") -> float:
     """λ in [0, 1], the share of the pose-contact fusion: 0 up to r0, 1 from r1, linear between
-    (``switch`` = (r0, r1); a number τ is the hard switch (τ, τ): 1 only above τ)."""
+    (``switch`` = (r0, r1); a number τ is the hard switch (τ, τ): 1 only above τ).  The stance
+    handover's μ is the same ramp; ``name`` is the setting a bad ramp is reported as."""
     if switch is None:
         return 0.0
     r0, r1 = (switch, switch) if np.isscalar(switch) else switch
     if r1 < r0:
-        raise ValueError(f"switch must be (r0, r1) with r0 <= r1, got {switch!r}")
+        raise ValueError(f"{name} must be (r0, r1) with r0 <= r1, got {switch!r}")
     if disagreement <= r0:
         return 0.0
     return 1.0 if disagreement >= r1 else float((disagreement - r0) / (r1 - r0))
@@ -356,14 +357,12 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
                     standing_frames=standing_frames, learned=learned, calibrate_s=calibrate_s, lock_bias=lock_bias,
                     tolerance=tolerance, still_point=still_point, guide_tolerance=guide_tolerance,
                     bridge_flights=bridge_flights, lock=lock, standing_lock=standing_lock, distrust=distrust)
-    if stance_handover is not None and not np.isscalar(stance_handover) and stance_handover[1] < stance_handover[0]:
-        raise ValueError(f"stance_handover must be (r0, r1) with r0 <= r1, got {stance_handover!r}")
     switching = switch is not None and learned and traj.contact_prob is not None
     if disagreement is None and (switching or stance_handover is not None):
         pose_lock = foot_support(traj, learned=False) if pose_lock is None else pose_lock
         disagreement = clip_disagreement(traj, pose_lock)
     lam = switch_weight(disagreement, switch) if switching else 0.0
-    settings["handover"] = switch_weight(disagreement, stance_handover) if stance_handover is not None else 0.0
+    settings["handover"] = switch_weight(disagreement, stance_handover, "stance_handover")
     if lam == 0.0:
         return _fuse_once(traj, **settings)
     pose = _fuse_once(traj, **{**settings, "learned": False, "stance_weight": 1.0},
