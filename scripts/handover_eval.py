@@ -24,20 +24,17 @@ import numpy as np
 
 from choose_fusion import IN_DISTRIBUTION_CM, in_distribution
 from loso_eval import GRID, HANDOVERS, SWITCHES
+import switch_eval
 from loso_table import beyond_lowest_joint, mean_pct, sources
-from switch_eval import TIE_PT
-
-
-def width(ramp) -> float:
-    return 0.0 if ramp is None else ramp[1] - ramp[0]
 
 
 def choose(names: list[str], mean) -> str:
-    """The candidate with the lowest ``mean(name)``, up to :data:`TIE_PT`; among the tied, the widest
-    handover ramp, then the widest switch ramp."""
-    best = min(mean(n) for n in names)
-    tied = [n for n in names if mean(n) <= best + TIE_PT]
-    return min(tied, key=lambda n: (-width(HANDOVERS[GRID[n][1]]), -width(SWITCHES[GRID[n][0]]), mean(n)))
+    """:func:`switch_eval.choose`: among the tied, the widest handover ramp, then the widest switch ramp."""
+    def widths(n: str) -> tuple[float, float]:
+        switch, handover = GRID[n]
+        return switch_eval.ramp_width(HANDOVERS[handover]), switch_eval.ramp_width(SWITCHES[switch])
+
+    return switch_eval.choose(names, mean, widths)
 
 
 def measure(loso: Path, indist: Path) -> dict:

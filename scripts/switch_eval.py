@@ -42,15 +42,21 @@ def name(c) -> str:
     return "off" if c is None else (f"{c[0]:g}" if c[0] == c[1] else f"{c[0]:g}-{c[1]:g}")
 
 
-WIDTH = {name(c): 0.0 if c is None else c[1] - c[0] for c in CANDIDATES}
-"""Each candidate's ramp width r1 − r0, by name (0: a hard switch, or none)."""
+def ramp_width(ramp) -> float:
+    """r1 − r0 of a ramp ``(r0, r1)`` (0: a hard switch, or ``None``)."""
+    return 0.0 if ramp is None else ramp[1] - ramp[0]
 
 
-def choose(names: list[str], mean) -> str:
-    """The candidate with the lowest ``mean(name)``, up to :data:`TIE_PT`; among the tied, the widest ramp."""
+WIDTH = {name(c): ramp_width(c) for c in CANDIDATES}
+"""Each candidate's ramp width, by name."""
+
+
+def choose(names: list[str], mean, widths=lambda n: (WIDTH[n],)) -> str:
+    """The candidate with the lowest ``mean(name)``, up to :data:`TIE_PT`; among the tied, the widest
+    ramp (``widths(name)``: the ramp widths to compare, in order)."""
     best = min(mean(n) for n in names)
     tied = [n for n in names if mean(n) <= best + TIE_PT]
-    return min(tied, key=lambda n: (-WIDTH[n], mean(n)))
+    return min(tied, key=lambda n: (*(-w for w in widths(n)), mean(n)))
 
 
 def clips(folder: Path) -> list[dict]:
