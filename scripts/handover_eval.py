@@ -1,7 +1,7 @@
 """The stance handover and the per-clip switch, chosen together by leave one source out
 (docs/results.md, "The stance handover").
 
-    python scripts/handover_eval.py LOSO_DIR INDIST_METRICS [--json OUT] [--prune DIR]
+    python scripts/handover_eval.py LOSO_DIR INDIST_METRICS [--json OUT] [--prune SRC DST ...]
 
 LOSO_DIR is a ``scripts/loso_eval.py`` output (one folder per source, each predicted by the model
 trained without it), INDIST_METRICS the ``metrics.json`` of the default network's run on the Bandai
@@ -11,8 +11,9 @@ source means (end drift, % of path, clips ≥ 1 m), as in ``scripts/choose_fusio
 candidates within 7 cm after 5 m on the Bandai test split are chosen; candidates within
 ``switch_eval.TIE_PT`` of the best are tied, and of those the widest handover ramp, then the widest
 switch ramp, wins (live, R changes as the stream goes on).  For each source the candidate chosen the
-same way without it is reported on it.  ``--prune DIR`` copies LOSO_DIR's ``metrics.json`` files to
-DIR without the grid's other candidates (the grid triples their size).
+same way without it is reported on it.  ``--prune SRC DST`` (repeatable) copies a ``loso_eval``
+``metrics.json`` (SRC a file, DST a file) or every one of a run folder (SRC and DST folders) without
+the grid's candidates other than the chosen one (the grid triples their size).
 """
 from __future__ import annotations
 
@@ -67,17 +68,20 @@ BEFORE = next(c for c, (s, h) in GRID.items() if s == "0.8-1.2" and h == "off")
 """The default before the stance handover: switch (0.8, 1.2), no handover."""
 
 
-def prune(loso: Path, out: Path, keep: str) -> None:
-    """Copy every ``metrics.json`` of ``loso`` to ``out`` without the grid's candidates but ``keep``
-    (:data:`BEFORE` is also there as ``loso_table.NO_HANDOVER``)."""
+def prune(src: Path, dst: Path, keep: str) -> None:
+    """Copy the ``metrics.json`` ``src`` to the file ``dst``, or every ``*/metrics.json`` of the folder
+    ``src`` into the folder ``dst``, without the grid's candidates but ``keep`` (:data:`BEFORE` is
+    also there as ``loso_table.NO_HANDOVER``)."""
     drop = set(GRID) - {keep}
-    for f in sorted(loso.glob("*/metrics.json")):
+    pairs = [(src, dst)] if src.is_file() else [(f, dst / f.parent.name / f.name)
+                                                for f in sorted(src.glob("*/metrics.json"))]
+    for f, out in pairs:
         d = json.loads(f.read_text())
         for r in d["clips"]:
             if "methods" in r:
                 r["methods"] = {m: v for m, v in r["methods"].items() if m not in drop}
-        (out / f.parent.name).mkdir(parents=True, exist_ok=True)
-        (out / f.parent.name / "metrics.json").write_text(json.dumps(d, default=float))
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(d, default=float))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -85,7 +89,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("loso", type=Path)
     ap.add_argument("indist", type=Path, help="loso_eval metrics.json of the default network on the Bandai test split")
     ap.add_argument("--json", type=Path, help="also write the candidates and the choice as JSON")
-    ap.add_argument("--prune", type=Path, help="copy LOSO's metrics.json files here without the other candidates")
+    ap.add_argument("--prune", nargs=2, type=Path, action="append", default=[], metavar=("SRC", "DST"),
+                    help="copy a metrics.json (or a run folder's) without the grid's other candidates; repeatable")
     args = ap.parse_args(argv)
     cands = measure(args.loso, args.indist)
     held, best = held_out(cands)
@@ -101,8 +106,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         args.json.write_text(json.dumps({"candidates": cands, "held_out": held, "chosen": best, "before": BEFORE},
                                         indent=1))
-    if args.prune:
-        prune(args.loso, args.prune, best)
+    for src, dst in args.prune:
+        prune(src, dst, best)
     return 0
 
 
