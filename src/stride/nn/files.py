@@ -16,9 +16,12 @@ SHIPPED = ("unet", "cnn", "unet-rwi", "unet-sources")
 ``unet-rwi`` trained on Bandai (ALL and RWI inputs), ``unet-sources`` on Bandai, LAFAN1 and CMU-on-CC."""
 DEFAULT_MODEL = "unet-sources"
 """The network of the default method (``fusion``, offline and live).  Chosen by leave one source out
-(docs/results.md, "Choosing the default network"): its recipe generalises better to a source it
-never saw than the Bandai-only ``unet`` (CMU-on-CC 6.9 against 10.0 %, the Xsens take 10.6 against
-11.7 %), at 6.7 cm after 5 m on the Bandai test split (``unet``: 6.6 cm)."""
+(docs/results.md, "Choosing the default network"), with the fusion of the time: its recipe
+generalised better to a source it never saw than the Bandai-only ``unet`` (CMU-on-CC 6.9 against
+10.0 %, the Xsens take 10.6 against 11.7 %), at 6.7 cm after 5 m on the Bandai test split (``unet``:
+6.6 cm).  With today's fusion the recipe still wins on the mean of those sources (5.8 against
+6.5 %), but ``unet`` does better on the other rigs (2.5 against 3.3 %) and on the Bandai test split
+(6.3 against 6.9 cm)."""
 
 
 def resolve_model_path(path_or_name: str | os.PathLike) -> Path:
