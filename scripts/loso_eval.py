@@ -16,6 +16,7 @@ clip's path length.
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import sys
 from pathlib import Path
@@ -69,10 +70,26 @@ VARIANTS = {  # settings of the fusion measured across sources (fuse's keyword a
 settings: ``scripts/handover_eval.py`` chooses both by leave one source out."""
 
 
+FUSE_DEFAULTS = {k: p.default for k, p in inspect.signature(fuse).parameters.items()
+                 if p.default is not inspect.Parameter.empty}
+
+
+def _settings_key(kw: dict) -> tuple:
+    """The fusion's full settings (``fuse``'s defaults completed by ``kw``), hashable: variants that
+    name the same settings (the grid's "off" corners, the default) are fused once."""
+    return tuple(sorted({**FUSE_DEFAULTS, **kw}.items()))
+
+
 def tracks(clip, runner) -> dict:
     """``{method: Trajectory}`` of one canonical clip."""
     traj = predict_clip(clip, runner, step=1)
-    out = {"unet": traj, "fusion": fuse(traj), **{k: fuse(traj, **kw) for k, kw in VARIANTS.items()}}
+    fused: dict[tuple, object] = {}
+    out = {"unet": traj}
+    for name, kw in {"fusion": {}, **VARIANTS}.items():
+        key = _settings_key(kw)
+        if key not in fused:
+            fused[key] = fuse(traj, **kw)
+        out[name] = fused[key]
     for m in ("foot-locking", "lowest-joint"):
         out[m] = predict_method(clip, m, step=1)
     return out

@@ -315,8 +315,14 @@ def render(save: bool = True) -> dict[str, str]:
     if (RESULTS / "loso-with-xsens").is_dir() and (RESULTS / "loso-stage1").is_dir():
         out["loso_xsens"] = compare_table(RESULTS / "loso-with-xsens", RESULTS / "loso-stage1", "with the take",
                                           "without")
-    if (RESULTS / "loso-stage1").is_dir():
-        out["loso_stage2"] = compare_table(RESULTS / "loso-stage1", RESULTS / "loso", "one stage", "two stages")
+    if (RESULTS / "loso-stage1").is_dir() and (RESULTS / "loso-session6").is_dir():
+        out["loso_stage2"] = compare_table(RESULTS / "loso-stage1", RESULTS / "loso-session6", "one stage",
+                                           "two stages")
+    if (RESULTS / "loso-session6").is_dir() and (RESULTS / "loso").is_dir():
+        import loso_table
+
+        out["loso_retrain"] = compare_table(RESULTS / "loso-session6", RESULTS / "loso", "session 6", "retrained",
+                                            fusion=loso_table.DEFAULT)
     if (RESULTS / "unseen-sources").is_dir():
         import loso_table
 
@@ -335,7 +341,8 @@ RECIPE_RUNS = (  # (network, trained on, windows, folder of its loso_eval LAFAN1
     ("`no-lafan1` (the earlier LOSO table)", "Bandai, CMU-on-CC, Xsens", "1.6 M", "loso-with-xsens"),
     ("`no-lafan1-2` (longer)", "Bandai, CMU-on-CC, Xsens", "5.2 M", "loso-longer"),
     ("`bandai-cmu`", "Bandai, CMU-on-CC", "1.8 M", "loso-stage1"),
-    ("`bandai-cmu-2` (the LOSO table)", "Bandai, CMU-on-CC", "3.6 M", "loso"),
+    ("`bandai-cmu-2` (session 6)", "Bandai, CMU-on-CC", "3.6 M", "loso-session6"),
+    ("`bandai-cmu-2` retrained (the LOSO table)", "Bandai, CMU-on-CC", "3.6 M", "loso"),
     ("`bandai-xsens`", "Bandai, Xsens", "1.8 M", "loso-bandai-xsens"),
     ("`only-bandai`", "Bandai", "3.0 M", "loso-only-bandai"),
     ("the shipped `unet`", "Bandai (its own recipe, model card)", "5.4 M", "unseen-sources"),
@@ -386,18 +393,20 @@ def network_table() -> str:
                   f"`{DEFAULT_MODEL}`'s recipe (held out from the source)"], rows)
 
 
-def compare_table(before: Path, after: Path, was: str, now: str) -> str:
+def compare_table(before: Path, after: Path, was: str, now: str, fusion: str | None = None) -> str:
     """Two leave-one-source-out runs of the same sources (``was`` → ``now``): per source, the mean end
-    drift (% of path, clips ≥ 1 m) of the fusion (the default before the stance handover, which every
-    run knows: ``loso_table.NO_HANDOVER``) and of the u-net alone, and the clips where the fusion is
-    worse than lowest-joint locking + 1 point."""
+    drift (% of path, clips ≥ 1 m) of the fusion ``fusion`` (default: the default before the stance
+    handover, which every run knows, ``loso_table.NO_HANDOVER``) and of the u-net alone, and the clips
+    where the fusion is worse than lowest-joint locking + 1 point."""
     import loso_table as L
+
+    fusion = fusion or L.NO_HANDOVER
 
     def summary(d: Path) -> dict:
         return {s: (model, long) for s, model, long, _ in L.sources(d)}
 
     mean = lambda rows, m: f(L.mean_pct(rows, m))  # noqa: E731
-    worse = lambda rows: str(len(L.beyond_lowest_joint(rows, L.NO_HANDOVER)))  # noqa: E731
+    worse = lambda rows: str(len(L.beyond_lowest_joint(rows, fusion)))  # noqa: E731
     a, b = summary(before), summary(after)
     common = [s for s in L.SOURCES if s in a and s in b]
     if len(common) > 1:
@@ -406,7 +415,7 @@ def compare_table(before: Path, after: Path, was: str, now: str) -> str:
     for s in (*common, *(["all"] if len(common) > 1 else [])):
         (ma, ra), (mb, rb) = a[s], b[s]
         label = f"**all {len(rb)} clips ≥ 1 m**" if s == "all" else f"{s} ({len(rb)}): `{ma}` → `{mb}`"
-        rows.append([label, mean(ra, L.NO_HANDOVER), mean(rb, L.NO_HANDOVER), mean(ra, "unet"), mean(rb, "unet"),
+        rows.append([label, mean(ra, fusion), mean(rb, fusion), mean(ra, "unet"), mean(rb, "unet"),
                      f"{worse(ra)} → {worse(rb)}"])
     return table([f"source: network {was} → {now}", f"fusion, {was}", f"fusion, {now}", f"u-net alone, {was}",
                   f"u-net alone, {now}", "clips > lowest-joint + 1 pt"], rows)
