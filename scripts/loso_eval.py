@@ -106,12 +106,29 @@ def kept_metrics(traj, clip) -> dict[str, float]:
     return {k: round(float(v), 4) for k, v in out.items()}
 
 
-def evaluate(path: Path, runner, out_dir: Path) -> dict:
+def eval_clip(path: Path):
+    """``(clip, kept, n_frames)``: the canonical clip at 100 Hz as scored, from after a root jump
+    (:func:`stride.features.trim_jumps`: the CMU clips' prepended T-pose), the frames kept and the
+    file's frame count."""
     full = load_clip(path, fps=DEFAULT_FPS)
-    clip, kept = trim_jumps(full)  # the CMU clips' prepended T-pose elsewhere: evaluated after it
+    clip, kept = trim_jumps(full)
+    return clip, kept, full.n_frames
+
+
+def select_files(inputs: list[str], manifest: str | None, split: str) -> list[Path]:
+    """The motion files of ``inputs``; with ``manifest``, only its clips of ``split``."""
+    files = expand_inputs(inputs)
+    if manifest:
+        keep = {c["name"] for c in json.loads(Path(manifest).read_text())["clips"] if c["split"] == split}
+        files = [f for f in files if f.name in keep]
+    return files
+
+
+def evaluate(path: Path, runner, out_dir: Path) -> dict:
+    clip, kept, n_frames = eval_clip(path)
     trajs = tracks(clip, runner)
     row = {"file": path.name, "path_cm": float(M.path_length(clip.com)[-1]), "frames": clip.n_frames,
-           "methods": {}, **({"kept_frames": list(kept)} if kept != (0, full.n_frames) else {})}
+           "methods": {}, **({"kept_frames": list(kept)} if kept != (0, n_frames) else {})}
     arrays = {"reference": clip.com.astype(np.float32)}
     for m, t in trajs.items():
         row["methods"][m] = kept_metrics(t, clip)
@@ -132,10 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--manifest")
     ap.add_argument("--split", default="test")
     args = ap.parse_args(argv)
-    files = expand_inputs(args.inputs)
-    if args.manifest:
-        keep = {c["name"] for c in json.loads(Path(args.manifest).read_text())["clips"] if c["split"] == args.split}
-        files = [f for f in files if f.name in keep]
+    files = select_files(args.inputs, args.manifest, args.split)
     out_dir = Path(args.out) / args.source
     out_dir.mkdir(parents=True, exist_ok=True)
     runner = Runner(args.model, threads=1)

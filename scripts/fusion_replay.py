@@ -1,0 +1,117 @@
+"""Replay the fusion on stored network runs: a fusion setting measured across sources in seconds,
+without running the networks again (``scripts/loso_eval.py`` runs them and 96 settings each time).
+
+    python scripts/fusion_replay.py build SOURCE MODEL INPUTS... --out RUN.pkl [--manifest M --split test]
+    python scripts/fusion_replay.py run RUN.pkl... [--set KEY=VALUE ...]
+
+``build`` predicts every clip once (window step 1, as ``loso_eval``: the same clips, the same
+network output) and pickles the clips, the network trajectories and the baselines' metrics (a
+working file, not for the repository: it holds the clips). ``run`` fuses every clip with
+:func:`stride.prediction.fusion.fuse`'s defaults and with them changed by ``--set`` (values: a
+number, ``a,b`` for a pair, ``none``, ``true``/``false`` or a word, e.g. ``--set
+stance_handover=0.2,0.6 --set still_point=network``) and prints, per run and for both: the mean end
+drift (% of path) over the clips ≥ 1 m, the clips more than 1 point beyond lowest-joint locking,
+the short clips ending more than 5 cm off, and the mean cumulative error at 5 m (a run of the Bandai
+test split). The default's figures are those of ``scripts/loso_table.py`` on the same runs.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import pickle
+from pathlib import Path
+
+import numpy as np
+
+from loso_eval import FUSE_DEFAULTS, eval_clip, kept_metrics, select_files
+from loso_table import LONG_CM, PCT_MARGIN, SHORT_CM
+from stride.evaluation import metrics as M
+from stride.prediction.core import Runner, predict_clip, predict_method
+from stride.prediction.fusion import fuse
+
+
+def build(source: str, model: str, inputs: list[str], out: Path, manifest: str | None, split: str) -> None:
+    runner = Runner(model, threads=1)
+    rows = []
+    for f in select_files(inputs, manifest, split):
+        clip, _, _ = eval_clip(f)
+        traj = predict_clip(clip, runner, step=1)
+        rows.append({"file": f.name, "traj": traj, "path_cm": float(M.path_length(clip.com)[-1]),
+                     "lowest-joint": kept_metrics(predict_method(clip, "lowest-joint", step=1), clip)})
+    out.write_bytes(pickle.dumps({"source": source, "model": model, "clips": rows}))
+    print(f"{source}: {len(rows)} clips -> {out}")
+
+
+def parse_value(text: str):
+    """A ``--set`` value: ``none``, ``true``/``false``, a number, ``a,b`` (a pair of numbers) or a word."""
+    low = text.lower()
+    if low in ("none", "true", "false"):
+        return {"none": None, "true": True, "false": False}[low]
+    try:
+        parts = [float(v) for v in text.split(",")]
+    except ValueError:
+        return text
+    return tuple(parts) if len(parts) > 1 else parts[0]
+
+
+def score(run: dict, settings: dict) -> dict:
+    """The figures of one fusion setting on one stored run."""
+    long, beyond, far, cum = [], 0, 0, []
+    for r in run["clips"]:
+        m = kept_metrics(fuse(r["traj"], **settings), r["traj"].clip)
+        if not math.isnan(m["cum_err_5m"]):
+            cum.append(m["cum_err_5m"])
+        if r["path_cm"] >= LONG_CM:
+            long.append(m["end_drift_pct"])
+            beyond += m["end_drift_pct"] > r["lowest-joint"]["end_drift_pct"] + PCT_MARGIN
+        else:
+            far += m["end_drift_cm"] > SHORT_CM
+    return {"mean_pct": float(np.mean(long)) if long else math.nan, "long": len(long), "beyond_lj": beyond,
+            "short_far": far, "short": len(run["clips"]) - len(long),
+            "cum_err_5m": float(np.mean(cum)) if cum else math.nan}
+
+
+def report(runs: list[dict], settings: dict) -> None:
+    for name, kw in (("default", {}), (", ".join(f"{k}={v}" for k, v in settings.items()) or "default", settings)):
+        cells = []
+        for run in runs:
+            s = score(run, kw)
+            cum = "–" if math.isnan(s["cum_err_5m"]) else f"{s['cum_err_5m']:.2f} cm"
+            cells.append(f"{run['source']} {s['mean_pct']:.2f} % ({s['beyond_lj']}/{s['long']} beyond lj+1, "
+                         f"{s['short_far']}/{s['short']} short > 5 cm, 5 m {cum})")
+        print(f"{name}:\n  " + "\n  ".join(cells))
+        if not settings:
+            break
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+    b = sub.add_parser("build", help="run the network once per clip and store the runs")
+    b.add_argument("source")
+    b.add_argument("model", help="checkpoint, .onnx or shipped name")
+    b.add_argument("inputs", nargs="+")
+    b.add_argument("--out", type=Path, required=True)
+    b.add_argument("--manifest")
+    b.add_argument("--split", default="test")
+    r = sub.add_parser("run", help="fuse the stored runs with the defaults and with --set")
+    r.add_argument("runs", nargs="+", type=Path)
+    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a fuse() setting")
+    args = ap.parse_args(argv)
+    if args.command == "build":
+        build(args.source, args.model, args.inputs, args.out, args.manifest, args.split)
+        return 0
+    settings = {}
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        if not sep:
+            ap.error(f"--set {item!r}: expected KEY=VALUE, e.g. stance_handover=0.2,0.6")
+        if key not in FUSE_DEFAULTS:
+            ap.error(f"--set {key}: not a setting of fuse(); one of {', '.join(sorted(FUSE_DEFAULTS))}")
+        settings[key] = parse_value(value)
+    report([pickle.loads(p.read_bytes()) for p in args.runs], settings)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
