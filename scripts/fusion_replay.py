@@ -19,12 +19,13 @@ from __future__ import annotations
 import argparse
 import math
 import pickle
+import sys
 from pathlib import Path
 
 import numpy as np
 
 from loso_eval import FUSE_DEFAULTS, eval_clip, kept_metrics, select_files
-from loso_table import LONG_CM, PCT_MARGIN, SHORT_CM
+import loso_table as L
 from stride.evaluation import metrics as M
 from stride.prediction.core import Runner, predict_clip, predict_method
 from stride.prediction.fusion import fuse
@@ -34,10 +35,14 @@ def build(source: str, model: str, inputs: list[str], out: Path, manifest: str |
     runner = Runner(model, threads=1)
     rows = []
     for f in select_files(inputs, manifest, split):
-        clip, _, _ = eval_clip(f)
-        traj = predict_clip(clip, runner, step=1)
-        rows.append({"file": f.name, "traj": traj, "path_cm": float(M.path_length(clip.com)[-1]),
-                     "lowest-joint": kept_metrics(predict_method(clip, "lowest-joint", step=1), clip)})
+        try:
+            clip, _, _ = eval_clip(f)
+            traj = predict_clip(clip, runner, step=1)
+            lj = kept_metrics(predict_method(clip, "lowest-joint", step=1), clip)
+        except Exception as e:  # noqa: BLE001 - listed and left out, as loso_eval.py does
+            print(f"{f}: {e}", file=sys.stderr)
+            continue
+        rows.append({"file": f.name, "traj": traj, "path_cm": float(M.path_length(clip.com)[-1]), "lowest-joint": lj})
     out.write_bytes(pickle.dumps({"source": source, "model": model, "clips": rows}))
     print(f"{source}: {len(rows)} clips -> {out}")
 
@@ -55,33 +60,30 @@ def parse_value(text: str):
 
 
 def score(run: dict, settings: dict) -> dict:
-    """The figures of one fusion setting on one stored run."""
-    long, beyond, far, cum = [], 0, 0, []
-    for r in run["clips"]:
-        m = kept_metrics(fuse(r["traj"], **settings), r["traj"].clip)
-        if not math.isnan(m["cum_err_5m"]):
-            cum.append(m["cum_err_5m"])
-        if r["path_cm"] >= LONG_CM:
-            long.append(m["end_drift_pct"])
-            beyond += m["end_drift_pct"] > r["lowest-joint"]["end_drift_pct"] + PCT_MARGIN
-        else:
-            far += m["end_drift_cm"] > SHORT_CM
-    return {"mean_pct": float(np.mean(long)) if long else math.nan, "long": len(long), "beyond_lj": beyond,
-            "short_far": far, "short": len(run["clips"]) - len(long),
+    """The figures of one fusion setting on one stored run, by ``loso_table``'s rules."""
+    rows = [{"path_cm": r["path_cm"], "methods": {"lowest-joint": r["lowest-joint"],
+                                                  "fused": kept_metrics(fuse(r["traj"], **settings), r["traj"].clip)}}
+            for r in run["clips"]]
+    long = [r for r in rows if r["path_cm"] >= L.LONG_CM]
+    short = [r for r in rows if r["path_cm"] < L.LONG_CM]
+    cum = [r["methods"]["fused"]["cum_err_5m"] for r in rows if not math.isnan(r["methods"]["fused"]["cum_err_5m"])]
+    return {"mean_pct": L.mean_pct(long, "fused") if long else math.nan, "long": len(long),
+            "beyond_lj": len(L.beyond_lowest_joint(long, "fused")), "short": len(short),
+            "short_far": sum(L.cm(r, "fused") > L.SHORT_CM for r in short),
             "cum_err_5m": float(np.mean(cum)) if cum else math.nan}
 
 
 def report(runs: list[dict], settings: dict) -> None:
-    for name, kw in (("default", {}), (", ".join(f"{k}={v}" for k, v in settings.items()) or "default", settings)):
+    """Print the default's figures on every run and, with ``settings``, theirs."""
+    variants = [("default", {})] + ([(", ".join(f"{k}={v}" for k, v in settings.items()), settings)] if settings else [])
+    for label, kw in variants:
         cells = []
         for run in runs:
             s = score(run, kw)
             cum = "–" if math.isnan(s["cum_err_5m"]) else f"{s['cum_err_5m']:.2f} cm"
             cells.append(f"{run['source']} {s['mean_pct']:.2f} % ({s['beyond_lj']}/{s['long']} beyond lj+1, "
                          f"{s['short_far']}/{s['short']} short > 5 cm, 5 m {cum})")
-        print(f"{name}:\n  " + "\n  ".join(cells))
-        if not settings:
-            break
+        print(f"{label}:\n  " + "\n  ".join(cells))
 
 
 def main(argv: list[str] | None = None) -> int:

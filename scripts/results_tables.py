@@ -318,14 +318,12 @@ def render(save: bool = True) -> dict[str, str]:
     if (RESULTS / "loso-stage1").is_dir() and (RESULTS / "loso-session6").is_dir():
         out["loso_stage2"] = compare_table(RESULTS / "loso-stage1", RESULTS / "loso-session6", "one stage",
                                            "two stages")
-    if (RESULTS / "loso-session6").is_dir() and (RESULTS / "loso").is_dir():
-        import loso_table
+    import loso_table
 
+    if (RESULTS / "loso-session6").is_dir() and (RESULTS / "loso").is_dir():
         out["loso_retrain"] = compare_table(RESULTS / "loso-session6", RESULTS / "loso", "session 6", "retrained",
                                             fusion=loso_table.DEFAULT)
     if (RESULTS / "unseen-sources").is_dir():
-        import loso_table
-
         out["unseen"] = "\n".join(loso_table.drift_rows(RESULTS / "unseen-sources"))
         out["unseen_bars"] = "\n".join(loso_table.bars(RESULTS / "unseen-sources")[0])
     if load("suit_feet.json"):
