@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from loso_table import NO_FEET_HANDOVER
 from stride.evaluation import metrics as M
 from stride.features import DEFAULT_FPS, load_clip, trim_jumps
 from stride.skeleton import FEET
@@ -31,7 +32,8 @@ from stride.prediction.fusion import fuse
 
 METHODS = ("unet", "fusion", "foot-locking", "lowest-joint")
 BASE = {"standing_lock": "lowest", "stance_weight": 0.9, "lock_bias": 1.0, "learned": True, "calibrate_s": 1.0,
-        "switch": None, "stance_handover": None, "still_point": "network", "guide_tolerance": 0.0}
+        "switch": None, "stance_handover": None, "still_point": "network", "guide_tolerance": 0.0,
+        "feet_handover": None}
 """Every variant states all of these (not the defaults of the day, which change)."""
 
 
@@ -47,6 +49,13 @@ GRID = {f"fusion, standing lowest, lock_bias 1.05, switch {s}, handover {h}": (s
 and :data:`HANDOVERS`)."""
 GUIDE_TOLERANCES = (0.0, 0.02, 0.03, 0.05, 0.1, 0.2)
 """The tolerances of the still point's speed-calibrated guide measured (``still_point="calibrated"``)."""
+CALIBRATED_SETTINGS = {"lock_bias": 1.05, "switch": (0.8, 1.2), "stance_handover": (0.25, 0.65),
+                       "still_point": "calibrated", "guide_tolerance": 0.02}
+"""The settings of ``loso_table.NO_FEET_HANDOVER``, the default chosen in session 7, on which the feet
+handover is measured."""
+FEET_R = ((0.1, 0.3), (0.15, 0.35), (0.2, 0.4))
+FEET_K = ((-0.05, 0.0), (-0.03, 0.03), (0.0, 0.1))
+"""The feet handover's ramps measured (``feet_handover=(r0, r1, k0, k1)``: R from r0 to r1, log k from k0 to k1)."""
 VARIANTS = {  # settings of the fusion measured across sources (fuse's keyword arguments)
     "fusion, before issue 13": _variant(standing_lock="lock"),
     "fusion, standing lowest": _variant(),
@@ -65,6 +74,9 @@ VARIANTS = {  # settings of the fusion measured across sources (fuse's keyword a
     **{f"fusion, standing lowest, lock_bias 1.05, switch 0.8-1.2, handover 0.25-0.65, calibrated still point {t:g}":
        _variant(lock_bias=1.05, switch=(0.8, 1.2), stance_handover=(0.25, 0.65), still_point="calibrated",
                 guide_tolerance=t) for t in GUIDE_TOLERANCES},
+    **{f"{NO_FEET_HANDOVER}, feet handover {r0:g}-{r1:g} at log k {k0:g}-{k1:g}":
+       _variant(**CALIBRATED_SETTINGS, feet_handover=(r0, r1, k0, k1))
+       for r0, r1 in FEET_R for k0, k1 in FEET_K},
 }
 """The stance handover (``stance_handover``) is measured on a grid, with the switch off and at three
 settings: ``scripts/handover_eval.py`` chooses both by leave one source out."""

@@ -17,6 +17,8 @@ import re
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from stride.nn.files import DEFAULT_MODEL
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -322,7 +324,7 @@ def render(save: bool = True) -> dict[str, str]:
 
     if (RESULTS / "loso-session6").is_dir() and (RESULTS / "loso").is_dir():
         out["loso_retrain"] = compare_table(RESULTS / "loso-session6", RESULTS / "loso", "session 6", "retrained",
-                                            fusion=loso_table.DEFAULT)
+                                            fusion=loso_table.NO_FEET_HANDOVER)
     if (RESULTS / "unseen-sources").is_dir():
         out["unseen"] = "\n".join(loso_table.drift_rows(RESULTS / "unseen-sources"))
         out["unseen_bars"] = "\n".join(loso_table.bars(RESULTS / "unseen-sources")[0])
@@ -467,7 +469,54 @@ def loso_tables(d: Path) -> dict[str, str]:
     import loso_table
 
     return {"loso": "\n".join(loso_table.drift_rows(d)), "loso_bars": "\n".join(loso_table.bars(d)[0]),
-            "loso_choice": "\n".join(choose_fusion.tables(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json"))}
+            "loso_choice": "\n".join(choose_fusion.tables(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json")),
+            "feet_handover": feet_handover(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json")}
+
+
+def feet_handover(d: Path, indist: Path) -> str:
+    """The feet handover's ramps (``loso_eval.FEET_R`` × ``FEET_K``) against the default without it: per
+    source the mean drift (% of path, clips ≥ 1 m) / the clips beyond lowest-joint + 1 point, and the
+    Bandai test split in distribution; then, per held-out source, what ``scripts/choose_fusion.py``'s
+    rule (the best mean of the other sources' means, within 7 cm in distribution, among all its
+    candidates) picks without it, and how that does on it."""
+    import choose_fusion
+    import loso_table as L
+    from loso_eval import FEET_K, FEET_R, VARIANTS
+
+    long = {s: rows for s, _, rows, _ in L.sources(d) if rows}
+    bandai = choose_fusion.in_distribution(indist)
+    table_, _ = choose_fusion.per_source(d)
+    names = [L.NO_FEET_HANDOVER] + [f"{L.NO_FEET_HANDOVER}, feet handover {r0:g}-{r1:g} at log k {k0:g}-{k1:g}"
+                                    for r0, r1 in FEET_R for k0, k1 in FEET_K]
+    assert all(n in VARIANTS for n in names)
+
+    def cells(n: str, sources) -> list[str]:
+        return [f"{L.mean_pct(long[s], n):.2f} / {len(L.beyond_lowest_joint(long[s], n))}" for s in sources]
+
+    def ramps(n: str) -> list[str]:
+        r = VARIANTS[n]["feet_handover"]
+        return ["off", ""] if r is None else [f"{r[0]:g}–{r[1]:g}", f"{r[2]:g}–{r[3]:g}"]
+
+    srcs = list(long)
+    rows = []
+    for n in sorted(names, key=lambda n: choose_fusion.score(table_, srcs, n)):
+        mark = (lambda x: f"**{x}**") if n == L.DEFAULT else str
+        rows.append([*map(mark, ramps(n)), *cells(n, srcs), f"{choose_fusion.score(table_, srcs, n):.2f}",
+                     str(sum(len(L.beyond_lowest_joint(long[s], n)) for s in srcs)), f(bandai[n], 2)])
+    ok = [c for c in set.intersection(*(set(v) for v in table_.values())) if bandai.get(c, np.inf) <= 7.0]
+    held, totals = [], {"chosen": [], "off": []}
+    for s in srcs:
+        c = min(ok, key=lambda c: choose_fusion.score(table_, [o for o in srcs if o != s], c))
+        held.append([s, c.removeprefix(L.NO_FEET_HANDOVER + ", ") if c != L.NO_FEET_HANDOVER else "without it",
+                     *cells(c, [s]), *cells(L.NO_FEET_HANDOVER, [s])])
+        for k, n in (("chosen", c), ("off", L.NO_FEET_HANDOVER)):
+            totals[k].append((L.mean_pct(long[s], n), len(L.beyond_lowest_joint(long[s], n))))
+    held.append(["**mean / all clips**", "", *(f"{np.mean([t[0] for t in v]):.2f} / {sum(t[1] for t in v)}"
+                                              for v in totals.values())])
+    return (table(["R ramp", "log k ramp", *srcs, "mean of the sources", "clips > lowest-joint + 1 pt",
+                   "Bandai test in distribution, cm at 5 m"], rows)
+            + "\n\n" + table(["held-out source", "chosen on the others", "there: % / clips > lowest-joint + 1 pt",
+                                "without the feet handover"], held))
 
 
 def suit_feet(d: dict) -> str:

@@ -437,6 +437,53 @@ def test_stance_handover_gives_single_stance_to_the_feet_as_r_rises(samples):
         fuse(raw, stance_handover=(0.6, 0.3))
 
 
+class _SlowRunner(Runner):
+    """The shipped u-net with its horizontal velocity halved: a network that runs slow on the feet."""
+
+    def __call__(self, x):
+        out = super().__call__(x).copy()
+        out[..., :2] *= 0.5  # (windows, T, channels): forward, lateral, height, contacts
+        return out
+
+
+def test_feet_handover_hands_stance_to_feet_that_read_faster_than_the_network(samples):
+    """log k (clip_speed_ratio) says how much faster the planted feet move the body than the network:
+    on the Bandai walk the shipped u-net runs with the feet (|log k| < 0.1); at half speed the feet read
+    about twice as fast (log k ≈ log 2).  The feet handover then gives single stance to the feet exactly
+    as the stance handover does at μ = 1; where log k is below k0 it changes nothing.  Live, log k is the
+    stream's so far and follows the offline one."""
+    from stride.prediction.core import predict_clip
+    from stride.prediction.fusion import clip_disagreement, clip_speed_ratio, fuse
+
+    clip = load_clip(samples["bandai_walk"])
+    raw = predict_clip(clip, Runner("unet", threads=1), step=1)
+    slow = predict_clip(clip, _SlowRunner("unet", threads=1), step=1)
+    assert abs(clip_speed_ratio(raw)) < 0.1
+    assert 0.5 < clip_speed_ratio(slow) < 0.8  # log 2 = 0.69
+    for traj in (raw, slow):
+        r = clip_disagreement(traj)
+        assert 0.0 < r < 1.0
+        feet = fuse(traj, feet_handover=(0.0, 0.0, 0.2, 0.2)).pelvis
+        expected = fuse(traj, stance_handover=(0.0, 0.0)) if traj is slow else fuse(traj, feet_handover=None)
+        np.testing.assert_array_equal(feet, expected.pelvis)
+    assert np.abs(fuse(slow, feet_handover=None).pelvis - feet).max() > 1.0  # cm (measured 8.7)
+    # the default (FEET_HANDOVER): R 0.12 on the walk is below its r0, the slow network's R 0.48 and log k 0.6 are past it
+    np.testing.assert_array_equal(fuse(raw).pelvis, fuse(raw, feet_handover=None).pelvis)
+    np.testing.assert_array_equal(fuse(slow).pelvis, feet)
+    live = {}
+    for key, settings in (("default", None), ("off", {"feet_handover": None})):
+        sp = StreamingPredictor(_SlowRunner("unet", threads=1), delay=64, start=clip.com[0], fusion_settings=settings)
+        live[key] = np.array([e.com for e in streamed(sp, clip)])
+        assert sp.feet_speed == pytest.approx(clip_speed_ratio(slow), abs=0.05)
+    assert np.abs(live["default"] - fuse(slow).com).max() < np.abs(live["off"] - fuse(slow).com).max()
+    with pytest.raises(ValueError, match="unknown 'feet_speed'.*stance_handover"):
+        StreamingPredictor("unet", fusion_settings={"feet_speed": 0.1})
+    with pytest.raises(ValueError, match=r"feet_handover must be \(r0, r1, k0, k1\)"):
+        fuse(raw, feet_handover=(0.1, 0.3))
+    with pytest.raises(ValueError, match="feet_handover must be"):
+        fuse(raw, feet_handover=(0.3, 0.1, 0.0, 0.1))
+
+
 def test_the_default_method_runs_the_default_network_offline_and_live(samples):
     """The fusion's network is DEFAULT_MODEL (unet-sources, chosen by leave one source out), offline,
     in a Predictor, live and in the relay's CLI; `--method unet` is still the Bandai-only u-net."""

@@ -32,7 +32,10 @@ planted foot is reliable on every rig (stance is rig-independent by nature).  Pe
 7. **Stance handover**: the further the network's steps leave the feet's over the whole clip (R of
    :func:`clip_disagreement`), the less it is trusted in stance: as R goes from r0 to r1
    (:data:`STANCE_HANDOVER`), the lock step moves from the network's still point to the lock's own
-   joint, and the single-stance weight from ``stance_weight`` to 1.
+   joint, and the single-stance weight from ``stance_weight`` to 1.  With the **feet handover**
+   (:data:`FEET_HANDOVER`) it also moves there, from a lower R on, when the planted feet say the body
+   moves faster than the network does (log k of :func:`clip_speed_ratio`): feet that creep read
+   short, so feet that read long are trusted.
 8. **Per-clip switch**: where R exceeds r0 of :data:`SWITCH`, the network has not seen this source
    and its contacts mislead too; the result hands over, up to R = r1, to the same fusion with the
    pose-based contacts at full stance weight (:func:`switch_weight`).  Live, R is the stream's so far.
@@ -115,6 +118,16 @@ network's still point + μ · the lock joint's step, and w = ((1 − μ) · stan
 handover"): the clips ending more than 1 point beyond lowest-joint locking 45 → 33 of 240, the mean
 of the held-out sources 5.61 → 5.58 %, the Bandai test split 6.72 → 6.61 cm after 5 m."""
 
+FEET_HANDOVER = (0.15, 0.35, -0.05, 0.0)
+"""``(r0, r1, k0, k1)``: a second trigger of the stance handover, on how fast the planted feet say the
+body moves.  μ = max(μ of :data:`STANCE_HANDOVER`, ramp(R; r0, r1) · ramp(log k; k0, k1)), where log k
+is the clip's log ratio of the feet's speed to the network's in stance (:func:`clip_speed_ratio`):
+planted feet that read *faster* than the network do not creep (creeping feet read short), so a network
+that runs slow on them hands over sooner.  ``None``: off.  Chosen across sources by leave one source
+out among nine ramps (docs/results.md, "The feet handover"): the clips ending more than 1 point beyond
+lowest-joint locking 37 → 25 of 240 (LAFAN1 24 → 14), the mean of the source means 5.35 → 5.32 %
+(held out, chosen without the source: 5.37 %), the Bandai test split 6.91 → 6.92 cm after 5 m."""
+
 
 def _long_runs(x: np.ndarray, min_len: int) -> np.ndarray:
     """``x`` (F,) bool with the True runs shorter than ``min_len`` removed (also at the ends)."""
@@ -188,6 +201,46 @@ def clip_disagreement(traj, pose_lock=None) -> float:
     per-clip switch")."""
     off, path = disagreement_steps(traj, pose_lock)
     return float(off.sum() / max(path.sum(), 1e-6))
+
+
+def speed_steps(traj, pose_lock=None) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame, ``(feet, net)`` ``(F,)`` cm: the length of the horizontal root step the pose-based
+    foot lock (:func:`foot_support`, ``learned=False``; ``pose_lock`` if already computed) takes and of
+    the network's pelvis step, where the lock has a support (0 in flight).  :func:`clip_speed_ratio`
+    is their log ratio over a clip; a stream adds them up as it goes."""
+    if pose_lock is None:
+        pose_lock = foot_support(traj, learned=False)
+    support, lock_step = pose_lock[0], pose_lock[1]
+    net = np.diff(traj.pelvis[:, [0, 2]], axis=0, prepend=traj.pelvis[:1, [0, 2]])
+    stance = support >= 0
+    return np.linalg.norm(lock_step, axis=1) * stance, np.linalg.norm(net, axis=1) * stance
+
+
+def speed_ratio(feet: float, net: float, prior_cm: float = 20.0) -> float:
+    """log k = log((feet + P) / (net + P)) of summed step lengths (cm, :func:`speed_steps`); P =
+    ``prior_cm`` keeps it near 0 where the feet have measured little."""
+    return float(np.log((feet + prior_cm) / (net + prior_cm)))
+
+
+def clip_speed_ratio(traj, pose_lock=None) -> float:
+    """log k of a whole clip: how much faster (> 0) or slower the planted feet say the body moves than
+    the network does (:func:`speed_steps`, :func:`speed_ratio`)."""
+    feet, net = speed_steps(traj, pose_lock)
+    return speed_ratio(feet.sum(), net.sum())
+
+
+def handover_weight(disagreement: float, stance_handover, feet_handover=None, feet_speed: float | None = None) -> float:
+    """μ of the stance handover: :func:`switch_weight` of R on ``stance_handover`` and, with
+    ``feet_handover`` ``(r0, r1, k0, k1)`` (:data:`FEET_HANDOVER`), at least ramp(R; r0, r1) ·
+    ramp(``feet_speed``; k0, k1), ``feet_speed`` being log k (:func:`clip_speed_ratio`)."""
+    mu = switch_weight(disagreement, stance_handover, "stance_handover")
+    if feet_handover is None:
+        return mu
+    if np.isscalar(feet_handover) or len(feet_handover) != 4:
+        raise ValueError(f"feet_handover must be (r0, r1, k0, k1), got {feet_handover!r}")
+    r0, r1, k0, k1 = feet_handover
+    feet = switch_weight(disagreement, (r0, r1), "feet_handover") * switch_weight(feet_speed, (k0, k1), "feet_handover")
+    return max(mu, feet)
 
 
 def switch_weight(disagreement: float, switch: float | tuple[float, float] | None, name: str = "switch") -> float:
@@ -303,7 +356,8 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
          bridge_flights: bool = BRIDGE_FLIGHTS, lock: str = LOCK, standing_lock: str = STANDING_LOCK,
          distrust: tuple[float, float] | None = DISTRUST,
          switch: float | tuple[float, float] | None = SWITCH, disagreement: float | None = None,
-         pose_lock=None, stance_handover: tuple[float, float] | None = STANCE_HANDOVER):
+         pose_lock=None, stance_handover: tuple[float, float] | None = STANCE_HANDOVER,
+         feet_handover: tuple[float, float, float, float] | None = FEET_HANDOVER, feet_speed: float | None = None):
     """Blend a network :class:`~stride.prediction.core.Trajectory` with foot locking.
 
     Args:
@@ -349,6 +403,11 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
         stance_handover: ``(r0, r1)`` (:data:`STANCE_HANDOVER`): as R goes from r0 to r1, single
             stance moves from the network's still point and ``stance_weight`` to the lock's joint
             and full weight, in both fusions the switch blends; ``None``: off.
+        feet_handover: ``(r0, r1, k0, k1)`` (:data:`FEET_HANDOVER`): the handover also moves to the
+            feet as R goes from r0 to r1 *and* log k, the feet's speed over the network's, from k0 to
+            k1 (:func:`handover_weight`); ``None``: off.
+        feet_speed: log k to decide on; default :func:`clip_speed_ratio` of ``traj`` (the whole
+            clip).  The live fusion passes the stream's so far.
     Returns a new Trajectory (pelvis and CM replaced; uncertainty and contacts kept).
     """
     if standing_lock not in STANDING_LOCKS:
@@ -358,11 +417,16 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
                     tolerance=tolerance, still_point=still_point, guide_tolerance=guide_tolerance,
                     bridge_flights=bridge_flights, lock=lock, standing_lock=standing_lock, distrust=distrust)
     switching = switch is not None and learned and traj.contact_prob is not None
-    if disagreement is None and (switching or stance_handover is not None):
-        pose_lock = foot_support(traj, learned=False) if pose_lock is None else pose_lock
+    need_r = disagreement is None and (switching or stance_handover is not None or feet_handover is not None)
+    need_k = feet_handover is not None and feet_speed is None
+    if (need_r or need_k) and pose_lock is None:
+        pose_lock = foot_support(traj, learned=False)
+    if need_r:
         disagreement = clip_disagreement(traj, pose_lock)
+    if need_k:
+        feet_speed = clip_speed_ratio(traj, pose_lock)
     lam = switch_weight(disagreement, switch) if switching else 0.0
-    settings["handover"] = switch_weight(disagreement, stance_handover, "stance_handover")
+    settings["handover"] = handover_weight(disagreement, stance_handover, feet_handover, feet_speed)
     if lam == 0.0:
         return _fuse_once(traj, **settings)
     pose = _fuse_once(traj, **{**settings, "learned": False, "stance_weight": 1.0},

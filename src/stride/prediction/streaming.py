@@ -44,6 +44,27 @@ with k = 8 and 9.55 with k = 16 (docs/results.md, scripts/latency_curves.py): th
 every frame's windows buys nothing live, the network's cost drops 16-fold."""
 
 
+STREAM_DECIDED = ("disagreement", "feet_speed", "pose_lock")
+"""The :func:`stride.prediction.fusion.fuse` arguments the stream sets itself (R and log k so far, the
+pose lock of the fused frames): not ``fusion_settings``."""
+
+
+def _checked_fusion_settings(settings: dict | None) -> dict:
+    """``settings`` as a dict of :func:`stride.prediction.fusion.fuse`'s keyword arguments, or a
+    ValueError naming the unknown ones and listing the valid ones."""
+    import inspect
+
+    from stride.prediction.fusion import fuse
+
+    settings = dict(settings or {})
+    valid = [n for n in list(inspect.signature(fuse).parameters)[1:] if n not in STREAM_DECIDED]
+    unknown = [k for k in settings if k not in valid]
+    if unknown:
+        raise ValueError(f"fusion_settings: unknown {', '.join(map(repr, unknown))}; the live fusion's settings are "
+                         f"{', '.join(valid)}")
+    return settings
+
+
 @dataclass
 class Estimate:
     """The trajectory estimate of one frame (canonical frame, cm, Y up)."""
@@ -73,13 +94,17 @@ class StreamingPredictor:
             ``history`` frames up to the newest; a frame takes the fused step of the last run
             before it is emitted, i.e. with D − k + 1 … D frames of look-ahead.  Its per-clip
             switch (:data:`stride.prediction.fusion.SWITCH`) decides on the disagreement of the
-            whole stream so far, not of the window alone.
+            whole stream so far, not of the window alone, and its feet handover
+            (:data:`stride.prediction.fusion.FEET_HANDOVER`) on the stream's log k so far.
         history: frames the live fusion sees (default :data:`FUSION_HISTORY`).
+        fusion_settings: keyword arguments of :func:`stride.prediction.fusion.fuse` for the live
+            fusion (default: its defaults), e.g. ``{"feet_handover": None}``; R, log k and the pose
+            lock are the stream's (:data:`STREAM_DECIDED`).
     """
 
     def __init__(self, model=DEFAULT_MODEL, delay: int = DEFAULT_DELAY, leg: float | None = None,
                  start: np.ndarray | None = None, floor: float = 0.0, stride: int | None = None,
-                 method: str | None = None, history: int = FUSION_HISTORY):
+                 method: str | None = None, history: int = FUSION_HISTORY, fusion_settings: dict | None = None):
         self.runner = model if isinstance(model, Runner) else Runner(model, threads=1)
         self.T = self.runner.window
         if not 0 <= delay <= self.T:
@@ -97,6 +122,7 @@ class StreamingPredictor:
         if history < self.T:
             raise ValueError(f"history must be at least the window length {self.T}, got {history}")
         self.method, self.history = method, int(history)
+        self.fusion_settings = _checked_fusion_settings(fusion_settings)
         self.delay = int(delay)
         self.stride = min(stride, self.delay + 1)
         self.fixed_leg = leg
@@ -113,6 +139,14 @@ class StreamingPredictor:
         """R of the stream so far, on which the live fusion's per-clip switch decides
         (:func:`stride.prediction.fusion.clip_disagreement` of the frames fused up to now)."""
         return self._off_sum / max(self._path_sum, 1e-6)
+
+    @property
+    def feet_speed(self) -> float:
+        """log k of the stream so far, on which the live fusion's feet handover decides
+        (:func:`stride.prediction.fusion.clip_speed_ratio` of the frames fused up to now)."""
+        from stride.prediction.fusion import speed_ratio
+
+        return speed_ratio(self._feet_sum, self._net_sum)
 
     def reset(self) -> None:
         """Forget the stream (e.g. after a gap or a sender restart)."""
@@ -132,6 +166,7 @@ class StreamingPredictor:
         self._pos = None  # integrated horizontal position of the last emitted frame
         self._pelvis_xz = None  # the same for the fused pelvis
         self._off_sum = self._path_sum = 0.0  # the per-clip switch's disagreement sums so far
+        self._feet_sum = self._net_sum = 0.0  # the feet handover's speed sums so far
         self._counted = 0  # the last frame whose step they hold
 
     def push(self, joints: np.ndarray, lumbar: np.ndarray | None = None) -> list[Estimate]:
@@ -252,21 +287,26 @@ class StreamingPredictor:
         traj = Trajectory(com=pelvis + offset, pelvis=pelvis, uncertainty=np.zeros((len(frames), 3)), fps=self.fps,
                           clip=clip, method="unet", contact_prob=contact)
         pose_lock = foot_support(traj, learned=False)  # serves both R and, when λ > 0, the pose-contact fusion
-        fused = fuse(traj, disagreement=self._disagreement(traj, frames, pose_lock), pose_lock=pose_lock).pelvis
+        self._count_stream(traj, frames, pose_lock)
+        fused = fuse(traj, disagreement=self.disagreement, feet_speed=self.feet_speed, pose_lock=pose_lock,
+                     **self.fusion_settings).pelvis
         step = np.diff(fused[:, [0, 2]], axis=0, prepend=fused[:1, [0, 2]])
         self._fused[idx[pending]] = np.stack([step[pending, 0], fused[pending, 1], step[pending, 1]], axis=1)
 
-    def _disagreement(self, traj, frames: np.ndarray, pose_lock) -> float:
-        """The stream's R so far (:func:`stride.prediction.fusion.clip_disagreement` of every frame
-        fused up to now): the steps into frames not counted before are added to the running sums."""
-        from stride.prediction.fusion import disagreement_steps
+    def _count_stream(self, traj, frames: np.ndarray, pose_lock) -> None:
+        """Add the steps into frames not counted before to the stream's running sums: those of R
+        (:func:`stride.prediction.fusion.disagreement_steps`) and of log k
+        (:func:`stride.prediction.fusion.speed_steps`)."""
+        from stride.prediction.fusion import disagreement_steps, speed_steps
 
-        off, path = disagreement_steps(traj, pose_lock)
         new = frames[1:] > self._counted
+        off, path = disagreement_steps(traj, pose_lock)
+        feet, net = speed_steps(traj, pose_lock)
         self._off_sum += float(off[new].sum())
         self._path_sum += float(path[new].sum())
+        self._feet_sum += float(feet[1:][new].sum())
+        self._net_sum += float(net[1:][new].sum())
         self._counted = int(frames[-1])
-        return self.disagreement
 
     def _fused_pelvis(self, f: int, k: int, net_pelvis: np.ndarray) -> np.ndarray:
         """The fused pelvis of frame ``f`` (ring slot ``k``), integrated from the previous one."""

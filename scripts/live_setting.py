@@ -1,0 +1,80 @@
+"""A fusion setting live: the default and a changed setting streamed side by side (and offline).
+
+    python scripts/live_setting.py MODEL INPUTS... --set KEY=VALUE [--delay D] [--manifest M --split test]
+
+Every clip of INPUTS that travels at least 1 m (``loso_eval``'s selection and loading) is streamed
+frame by frame through :class:`stride.prediction.streaming.StreamingPredictor` at delay D (default
+:data:`~stride.prediction.streaming.DEFAULT_DELAY`, the default window stride) with the fusion's
+defaults and with ``--set`` (its ``fusion_settings``; values as ``scripts/fusion_replay.py`` reads
+them), and fused offline both ways from one network run (window step 1).  Prints the mean end drift
+(% of path) of the four; e.g. the feet handover live on LAFAN1 with the network held out from it:
+``python scripts/live_setting.py docs/results/loso-networks/bandai-cmu.onnx $M/lafan1-segments
+--set feet_handover=none``.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from fusion_replay import parse_value
+from loso_eval import FUSE_DEFAULTS, eval_clip, select_files
+from stride.evaluation import metrics as M
+from stride.prediction.core import Runner, predict_clip
+from stride.prediction.fusion import fuse
+from stride.prediction.streaming import DEFAULT_DELAY, STREAM_DECIDED, StreamingPredictor
+
+
+def live_com(runner, clip, delay: int, settings: dict) -> np.ndarray:
+    """``(F, 3)`` CM of ``clip`` streamed at ``delay`` with the live fusion's ``settings``."""
+    sp = StreamingPredictor(runner, delay=delay, start=clip.com[0], fusion_settings=settings)
+    est = [e for i in range(clip.n_frames) for e in sp.push(clip.joints[i], clip.lumbar[i])] + sp.flush()
+    return np.array([e.com for e in est])
+
+
+def clip_row(runner, clip, delay: int, settings: dict) -> dict[str, float]:
+    """End drift (% of path) of one clip: live and offline, with the defaults and with ``settings``."""
+    traj = predict_clip(clip, runner, step=1)
+    row = {}
+    for label, kw in (("default", {}), ("setting", settings)):
+        row[f"live {label}"] = M.end_drift(live_com(runner, clip, delay, kw), clip.com)[1]
+        row[f"offline {label}"] = M.end_drift(fuse(traj, **kw).com, clip.com)[1]
+    return row
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("model", help="checkpoint, .onnx or shipped name (with a contact head)")
+    ap.add_argument("inputs", nargs="+")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", required=True,
+                    help="a setting of the live fusion (fuse()'s keyword arguments)")
+    ap.add_argument("--delay", type=int, default=DEFAULT_DELAY)
+    ap.add_argument("--manifest")
+    ap.add_argument("--split", default="test")
+    args = ap.parse_args(argv)
+    settings = {}
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        if not sep or key not in FUSE_DEFAULTS or key in STREAM_DECIDED:
+            ap.error(f"--set {item!r}: expected KEY=VALUE with KEY a setting of fuse() the stream does not set "
+                     f"itself, e.g. feet_handover=none")
+        settings[key] = parse_value(value)
+    runner = Runner(args.model, threads=1)
+    rows = []
+    for f in select_files(args.inputs, args.manifest, args.split):
+        clip, _, _ = eval_clip(f)
+        if M.path_length(clip.com)[-1] >= 100.0:
+            rows.append(clip_row(runner, clip, args.delay, settings))
+    if not rows:
+        print("no clip travels 1 m", file=sys.stderr)
+        return 1
+    label = ", ".join(f"{k}={v}" for k, v in settings.items())
+    for k in rows[0]:
+        print(f"{k.replace('setting', label)}: {np.mean([r[k] for r in rows]):.2f} % ({len(rows)} clips ≥ 1 m, "
+              f"D = {args.delay})")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
