@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from loso_table import NO_FEET_HANDOVER
+from loso_table import DEFAULT_FEET, NO_FEET_HANDOVER
 from stride.evaluation import metrics as M
 from stride.features import DEFAULT_FPS, load_clip, trim_jumps
 from stride.skeleton import FEET
@@ -33,7 +33,7 @@ from stride.prediction.fusion import fuse
 METHODS = ("unet", "fusion", "foot-locking", "lowest-joint")
 BASE = {"standing_lock": "lowest", "stance_weight": 0.9, "lock_bias": 1.0, "learned": True, "calibrate_s": 1.0,
         "switch": None, "stance_handover": None, "still_point": "network", "guide_tolerance": 0.0,
-        "feet_handover": None}
+        "feet_handover": None, "still_standing": None}
 """Every variant states all of these (not the defaults of the day, which change)."""
 
 
@@ -56,6 +56,9 @@ handover is measured."""
 FEET_R = ((0.1, 0.3), (0.15, 0.35), (0.2, 0.4))
 FEET_K = ((-0.05, 0.0), (-0.03, 0.03), (0.0, 0.1))
 """The feet handover's ramps measured (``feet_handover=(r0, r1, k0, k1)``: R from r0 to r1, log k from k0 to k1)."""
+STILL_STANDING = (10.0, 20.0, 40.0)
+"""The network speeds (cm/s) under which a false flight on standing feet is standing, measured
+(``still_standing``), with the feet handover chosen in session 9."""
 VARIANTS = {  # settings of the fusion measured across sources (fuse's keyword arguments)
     "fusion, before issue 13": _variant(standing_lock="lock"),
     "fusion, standing lowest": _variant(),
@@ -77,6 +80,8 @@ VARIANTS = {  # settings of the fusion measured across sources (fuse's keyword a
     **{f"{NO_FEET_HANDOVER}, feet handover {r0:g}-{r1:g} at log k {k0:g}-{k1:g}":
        _variant(**CALIBRATED_SETTINGS, feet_handover=(r0, r1, k0, k1))
        for r0, r1 in FEET_R for k0, k1 in FEET_K},
+    **{f"{DEFAULT_FEET}, still standing {v:g} cm/s":
+       _variant(**CALIBRATED_SETTINGS, feet_handover=(0.15, 0.35, -0.05, 0.0), still_standing=v) for v in STILL_STANDING},
 }
 """The stance handover (``stance_handover``) is measured on a grid, with the switch off and at three
 settings: ``scripts/handover_eval.py`` chooses both by leave one source out."""

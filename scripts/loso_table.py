@@ -23,7 +23,9 @@ import numpy as np
 SOURCES = ("bandai60", "lafan1", "cmu-iclone", "xsens", "other-rigs")
 NO_FEET_HANDOVER = "fusion, standing lowest, lock_bias 1.05, switch 0.8-1.2, handover 0.25-0.65, calibrated still point 0.02"
 """The default without the feet handover (chosen in session 7 of issue 13)."""
-DEFAULT = f"{NO_FEET_HANDOVER}, feet handover 0.15-0.35 at log k -0.05-0"
+DEFAULT_FEET = f"{NO_FEET_HANDOVER}, feet handover 0.15-0.35 at log k -0.05-0"
+"""The default with the feet handover (session 9), before the still standing."""
+DEFAULT = f"{DEFAULT_FEET}, still standing 40 cm/s"
 """The fusion's default settings (stride.prediction.fusion), by their explicit name in loso_eval's
 VARIANTS: the ``fusion`` entry of a run is whatever the default was when it ran."""
 NETWORK_STILL_POINT = "fusion, standing lowest, lock_bias 1.05, switch 0.8-1.2, handover 0.25-0.65"

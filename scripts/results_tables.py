@@ -470,7 +470,8 @@ def loso_tables(d: Path) -> dict[str, str]:
 
     return {"loso": "\n".join(loso_table.drift_rows(d)), "loso_bars": "\n".join(loso_table.bars(d)[0]),
             "loso_choice": "\n".join(choose_fusion.tables(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json")),
-            "feet_handover": feet_handover(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json")}
+            "feet_handover": feet_handover(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json"),
+            "still_standing": still_standing(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json")}
 
 
 def feet_handover(d: Path, indist: Path) -> str:
@@ -500,10 +501,10 @@ def feet_handover(d: Path, indist: Path) -> str:
     srcs = list(long)
     rows = []
     for n in sorted(names, key=lambda n: choose_fusion.score(table_, srcs, n)):
-        mark = (lambda x: f"**{x}**") if n == L.DEFAULT else str
+        mark = (lambda x: f"**{x}**") if n == L.DEFAULT_FEET else str
         rows.append([*map(mark, ramps(n)), *cells(n, srcs), f"{choose_fusion.score(table_, srcs, n):.2f}",
                      str(sum(len(L.beyond_lowest_joint(long[s], n)) for s in srcs)), f(bandai[n], 2)])
-    ok = [c for c in set.intersection(*(set(v) for v in table_.values())) if bandai.get(c, np.inf) <= 7.0]
+    ok = [c for c in sorted(set.intersection(*(set(v) for v in table_.values()))) if bandai.get(c, np.inf) <= 7.0]
     held, totals = [], {"chosen": [], "off": []}
     for s in srcs:
         c = min(ok, key=lambda c: choose_fusion.score(table_, [o for o in srcs if o != s], c))
@@ -517,6 +518,32 @@ def feet_handover(d: Path, indist: Path) -> str:
                    "Bandai test in distribution, cm at 5 m"], rows)
             + "\n\n" + table(["held-out source", "chosen on the others", "there: % / clips > lowest-joint + 1 pt",
                                 "without the feet handover"], held))
+
+
+def still_standing(d: Path, indist: Path) -> str:
+    """The still standing's speeds (``loso_eval.STILL_STANDING``) on the default with the feet handover:
+    per source the mean drift (% of path, clips ≥ 1 m), the clips < 1 m ending beyond lowest-joint
+    + 0.5 cm and their mean end offset, and the Bandai test split in distribution."""
+    import choose_fusion
+    import loso_table as L
+    from loso_eval import STILL_STANDING, VARIANTS
+
+    names = [L.DEFAULT_FEET] + [f"{L.DEFAULT_FEET}, still standing {v:g} cm/s" for v in STILL_STANDING]
+    assert all(n in VARIANTS for n in names)
+    rows_ = {s: (long, short) for s, _, long, short in L.sources(d)}
+    bandai = choose_fusion.in_distribution(indist)
+    rows = []
+    for n in names:
+        v = VARIANTS[n]["still_standing"]
+        short = [r for _, sh in rows_.values() for r in sh]
+        beyond = sum(L.cm(r, n) > L.cm(r, "lowest-joint") + L.LJ_MARGIN_CM for r in short)
+        drift = [L.mean_pct(long, n) for long, _ in rows_.values() if long]
+        label = "off" if v is None else f"{v:g}"
+        rows.append([f"**{label}**" if n == L.DEFAULT else label, *(f"{x:.2f}" for x in drift), f"{np.mean(drift):.2f}",
+                     f"{beyond} of {len(short)}", f"{np.mean([L.cm(r, n) for r in short]):.2f}", f(bandai[n], 2)])
+    return table(["still standing, cm/s", *[s for s, (long, _) in rows_.items() if long], "mean of the sources",
+                  "clips < 1 m beyond lowest-joint + 0.5 cm", "their mean end offset, cm",
+                  "Bandai test in distribution, cm at 5 m"], rows)
 
 
 def suit_feet(d: dict) -> str:

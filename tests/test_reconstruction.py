@@ -484,6 +484,37 @@ def test_feet_handover_hands_stance_to_feet_that_read_faster_than_the_network(sa
         fuse(raw, feet_handover=(0.3, 0.1, 0.0, 0.1))
 
 
+class _NoContactRunner(Runner):
+    """The default network with its contact probabilities set to 0: it calls every frame a flight."""
+
+    def __call__(self, x):
+        out = super().__call__(x).copy()
+        out[..., 3:] = 0.0
+        return out
+
+
+def test_still_standing_holds_a_body_the_network_calls_airborne(samples):
+    """On the bundled wave clip (standing, 4.6 cm of CM path) a network whose contacts say flight lets the
+    body creep (0.41 cm from the file's end, lowest-joint locking 0.02 cm); still_standing gives the
+    frames where the pose has both feet down and the network moves slower than STILL_STANDING (40 cm/s)
+    to the standing lock, and the end is lowest-joint locking's.  The real network's contacts say
+    standing: no change."""
+    from stride.prediction.core import predict_clip, predict_method
+    from stride.prediction.fusion import STILL_STANDING, foot_support, fuse, still_standing_frames
+
+    clip = load_clip(samples["bandai_wave"])
+    lj_end = np.linalg.norm((predict_method(clip, "lowest-joint", step=1).com[-1] - clip.com[-1])[[0, 2]])
+    real = predict_clip(clip, Runner("unet-sources", threads=1), step=1)
+    airborne = predict_clip(clip, _NoContactRunner("unet-sources", threads=1), step=1)
+    assert still_standing_frames(airborne, foot_support(airborne, learned=False), STILL_STANDING).all()
+    assert not still_standing_frames(real, foot_support(real, learned=False), STILL_STANDING).any()
+    end = {v: np.linalg.norm((fuse(airborne, still_standing=v).com[-1] - clip.com[-1])[[0, 2]])
+           for v in (None, STILL_STANDING)}
+    assert end[None] > lj_end + 0.3 and end[STILL_STANDING] == pytest.approx(lj_end, abs=0.01)  # cm (0.41, 0.02, 0.02)
+    np.testing.assert_array_equal(fuse(airborne).com, fuse(airborne, still_standing=STILL_STANDING).com)
+    np.testing.assert_array_equal(fuse(real).com, fuse(real, still_standing=None).com)
+
+
 def test_the_default_method_runs_the_default_network_offline_and_live(samples):
     """The fusion's network is DEFAULT_MODEL (unet-sources, chosen by leave one source out), offline,
     in a Predictor, live and in the relay's CLI; `--method unet` is still the Bandai-only u-net."""

@@ -20,7 +20,7 @@ DEFAULT_MODEL = "unet-sources"
 generalised better to a source it never saw than the Bandai-only ``unet`` (CMU-on-CC 6.9 against
 10.0 %, the Xsens take 10.6 against 11.7 %), at 6.7 cm after 5 m on the Bandai test split (``unet``:
 6.6 cm).  With today's fusion the recipe still wins on the mean of those sources (5.8 against
-6.4 %), but ``unet`` does better on the other rigs (2.5 against 3.3 %) and on the Bandai test split
+6.5 %), but ``unet`` does better on the other rigs (2.5 against 3.3 %) and on the Bandai test split
 (6.3 against 6.9 cm)."""
 
 

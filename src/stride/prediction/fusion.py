@@ -118,6 +118,14 @@ network's still point + μ · the lock joint's step, and w = ((1 − μ) · stan
 handover"): the clips ending more than 1 point beyond lowest-joint locking 45 → 33 of 240, the mean
 of the held-out sources 5.61 → 5.58 %, the Bandai test split 6.72 → 6.61 cm after 5 m."""
 
+STILL_STANDING = 40.0
+"""cm/s: where the network calls a flight but the pose has both feet down for ``STANDING_FRAMES`` and
+the network moves slower than this, the body stands (:func:`still_standing_frames`); ``None``: off.
+Chosen by leave one source out among 10, 20 and 40 cm/s (docs/results.md, "The feet handover"): the
+clips under 1 m ending beyond lowest-joint locking + 0.5 cm 1 → 0 of 44 (the Bandai wave clip, held
+out, 2.0 → 0.26 cm; lowest-joint 0.04 cm), every source's mean drift the same or better (20 cm/s: the
+same to 0.01)."""
+
 FEET_HANDOVER = (0.15, 0.35, -0.05, 0.0)
 """``(r0, r1, k0, k1)``: a second trigger of the stance handover, on how fast the planted feet say the
 body moves.  μ = max(μ of :data:`STANCE_HANDOVER`, ramp(R; r0, r1) · ramp(log k; k0, k1)), where log k
@@ -126,7 +134,7 @@ planted feet that read *faster* than the network do not creep (creeping feet rea
 that runs slow on them hands over sooner.  ``None``: off.  Chosen across sources by leave one source
 out among nine ramps (docs/results.md, "The feet handover"): the clips ending more than 1 point beyond
 lowest-joint locking 37 → 25 of 240 (LAFAN1 24 → 14), the mean of the source means 5.35 → 5.32 %
-(held out, chosen without the source: 5.37 %), the Bandai test split 6.91 → 6.92 cm after 5 m."""
+(held out, chosen without the source: 5.36 %), the Bandai test split 6.91 → 6.92 cm after 5 m."""
 
 
 def _long_runs(x: np.ndarray, min_len: int) -> np.ndarray:
@@ -227,6 +235,23 @@ def clip_speed_ratio(traj, pose_lock=None) -> float:
     the network does (:func:`speed_steps`, :func:`speed_ratio`)."""
     feet, net = speed_steps(traj, pose_lock)
     return speed_ratio(feet.sum(), net.sum())
+
+
+def still_standing_frames(traj, pose_lock, max_speed_cm_s: float, standing_frames: int = STANDING_FRAMES) -> np.ndarray:
+    """``(F,)`` bool: within the runs of at least ``standing_frames`` (at 100 Hz) where the pose-based
+    lock (``pose_lock``, :func:`foot_support` with ``learned=False``) has both feet down and a support
+    and the network's horizontal pelvis speed is below ``max_speed_cm_s``, the frames where the
+    network's learned contacts (if any) have neither foot down.  A network held out from a source can
+    call a standing body airborne and let it creep; the pose and the network's own slowness say it
+    stands."""
+    support, _, _, contacts = pose_lock
+    clip = traj.clip
+    net = np.diff(traj.pelvis[:, [0, 2]], axis=0, prepend=traj.pelvis[:1, [0, 2]])
+    slow = np.linalg.norm(net, axis=1) * clip.fps < max_speed_cm_s
+    still = _long_runs(contacts.all(axis=1) & (support >= 0) & slow, max(1, round(standing_frames * clip.fps / 100)))
+    if traj.contact_prob is None:
+        return still
+    return still & (traj.contact_prob <= 0.5).all(axis=1)  # only where the network calls it a flight
 
 
 def handover_weight(disagreement: float, stance_handover, feet_handover=None, feet_speed: float | None = None) -> float:
@@ -357,7 +382,8 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
          distrust: tuple[float, float] | None = DISTRUST,
          switch: float | tuple[float, float] | None = SWITCH, disagreement: float | None = None,
          pose_lock=None, stance_handover: tuple[float, float] | None = STANCE_HANDOVER,
-         feet_handover: tuple[float, float, float, float] | None = FEET_HANDOVER, feet_speed: float | None = None):
+         feet_handover: tuple[float, float, float, float] | None = FEET_HANDOVER, feet_speed: float | None = None,
+         still_standing: float | None = STILL_STANDING):
     """Blend a network :class:`~stride.prediction.core.Trajectory` with foot locking.
 
     Args:
@@ -408,6 +434,10 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
             k1 (:func:`handover_weight`); ``None``: off.
         feet_speed: log k to decide on; default :func:`clip_speed_ratio` of ``traj`` (the whole
             clip).  The live fusion passes the stream's so far.
+        still_standing: cm/s (:data:`STILL_STANDING`): the body is also standing where the network
+            calls a flight (both learned contacts ≤ 0.5) inside a run of ``standing_frames`` where the
+            pose-based contacts have both feet down and the network moves the pelvis slower than
+            this (:func:`still_standing_frames`); ``None``: off.
     Returns a new Trajectory (pelvis and CM replaced; uncertainty and contacts kept).
     """
     if standing_lock not in STANDING_LOCKS:
@@ -419,8 +449,10 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
     switching = switch is not None and learned and traj.contact_prob is not None
     need_r = disagreement is None and (switching or stance_handover is not None or feet_handover is not None)
     need_k = feet_handover is not None and feet_speed is None
-    if (need_r or need_k) and pose_lock is None:
+    if (need_r or need_k or still_standing is not None) and pose_lock is None:
         pose_lock = foot_support(traj, learned=False)
+    if still_standing is not None:
+        settings["also_standing"] = still_standing_frames(traj, pose_lock, still_standing, standing_frames)
     if need_r:
         disagreement = clip_disagreement(traj, pose_lock)
     if need_k:
@@ -440,9 +472,10 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
 
 def _fuse_once(traj, stance_weight, flight_weight, smooth_frames, standing_frames, learned, calibrate_s,
                lock_bias, tolerance, still_point, guide_tolerance, bridge_flights, lock, standing_lock, distrust,
-               handover, support=None):
+               handover, also_standing=None, support=None):
     """One fusion with the given settings (those of :func:`fuse`, without the switch; ``handover``: μ
-    of :data:`STANCE_HANDOVER`); ``support``: :func:`foot_support` ``(traj, learned, lock)`` if
+    of :data:`STANCE_HANDOVER`; ``also_standing``: ``(F,)`` frames standing whatever the contacts say,
+    :func:`still_standing_frames`); ``support``: :func:`foot_support` ``(traj, learned, lock)`` if
     already computed."""
     if still_point not in (None, False, "network", "calibrated"):
         raise ValueError(f"still_point must be 'network', 'calibrated' or None, got {still_point!r}")
@@ -450,6 +483,8 @@ def _fuse_once(traj, stance_weight, flight_weight, smooth_frames, standing_frame
     rel = clip.joints - clip.joints[:, :1]
     support, lock_step, lowest, contacts = foot_support(traj, learned, lock) if support is None else support
     standing = _long_runs(contacts.all(axis=1) & (support >= 0), max(1, round(standing_frames * clip.fps / 100)))
+    if also_standing is not None:
+        standing = standing | also_standing
     net_step = np.diff(traj.pelvis[:, [0, 2]], axis=0, prepend=traj.pelvis[:1, [0, 2]])
     confidence = _stance_confidence(traj.contact_prob if learned else None, support, net_step, lock_step, distrust,
                                     clip.fps)
