@@ -330,6 +330,8 @@ def render(save: bool = True) -> dict[str, str]:
         out["unseen_bars"] = "\n".join(loso_table.bars(RESULTS / "unseen-sources")[0])
     if load("suit_feet.json"):
         out["suit_feet"] = suit_feet(load("suit_feet.json"))
+    if load("reference_slip.json") and (RESULTS / "loso").is_dir():
+        out["reference_slip"] = reference_slip(RESULTS / "loso", load("reference_slip.json"))
     if load("loso_switch.json"):
         out["switch"] = switch(load("loso_switch.json"))
     if load("loso_handover.json"):
@@ -544,6 +546,36 @@ def still_standing(d: Path, indist: Path) -> str:
     return table(["still standing, cm/s", *[s for s, (long, _) in rows_.items() if long], "mean of the sources",
                   "clips < 1 m beyond lowest-joint + 0.5 cm", "their mean end offset, cm",
                   "Bandai test in distribution, cm at 5 m"], rows)
+
+
+SLIP_BANDS = (0.0, 5.0, 10.0, 20.0, 40.0, math.inf)
+
+
+def reference_slip(d: Path, slip: dict) -> str:
+    """How far each reference lets its planted feet slip (``scripts/reference_slip.py``, % of the
+    path) against the leave-one-source-out drift of the default and the baselines (``d``, clips
+    ≥ 1 m): per source, then by slip band over every source's clips."""
+    import loso_table as L
+
+    methods = (L.DEFAULT, "foot-locking", "lowest-joint")
+    pairs = [(s, slip[s][r["file"]], r) for s, _, long, _ in L.sources(d) for r in long if r["file"] in slip.get(s, {})]
+
+    def cells(rows: list[dict]) -> list[str]:
+        return [f(np.mean([L.pct(r, m) for r in rows])) for m in methods] + [
+            f"{np.mean([L.pct(r, L.DEFAULT) <= 3.0 for r in rows]):.0%}"]
+
+    head = ["default (fusion), %", "foot-locking, %", "lowest-joint, %", "default ≤ 3 %"]
+    by_source = []
+    for s in dict.fromkeys(p[0] for p in pairs):
+        v = [x for src, x, _ in pairs if src == s]
+        by_source.append([s, str(len(v)), f(np.median(v)), *cells([r for src, _, r in pairs if src == s])])
+    bands = []
+    for lo, hi in zip(SLIP_BANDS[:-1], SLIP_BANDS[1:]):
+        rows = [r for _, x, r in pairs if lo <= x < hi]
+        if rows:
+            bands.append([f"{lo:g}–{hi:g} %" if hi < math.inf else f"≥ {lo:g} %", str(len(rows)), *cells(rows)])
+    return (table(["source", "clips ≥ 1 m", "reference slip, median % of path", *head], by_source) + "\n\n"
+            + table(["reference slip", "clips (every source)", *head], bands))
 
 
 def suit_feet(d: dict) -> str:
