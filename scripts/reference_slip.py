@@ -1,5 +1,6 @@
-"""How far a source's own reference lets its planted feet slip: a ceiling on what any method that
-keeps the feet planted can match (issue 13; docs/results.md, "Leave one source out").
+"""How far a source's own reference lets its planted feet slip: how closely a method that keeps the
+feet planted can follow that reference (issue 13; docs/results.md, "How far each reference lets its
+feet slip").
 
     python scripts/reference_slip.py SOURCE INPUTS... [--manifest M --split test] [--json OUT]
 

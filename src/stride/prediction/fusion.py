@@ -23,7 +23,8 @@ planted foot is reliable on every rig (stance is rig-independent by nature).  Pe
    planted feet measure to the network's over ±1 s of stance (:func:`speed_scale`).  A new rig
    or style makes the network run fast or slow; the feet do not care.
 4. **Blend**: d_t = w_t · d_lock + (1 − w_t) · k_t · d_net with w_t = 1 while standing (both
-   feet down ≥ 0.3 s: a standing body cannot creep), w_stance · c_t in single stance, 0 in
+   feet down ≥ 0.3 s: a standing body cannot creep; also where the network calls such a body
+   airborne, :data:`STILL_STANDING`), w_stance · c_t in single stance, 0 in
    flight; w is smoothed over ``smooth_frames``.
 5. **Flights** (no foot down, ≤ 0.5 s) are bridged ballistically: the CM's horizontal velocity
    is interpolated between take-off and landing (:func:`bridge_flight_steps`).
@@ -121,7 +122,8 @@ of the held-out sources 5.61 → 5.58 %, the Bandai test split 6.72 → 6.61 cm 
 STILL_STANDING = 40.0
 """cm/s: where the network calls a flight but the pose has both feet down for ``STANDING_FRAMES`` and
 the network moves slower than this, the body stands (:func:`still_standing_frames`); ``None``: off.
-Chosen by leave one source out among 10, 20 and 40 cm/s (docs/results.md, "The feet handover"): the
+Chosen by leave one source out among 10, 20 and 40 cm/s (docs/results.md, "A standing body the
+network calls airborne"): the
 clips under 1 m ending beyond lowest-joint locking + 0.5 cm 1 → 0 of 44 (the Bandai wave clip, held
 out, 2.0 → 0.26 cm; lowest-joint 0.04 cm), every source's mean drift the same or better (20 cm/s: the
 same to 0.01)."""
