@@ -120,6 +120,31 @@ def bars(d: Path, method: str = DEFAULT, listing: bool = False) -> tuple[list[st
     return out, missed
 
 
+BOOTSTRAP_DRAWS = 5000
+
+
+def intervals(d: Path, method: str = DEFAULT, rivals=("foot-locking", "lowest-joint"), seed: int = 0) -> list[str]:
+    """Per source, 95 % bootstrap intervals (clips ≥ 1 m resampled, :data:`BOOTSTRAP_DRAWS` draws, fixed
+    seed) of ``method``'s mean end drift (% of path) and of its mean difference to each rival on the
+    same clips (negative: ``method`` is better)."""
+    rng = np.random.default_rng(seed)
+    out = ["| source (clips ≥ 1 m) | mean drift, % [95 % interval] | "
+           + " | ".join(f"minus {r}, points" for r in rivals) + " |", "|---|---|" + "---|" * len(rivals)]
+
+    def cell(x: np.ndarray, idx: np.ndarray) -> str:
+        lo, hi = np.percentile(x[idx].mean(axis=1), [2.5, 97.5])
+        return f"{x.mean():.2f} [{lo:.2f}, {hi:.2f}]"
+
+    for s, _, long, _ in sources(d):
+        if not long:
+            continue
+        own = np.array([pct(r, method) for r in long])
+        idx = rng.integers(0, len(own), (BOOTSTRAP_DRAWS, len(own)))
+        diffs = [cell(own - np.array([pct(r, m) for r in long]), idx) for m in rivals]
+        out.append(f"| {s} ({len(long)}) | {cell(own, idx)} | " + " | ".join(diffs) + " |")
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("dir", type=Path)
@@ -129,6 +154,8 @@ def main(argv: list[str] | None = None) -> int:
     print()
     table, missed = bars(args.dir, listing=args.clips)
     print("\n".join(table))
+    print()
+    print("\n".join(intervals(args.dir)))
     if args.clips:
         print("\n".join(sorted(set(missed))))
     return 0
