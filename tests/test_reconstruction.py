@@ -513,6 +513,9 @@ def test_still_standing_holds_a_body_the_network_calls_airborne(samples):
     assert end[None] > lj_end + 0.3 and end[STILL_STANDING] == pytest.approx(lj_end, abs=0.01)  # cm (0.41, 0.02, 0.02)
     np.testing.assert_array_equal(fuse(airborne).com, fuse(airborne, still_standing=STILL_STANDING).com)
     np.testing.assert_array_equal(fuse(real).com, fuse(real, still_standing=None).com)
+    for bad in (0.0, -5.0, "fast", True):
+        with pytest.raises(ValueError, match="still_standing must be a speed in cm/s"):
+            fuse(real, still_standing=bad)
 
 
 def test_the_default_method_runs_the_default_network_offline_and_live(samples):

@@ -44,6 +44,7 @@ planted foot is reliable on every rig (stance is rig-independent by nature).  Pe
 from __future__ import annotations
 
 import dataclasses
+import numbers
 
 import numpy as np
 
@@ -454,6 +455,8 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
     if (need_r or need_k or still_standing is not None) and pose_lock is None:
         pose_lock = foot_support(traj, learned=False)
     if still_standing is not None:
+        if isinstance(still_standing, bool) or not isinstance(still_standing, numbers.Real) or not still_standing > 0:
+            raise ValueError(f"still_standing must be a speed in cm/s above 0 (or None: off), got {still_standing!r}")
         settings["also_standing"] = still_standing_frames(traj, pose_lock, still_standing, standing_frames)
     if need_r:
         disagreement = clip_disagreement(traj, pose_lock)
