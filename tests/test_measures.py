@@ -1,0 +1,29 @@
+"""The measures of the leave-one-source-out study (scripts/): what they report must mean what
+docs/results.md says."""
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from stride.features import load_clip
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+from reference_slip import slip_pct  # noqa: E402
+
+
+def test_reference_slip_grows_when_the_root_slides_under_the_feet(samples):
+    """On the bundled Bandai walk the supporting joint moves a few per cent of the path under the
+    file's own root (heels and toes roll, Bandai's feet creep: measured 10 %).  Drag the whole body
+    forward by 0.3 cm per frame on top of its motion, feet included, and the planted feet slide by
+    that much in the world: the slip grows with them (measured 10 → 28 %)."""
+    clip = load_clip(samples["bandai_walk"])
+    own = slip_pct(clip)
+    assert 3.0 < own < 20.0
+    drag = np.zeros((clip.n_frames, 1, 3))
+    drag[:, 0, 0] = 0.3 * np.arange(clip.n_frames)  # cm, along x
+    slid = dataclasses.replace(clip, joints=clip.joints + drag, lumbar=clip.lumbar + drag[:, 0])
+    extra = slip_pct(slid) - own
+    assert extra > 10.0  # points of the (longer) path
