@@ -57,6 +57,17 @@ def in_distribution(metrics: Path) -> dict[str, float]:
             for m in rows[0]["methods"]}
 
 
+def held_out_choices(table: dict, bandai: dict[str, float]) -> dict[str, str]:
+    """``{source: candidate}``: for each source of ``table`` (:func:`per_source`), the candidate with
+    the best :func:`score` on the other sources, among those every source measured and, with
+    ``bandai`` (:func:`in_distribution`), within :data:`IN_DISTRIBUTION_CM` there."""
+    sources = sorted(table)
+    candidates = sorted(set.intersection(*(set(v) for v in table.values())))
+    if bandai:
+        candidates = [c for c in candidates if bandai.get(c, np.inf) <= IN_DISTRIBUTION_CM]
+    return {s: min(candidates, key=lambda c: score(table, [o for o in sources if o != s], c)) for s in sources}
+
+
 def tables(d: Path, indist: Path | None = None) -> list[str]:
     """The candidates' table and the held-out choice table (markdown lines).  With ``indist``
     (:func:`in_distribution`), only candidates within :data:`IN_DISTRIBUTION_CM` there are chosen."""
@@ -73,9 +84,7 @@ def tables(d: Path, indist: Path | None = None) -> list[str]:
         candidates = [c for c in candidates if bandai.get(c, np.inf) <= IN_DISTRIBUTION_CM]
     out += ["", "| held-out source | chosen on the other sources | its mean drift there, % | the fusion before issue 13 |",
             "|---|---|---|---|"]
-    for s in sources:
-        others = [o for o in sources if o != s]
-        best = min(candidates, key=lambda c: score(table, others, c))
+    for s, best in held_out_choices(table, bandai).items():
         out.append(f"| {s} | {best} | {table[s][best]:.2f} | {table[s]['fusion, before issue 13']:.2f} |")
     best = min(candidates, key=lambda c: score(table, sources, c))
     out += ["", f"Chosen on every source: **{best}** ({score(table, sources, best):.2f} % mean of the source means)."]

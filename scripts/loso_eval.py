@@ -59,6 +59,12 @@ FEET_K = ((-0.05, 0.0), (-0.03, 0.03), (0.0, 0.1))
 STILL_STANDING = (10.0, 20.0, 40.0)
 """The network speeds (cm/s) under which a false flight on standing feet is standing, measured
 (``still_standing``), with the feet handover chosen in session 9."""
+FEET_VARIANTS = {f"{NO_FEET_HANDOVER}, feet handover {r0:g}-{r1:g} at log k {k0:g}-{k1:g}":
+                 _variant(**CALIBRATED_SETTINGS, feet_handover=(r0, r1, k0, k1))
+                 for r0, r1 in FEET_R for k0, k1 in FEET_K}
+STILL_STANDING_VARIANTS = {f"{DEFAULT_FEET}, still standing {v:g} cm/s":
+                           _variant(**CALIBRATED_SETTINGS, feet_handover=(0.15, 0.35, -0.05, 0.0), still_standing=v)
+                           for v in STILL_STANDING}
 VARIANTS = {  # settings of the fusion measured across sources (fuse's keyword arguments)
     "fusion, before issue 13": _variant(standing_lock="lock"),
     "fusion, standing lowest": _variant(),
@@ -77,11 +83,8 @@ VARIANTS = {  # settings of the fusion measured across sources (fuse's keyword a
     **{f"fusion, standing lowest, lock_bias 1.05, switch 0.8-1.2, handover 0.25-0.65, calibrated still point {t:g}":
        _variant(lock_bias=1.05, switch=(0.8, 1.2), stance_handover=(0.25, 0.65), still_point="calibrated",
                 guide_tolerance=t) for t in GUIDE_TOLERANCES},
-    **{f"{NO_FEET_HANDOVER}, feet handover {r0:g}-{r1:g} at log k {k0:g}-{k1:g}":
-       _variant(**CALIBRATED_SETTINGS, feet_handover=(r0, r1, k0, k1))
-       for r0, r1 in FEET_R for k0, k1 in FEET_K},
-    **{f"{DEFAULT_FEET}, still standing {v:g} cm/s":
-       _variant(**CALIBRATED_SETTINGS, feet_handover=(0.15, 0.35, -0.05, 0.0), still_standing=v) for v in STILL_STANDING},
+    **FEET_VARIANTS,
+    **STILL_STANDING_VARIANTS,
 }
 """The stance handover (``stance_handover``) is measured on a grid, with the switch off and at three
 settings: ``scripts/handover_eval.py`` chooses both by leave one source out."""

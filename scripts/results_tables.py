@@ -485,14 +485,12 @@ def feet_handover(d: Path, indist: Path) -> str:
     candidates) picks without it, and how that does on it."""
     import choose_fusion
     import loso_table as L
-    from loso_eval import FEET_K, FEET_R, VARIANTS
+    from loso_eval import FEET_VARIANTS, VARIANTS
 
     long = {s: rows for s, _, rows, _ in L.sources(d) if rows}
     bandai = choose_fusion.in_distribution(indist)
     table_, _ = choose_fusion.per_source(d)
-    names = [L.NO_FEET_HANDOVER] + [f"{L.NO_FEET_HANDOVER}, feet handover {r0:g}-{r1:g} at log k {k0:g}-{k1:g}"
-                                    for r0, r1 in FEET_R for k0, k1 in FEET_K]
-    assert all(n in VARIANTS for n in names)
+    names = [L.NO_FEET_HANDOVER, *FEET_VARIANTS]
 
     def cells(n: str, sources) -> list[str]:
         return [f"{L.mean_pct(long[s], n):.2f} / {len(L.beyond_lowest_joint(long[s], n))}" for s in sources]
@@ -507,10 +505,10 @@ def feet_handover(d: Path, indist: Path) -> str:
         mark = (lambda x: f"**{x}**") if n == L.DEFAULT_FEET else str
         rows.append([*map(mark, ramps(n)), *cells(n, srcs), f"{choose_fusion.score(table_, srcs, n):.2f}",
                      str(sum(len(L.beyond_lowest_joint(long[s], n)) for s in srcs)), f(bandai[n], 2)])
-    ok = [c for c in sorted(set.intersection(*(set(v) for v in table_.values()))) if bandai.get(c, np.inf) <= 7.0]
+    chosen = choose_fusion.held_out_choices(table_, bandai)
     held, totals = [], {"chosen": [], "off": []}
     for s in srcs:
-        c = min(ok, key=lambda c: choose_fusion.score(table_, [o for o in srcs if o != s], c))
+        c = chosen[s]
         held.append([s, c.removeprefix(L.NO_FEET_HANDOVER + ", ") if c != L.NO_FEET_HANDOVER else "without it",
                      *cells(c, [s]), *cells(L.NO_FEET_HANDOVER, [s])])
         for k, n in (("chosen", c), ("off", L.NO_FEET_HANDOVER)):
@@ -529,16 +527,15 @@ def still_standing(d: Path, indist: Path) -> str:
     + 0.5 cm and their mean end offset, and the Bandai test split in distribution."""
     import choose_fusion
     import loso_table as L
-    from loso_eval import STILL_STANDING, VARIANTS
+    from loso_eval import STILL_STANDING_VARIANTS, VARIANTS
 
-    names = [L.DEFAULT_FEET] + [f"{L.DEFAULT_FEET}, still standing {v:g} cm/s" for v in STILL_STANDING]
-    assert all(n in VARIANTS for n in names)
+    names = [L.DEFAULT_FEET, *STILL_STANDING_VARIANTS]
     rows_ = {s: (long, short) for s, _, long, short in L.sources(d)}
+    short = [r for _, sh in rows_.values() for r in sh]
     bandai = choose_fusion.in_distribution(indist)
     rows = []
     for n in names:
         v = VARIANTS[n]["still_standing"]
-        short = [r for _, sh in rows_.values() for r in sh]
         beyond = sum(L.cm(r, n) > L.cm(r, "lowest-joint") + L.LJ_MARGIN_CM for r in short)
         drift = [L.mean_pct(long, n) for long, _ in rows_.values() if long]
         label = "off" if v is None else f"{v:g}"
