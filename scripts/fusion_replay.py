@@ -59,6 +59,20 @@ def parse_value(text: str):
     return tuple(parts) if len(parts) > 1 else parts[0]
 
 
+def parse_settings(items: list[str], reserved: tuple[str, ...] = ()) -> dict:
+    """``--set KEY=VALUE`` items as ``fuse()`` keyword arguments (values by :func:`parse_value`); a
+    ValueError names an item that is not ``KEY=VALUE`` with KEY a setting of ``fuse()`` outside
+    ``reserved``, and lists the settings there are."""
+    settings = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or key not in FUSE_DEFAULTS or key in reserved:
+            valid = ", ".join(sorted(k for k in FUSE_DEFAULTS if k not in reserved))
+            raise ValueError(f"--set {item!r}: expected KEY=VALUE, e.g. stance_handover=0.2,0.6, with KEY one of {valid}")
+        settings[key] = parse_value(value)
+    return settings
+
+
 def score(run: dict, settings: dict) -> dict:
     """The figures of one fusion setting on one stored run, by ``loso_table``'s rules."""
     rows = [{"path_cm": r["path_cm"], "methods": {"lowest-joint": r["lowest-joint"],
@@ -103,14 +117,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "build":
         build(args.source, args.model, args.inputs, args.out, args.manifest, args.split)
         return 0
-    settings = {}
-    for item in args.set:
-        key, sep, value = item.partition("=")
-        if not sep:
-            ap.error(f"--set {item!r}: expected KEY=VALUE, e.g. stance_handover=0.2,0.6")
-        if key not in FUSE_DEFAULTS:
-            ap.error(f"--set {key}: not a setting of fuse(); one of {', '.join(sorted(FUSE_DEFAULTS))}")
-        settings[key] = parse_value(value)
+    try:
+        settings = parse_settings(args.set)
+    except ValueError as e:
+        ap.error(str(e))
     report([pickle.loads(p.read_bytes()) for p in args.runs], settings)
     return 0
 

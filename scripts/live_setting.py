@@ -18,8 +18,9 @@ import sys
 
 import numpy as np
 
-from fusion_replay import parse_value
-from loso_eval import FUSE_DEFAULTS, eval_clip, select_files
+from fusion_replay import parse_settings
+from loso_eval import eval_clip, select_files
+from loso_table import LONG_CM
 from stride.evaluation import metrics as M
 from stride.prediction.core import Runner, predict_clip
 from stride.prediction.fusion import fuse
@@ -53,18 +54,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--manifest")
     ap.add_argument("--split", default="test")
     args = ap.parse_args(argv)
-    settings = {}
-    for item in args.set:
-        key, sep, value = item.partition("=")
-        if not sep or key not in FUSE_DEFAULTS or key in STREAM_DECIDED:
-            ap.error(f"--set {item!r}: expected KEY=VALUE with KEY a setting of fuse() the stream does not set "
-                     f"itself, e.g. feet_handover=none")
-        settings[key] = parse_value(value)
+    try:
+        settings = parse_settings(args.set, reserved=STREAM_DECIDED)  # the stream sets those itself
+    except ValueError as e:
+        ap.error(str(e))
     runner = Runner(args.model, threads=1)
     rows = []
     for f in select_files(args.inputs, args.manifest, args.split):
         clip, _, _ = eval_clip(f)
-        if M.path_length(clip.com)[-1] >= 100.0:
+        if M.path_length(clip.com)[-1] >= LONG_CM:
             rows.append(clip_row(runner, clip, args.delay, settings))
     if not rows:
         print("no clip travels 1 m", file=sys.stderr)

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from loso_eval import eval_clip, select_files
+from loso_table import LONG_CM
 from stride.evaluation import metrics as M
 from stride.feet.footlock import lock_relative
 
@@ -51,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
         except Exception as e:  # noqa: BLE001 - listed, as loso_eval.py does
             print(f"{f}: {e}", file=sys.stderr)
             continue
-        if M.path_length(clip.com)[-1] >= 100.0:
+        if M.path_length(clip.com)[-1] >= LONG_CM:
             slips[f.name] = round(slip_pct(clip), 3)
     if not slips:
         print(f"{args.source}: no clip travels 1 m", file=sys.stderr)
