@@ -214,6 +214,11 @@ def clip_disagreement(traj, pose_lock=None) -> float:
     return float(off.sum() / max(path.sum(), 1e-6))
 
 
+def pelvis_steps(traj) -> np.ndarray:
+    """``(F, 2)`` cm/frame: the trajectory's horizontal pelvis step into each frame (0 into frame 0)."""
+    return np.diff(traj.pelvis[:, [0, 2]], axis=0, prepend=traj.pelvis[:1, [0, 2]])
+
+
 def speed_steps(traj, pose_lock=None) -> tuple[np.ndarray, np.ndarray]:
     """Per frame, ``(feet, net)`` ``(F,)`` cm: the length of the horizontal root step the pose-based
     foot lock (:func:`foot_support`, ``learned=False``; ``pose_lock`` if already computed) takes and of
@@ -222,7 +227,7 @@ def speed_steps(traj, pose_lock=None) -> tuple[np.ndarray, np.ndarray]:
     if pose_lock is None:
         pose_lock = foot_support(traj, learned=False)
     support, lock_step = pose_lock[0], pose_lock[1]
-    net = np.diff(traj.pelvis[:, [0, 2]], axis=0, prepend=traj.pelvis[:1, [0, 2]])
+    net = pelvis_steps(traj)
     stance = support >= 0
     return np.linalg.norm(lock_step, axis=1) * stance, np.linalg.norm(net, axis=1) * stance
 
@@ -249,7 +254,7 @@ def still_standing_frames(traj, pose_lock, max_speed_cm_s: float, standing_frame
     stands."""
     support, _, _, contacts = pose_lock
     clip = traj.clip
-    net = np.diff(traj.pelvis[:, [0, 2]], axis=0, prepend=traj.pelvis[:1, [0, 2]])
+    net = pelvis_steps(traj)
     slow = np.linalg.norm(net, axis=1) * clip.fps < max_speed_cm_s
     still = _long_runs(contacts.all(axis=1) & (support >= 0) & slow, max(1, round(standing_frames * clip.fps / 100)))
     if traj.contact_prob is None:
@@ -450,13 +455,14 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
                     tolerance=tolerance, still_point=still_point, guide_tolerance=guide_tolerance,
                     bridge_flights=bridge_flights, lock=lock, standing_lock=standing_lock, distrust=distrust)
     switching = switch is not None and learned and traj.contact_prob is not None
+    if still_standing is not None and (isinstance(still_standing, bool) or not isinstance(still_standing, numbers.Real)
+                                       or not still_standing > 0):
+        raise ValueError(f"still_standing must be a speed in cm/s above 0 (or None: off), got {still_standing!r}")
     need_r = disagreement is None and (switching or stance_handover is not None or feet_handover is not None)
     need_k = feet_handover is not None and feet_speed is None
     if (need_r or need_k or still_standing is not None) and pose_lock is None:
         pose_lock = foot_support(traj, learned=False)
     if still_standing is not None:
-        if isinstance(still_standing, bool) or not isinstance(still_standing, numbers.Real) or not still_standing > 0:
-            raise ValueError(f"still_standing must be a speed in cm/s above 0 (or None: off), got {still_standing!r}")
         settings["also_standing"] = still_standing_frames(traj, pose_lock, still_standing, standing_frames)
     if need_r:
         disagreement = clip_disagreement(traj, pose_lock)
@@ -490,7 +496,7 @@ def _fuse_once(traj, stance_weight, flight_weight, smooth_frames, standing_frame
     standing = _long_runs(contacts.all(axis=1) & (support >= 0), max(1, round(standing_frames * clip.fps / 100)))
     if also_standing is not None:
         standing = standing | also_standing
-    net_step = np.diff(traj.pelvis[:, [0, 2]], axis=0, prepend=traj.pelvis[:1, [0, 2]])
+    net_step = pelvis_steps(traj)
     confidence = _stance_confidence(traj.contact_prob if learned else None, support, net_step, lock_step, distrust,
                                     clip.fps)
     w = _blend_weights(standing, support, confidence, stance_weight, flight_weight, handover, smooth_frames, clip.fps)
