@@ -23,17 +23,17 @@ from pathlib import Path
 
 import numpy as np
 
-from loso_table import DEFAULT_FEET, NO_FEET_HANDOVER
+from loso_table import DEFAULT_FEET, NO_FEET_CONFIDENCE, NO_FEET_HANDOVER
 from stride.evaluation import metrics as M
 from stride.features import DEFAULT_FPS, load_clip, trim_jumps
 from stride.skeleton import FEET
 from stride.prediction.core import Runner, expand_inputs, predict_clip, predict_method
-from stride.prediction.fusion import fuse
+from stride.prediction.fusion import foot_support, fuse
 
 METHODS = ("unet", "fusion", "foot-locking", "lowest-joint")
 BASE = {"standing_lock": "lowest", "stance_weight": 0.9, "lock_bias": 1.0, "learned": True, "calibrate_s": 1.0,
         "switch": None, "stance_handover": None, "still_point": "network", "guide_tolerance": 0.0,
-        "feet_handover": None, "still_standing": None}
+        "feet_handover": None, "still_standing": None, "feet_confidence": None}
 """Every variant states all of these (not the defaults of the day, which change)."""
 
 
@@ -62,9 +62,18 @@ STILL_STANDING = (10.0, 20.0, 40.0)
 FEET_VARIANTS = {f"{NO_FEET_HANDOVER}, feet handover {r0:g}-{r1:g} at log k {k0:g}-{k1:g}":
                  _variant(**CALIBRATED_SETTINGS, feet_handover=(r0, r1, k0, k1))
                  for r0, r1 in FEET_R for k0, k1 in FEET_K}
-STILL_STANDING_VARIANTS = {f"{DEFAULT_FEET}, still standing {v:g} cm/s":
-                           _variant(**CALIBRATED_SETTINGS, feet_handover=(0.15, 0.35, -0.05, 0.0), still_standing=v)
+FEET_SETTINGS = {**CALIBRATED_SETTINGS, "feet_handover": (0.15, 0.35, -0.05, 0.0)}
+"""The settings of ``loso_table.DEFAULT_FEET`` (session 9), on which the still standing is measured."""
+STILL_STANDING_VARIANTS = {f"{DEFAULT_FEET}, still standing {v:g} cm/s": _variant(**FEET_SETTINGS, still_standing=v)
                            for v in STILL_STANDING}
+STANDING_SETTINGS = {**FEET_SETTINGS, "still_standing": 40.0}
+"""The settings of ``loso_table.NO_FEET_CONFIDENCE`` (session 9), on which the feet confidence is measured."""
+CONFIDENCE_R = ((0.15, 0.35), (0.25, 0.45), (0.35, 0.55))
+CONFIDENCE_K = ((-0.05, 0.0), (0.0, 0.1), (0.05, 0.15), (0.0, 0.2), (0.1, 0.2))
+"""The feet confidence's ramps measured (``feet_confidence=(r0, r1, k0, k1)``, session 10)."""
+FEET_CONFIDENCE_VARIANTS = {f"{NO_FEET_CONFIDENCE}, feet confidence {r0:g}-{r1:g} at log k {k0:g}-{k1:g}":
+                            _variant(**STANDING_SETTINGS, feet_confidence=(r0, r1, k0, k1))
+                            for r0, r1 in CONFIDENCE_R for k0, k1 in CONFIDENCE_K}
 VARIANTS = {  # settings of the fusion measured across sources (fuse's keyword arguments)
     "fusion, before issue 13": _variant(standing_lock="lock"),
     "fusion, standing lowest": _variant(),
@@ -85,6 +94,7 @@ VARIANTS = {  # settings of the fusion measured across sources (fuse's keyword a
                 guide_tolerance=t) for t in GUIDE_TOLERANCES},
     **FEET_VARIANTS,
     **STILL_STANDING_VARIANTS,
+    **FEET_CONFIDENCE_VARIANTS,
 }
 """The stance handover (``stance_handover``) is measured on a grid, with the switch off and at three
 settings: ``scripts/handover_eval.py`` chooses both by leave one source out."""
@@ -94,7 +104,7 @@ FUSE_DEFAULTS = {k: p.default for k, p in inspect.signature(fuse).parameters.ite
                  if p.default is not inspect.Parameter.empty}
 
 
-def _settings_key(kw: dict) -> tuple:
+def settings_key(kw: dict) -> tuple:
     """The fusion's full settings (``fuse``'s defaults completed by ``kw``), hashable: variants that
     name the same settings (the grid's "off" corners, the default) are fused once."""
     return tuple(sorted({**FUSE_DEFAULTS, **kw}.items()))
@@ -103,12 +113,13 @@ def _settings_key(kw: dict) -> tuple:
 def tracks(clip, runner) -> dict:
     """``{method: Trajectory}`` of one canonical clip."""
     traj = predict_clip(clip, runner, step=1)
+    pose_lock = foot_support(traj, learned=False)  # the same for every variant: computed once
     fused: dict[tuple, object] = {}
     out = {"unet": traj}
     for name, kw in {"fusion": {}, **VARIANTS}.items():
-        key = _settings_key(kw)
+        key = settings_key(kw)
         if key not in fused:
-            fused[key] = fuse(traj, **kw)
+            fused[key] = fuse(traj, pose_lock=pose_lock, **kw)
         out[name] = fused[key]
     for m in ("foot-locking", "lowest-joint"):
         out[m] = predict_method(clip, m, step=1)

@@ -474,51 +474,71 @@ def loso_tables(d: Path) -> dict[str, str]:
             "loso_intervals": "\n".join(loso_table.intervals(d)),
             "loso_choice": "\n".join(choose_fusion.tables(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json")),
             "feet_handover": feet_handover(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json"),
-            "still_standing": still_standing(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json")}
+            "still_standing": still_standing(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json"),
+            "feet_confidence": feet_confidence(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json")}
 
 
 def feet_handover(d: Path, indist: Path) -> str:
-    """The feet handover's ramps (``loso_eval.FEET_R`` × ``FEET_K``) against the default without it: per
-    source the mean drift (% of path, clips ≥ 1 m) / the clips beyond lowest-joint + 1 point, and the
-    Bandai test split in distribution; then, per held-out source, what ``scripts/choose_fusion.py``'s
-    rule (the best mean of the other sources' means, within 7 cm in distribution, among all its
-    candidates) picks without it, and how that does on it."""
+    """The feet handover's ramps (``loso_eval.FEET_R`` × ``FEET_K``) against the default without it
+    (:func:`ramp_table`)."""
+    import loso_table as L
+    from loso_eval import FEET_VARIANTS
+
+    return ramp_table(d, indist, L.NO_FEET_HANDOVER, list(FEET_VARIANTS), "feet_handover", L.DEFAULT_FEET,
+                      "without the feet handover")
+
+
+def feet_confidence(d: Path, indist: Path) -> str:
+    """The feet confidence's ramps (``loso_eval.CONFIDENCE_R`` × ``CONFIDENCE_K``) against the default
+    without it (:func:`ramp_table`)."""
+    import loso_table as L
+    from loso_eval import FEET_CONFIDENCE_VARIANTS
+
+    return ramp_table(d, indist, L.NO_FEET_CONFIDENCE, list(FEET_CONFIDENCE_VARIANTS), "feet_confidence", L.DEFAULT,
+                      "without the feet confidence")
+
+
+def ramp_table(d: Path, indist: Path, base: str, names: list[str], key: str, chosen: str, off: str) -> str:
+    """A ramp ``(r0, r1, k0, k1)`` of the setting ``key`` measured on the candidates ``names`` against
+    ``base`` (the default without it; ``chosen`` the one made default, in bold): per source the mean
+    drift (% of path, clips ≥ 1 m) / the clips beyond lowest-joint + 1 point, and the Bandai test
+    split in distribution; then, per held-out source, what ``scripts/choose_fusion.py``'s rule (the
+    best mean of the other sources' means, within 7 cm in distribution, among all its candidates)
+    picks without it, and how that does on it, against ``base`` (``off``)."""
     import choose_fusion
     import loso_table as L
-    from loso_eval import FEET_VARIANTS, VARIANTS
+    from loso_eval import VARIANTS
 
     long = {s: rows for s, _, rows, _ in L.sources(d) if rows}
     bandai = choose_fusion.in_distribution(indist)
     table_, _ = choose_fusion.per_source(d)
-    names = [L.NO_FEET_HANDOVER, *FEET_VARIANTS]
 
     def cells(n: str, sources) -> list[str]:
         return [f"{L.mean_pct(long[s], n):.2f} / {len(L.beyond_lowest_joint(long[s], n))}" for s in sources]
 
     def ramps(n: str) -> list[str]:
-        r = VARIANTS[n]["feet_handover"]
+        r = VARIANTS[n][key]
         return ["off", ""] if r is None else [f"{r[0]:g}–{r[1]:g}", f"{r[2]:g}–{r[3]:g}"]
 
     srcs = list(long)
     rows = []
-    for n in sorted(names, key=lambda n: choose_fusion.score(table_, srcs, n)):
-        mark = (lambda x: f"**{x}**") if n == L.DEFAULT_FEET else str
+    for n in sorted([base, *names], key=lambda n: choose_fusion.score(table_, srcs, n)):
+        mark = (lambda x: f"**{x}**") if n == chosen else str
         rows.append([*map(mark, ramps(n)), *cells(n, srcs), f"{choose_fusion.score(table_, srcs, n):.2f}",
                      str(sum(len(L.beyond_lowest_joint(long[s], n)) for s in srcs)), f(bandai[n], 2)])
-    chosen = choose_fusion.held_out_choices(table_, bandai)
+    picks = choose_fusion.held_out_choices(table_, bandai)
     held, totals = [], {"chosen": [], "off": []}
     for s in srcs:
-        c = chosen[s]
-        held.append([s, c.removeprefix(L.NO_FEET_HANDOVER + ", ") if c != L.NO_FEET_HANDOVER else "without it",
-                     *cells(c, [s]), *cells(L.NO_FEET_HANDOVER, [s])])
-        for k, n in (("chosen", c), ("off", L.NO_FEET_HANDOVER)):
+        c = picks[s]
+        held.append([s, c.removeprefix(base + ", ") if c != base else off, *cells(c, [s]), *cells(base, [s])])
+        for k, n in (("chosen", c), ("off", base)):
             totals[k].append((L.mean_pct(long[s], n), len(L.beyond_lowest_joint(long[s], n))))
     held.append(["**mean / all clips**", "", *(f"{np.mean([t[0] for t in v]):.2f} / {sum(t[1] for t in v)}"
                                               for v in totals.values())])
     return (table(["R ramp", "log k ramp", *srcs, "mean of the sources", "clips > lowest-joint + 1 pt",
                    "Bandai test in distribution, cm at 5 m"], rows)
             + "\n\n" + table(["held-out source", "chosen on the others", "there: % / clips > lowest-joint + 1 pt",
-                                "without the feet handover"], held))
+                                off], held))
 
 
 def still_standing(d: Path, indist: Path) -> str:
@@ -539,7 +559,7 @@ def still_standing(d: Path, indist: Path) -> str:
         beyond = sum(L.cm(r, n) > L.cm(r, "lowest-joint") + L.LJ_MARGIN_CM for r in short)
         drift = [L.mean_pct(long, n) for long, _ in rows_.values() if long]
         label = "off" if v is None else f"{v:g}"
-        rows.append([f"**{label}**" if n == L.DEFAULT else label, *(f"{x:.2f}" for x in drift), f"{np.mean(drift):.2f}",
+        rows.append([f"**{label}**" if n == L.NO_FEET_CONFIDENCE else label, *(f"{x:.2f}" for x in drift), f"{np.mean(drift):.2f}",
                      f"{beyond} of {len(short)}", f"{np.mean([L.cm(r, n) for r in short]):.2f}", f(bandai[n], 2)])
     return table(["still standing, cm/s", *[s for s, (long, _) in rows_.items() if long], "mean of the sources",
                   "clips < 1 m beyond lowest-joint + 0.5 cm", "their mean end offset, cm",

@@ -27,3 +27,18 @@ def test_reference_slip_grows_when_the_root_slides_under_the_feet(samples):
     slid = dataclasses.replace(clip, joints=clip.joints + drag, lumbar=clip.lumbar + drag[:, 0])
     extra = slip_pct(slid) - own
     assert extra > 10.0  # points of the (longer) path
+
+
+def test_the_tables_default_is_the_fusions_default():
+    """docs/results.md reports the default by the name ``loso_table.DEFAULT``, which
+    ``scripts/loso_eval.py`` fuses with explicit settings (``VARIANTS``): those must be
+    :func:`stride.prediction.fusion.fuse`'s defaults, or the tables describe another fusion.  The
+    named steps before it (``NO_FEET_CONFIDENCE``, ``DEFAULT_FEET``) differ from it only by the step
+    they name."""
+    import loso_eval
+    import loso_table
+
+    assert loso_eval.settings_key(loso_eval.VARIANTS[loso_table.DEFAULT]) == loso_eval.settings_key({})
+    default = loso_eval.VARIANTS[loso_table.DEFAULT]
+    assert loso_eval.VARIANTS[loso_table.NO_FEET_CONFIDENCE] == {**default, "feet_confidence": None}
+    assert loso_eval.VARIANTS[loso_table.DEFAULT_FEET] == {**default, "feet_confidence": None, "still_standing": None}

@@ -234,7 +234,8 @@ def test_fusion_with_learned_contacts(samples, tiny_model):
     clip = raw.clip
     path = np.linalg.norm(np.diff(clip.com[:, [0, 2]], axis=0), axis=1).sum()
     end_error = lambda t: np.linalg.norm((t.com[-1] - t.com[0] - clip.com[-1] + clip.com[0])[[0, 2]])  # noqa: E731
-    none = fuse(dataclasses.replace(raw, contact_prob=np.zeros((clip.n_frames, 2))), calibrate_s=0)
+    # (the feet confidence, off here, gives a far and slow network's flights to the feet: tested below)
+    none = fuse(dataclasses.replace(raw, contact_prob=np.zeros((clip.n_frames, 2))), calibrate_s=0, feet_confidence=None)
     np.testing.assert_allclose(none.pelvis[:, [0, 2]], raw.pelvis[:, [0, 2]], atol=1e-9)  # height: floor clamp
     truth = dataclasses.replace(raw, contact_prob=foot_contacts(clip.joints, clip.fps).astype(float))
     locked = fuse(truth, stance_weight=1.0, calibrate_s=0, still_point=None, bridge_flights=False, lock="v1")
@@ -493,6 +494,46 @@ class _NoContactRunner(Runner):
         return out
 
 
+class _SlowNoContactRunner(_SlowRunner):
+    """The slow u-net of :class:`_SlowRunner` with its contact probabilities set to 0: it runs at half
+    speed and calls every frame a flight."""
+
+    def __call__(self, x):
+        out = super().__call__(x).copy()
+        out[..., 3:] = 0.0
+        return out
+
+
+def test_feet_confidence_gives_a_far_and_slow_networks_flights_to_the_feet(samples):
+    """A network far from the planted feet (R) and slower than they are (log k) has not seen the
+    source, and its contact probability, which gates the feet's share, is no better than its velocity:
+    the feet confidence keeps c_t ≥ ν = feet_weight(R, log k).  On the Bandai walk, a network at half
+    speed that calls every frame a flight (R 0.48, log k 0.60: ν = 1) gets the network's own path
+    without it (51 % of the path off) and the feet's with it (9 %; lowest-joint locking 2.7 %); the
+    real network (R 0.12: ν = 0) is unchanged to the bit.  Live, on the stream's R and log k, the same."""
+    from stride.prediction.core import predict_clip
+    from stride.prediction.fusion import FEET_CONFIDENCE, clip_disagreement, clip_speed_ratio, feet_weight, fuse
+
+    clip = load_clip(samples["bandai_walk"])
+    path = np.linalg.norm(np.diff(clip.com[:, [0, 2]], axis=0), axis=1).sum()
+    drift = lambda com: 100 * np.linalg.norm((com[-1] - com[0] - clip.com[-1] + clip.com[0])[[0, 2]]) / path  # noqa: E731
+    raw = predict_clip(clip, Runner("unet", threads=1), step=1)
+    lost = predict_clip(clip, _SlowNoContactRunner("unet", threads=1), step=1)
+    assert feet_weight(clip_disagreement(raw), clip_speed_ratio(raw), FEET_CONFIDENCE) == 0.0
+    assert feet_weight(clip_disagreement(lost), clip_speed_ratio(lost), FEET_CONFIDENCE) == 1.0
+    np.testing.assert_array_equal(fuse(raw).pelvis, fuse(raw, feet_confidence=None).pelvis)
+    off, on = drift(fuse(lost, feet_confidence=None).com), drift(fuse(lost).com)
+    assert off == pytest.approx(drift(lost.com), abs=1e-6) and off > 40.0 and on < 15.0  # % (51.0, 9.0)
+    live = {}
+    for key, settings in (("default", None), ("off", {"feet_confidence": None})):
+        sp = StreamingPredictor(_SlowNoContactRunner("unet", threads=1), delay=64, start=clip.com[0],
+                                fusion_settings=settings)
+        live[key] = drift(np.array([e.com for e in streamed(sp, clip)]))
+    assert live["default"] < 15.0 and live["off"] > 40.0
+    with pytest.raises(ValueError, match=r"feet_confidence must be \(r0, r1, k0, k1\)"):
+        fuse(raw, feet_confidence=(0.1, 0.3))
+
+
 def test_still_standing_holds_a_body_the_network_calls_airborne(samples):
     """On the bundled wave clip (standing, 4.6 cm of CM path) a network whose contacts say flight lets the
     body creep (0.41 cm from the file's end, lowest-joint locking 0.02 cm); still_standing gives the
@@ -508,9 +549,11 @@ def test_still_standing_holds_a_body_the_network_calls_airborne(samples):
     airborne = predict_clip(clip, _NoContactRunner("unet-sources", threads=1), step=1)
     assert still_standing_frames(airborne, foot_support(airborne, learned=False), STILL_STANDING).all()
     assert not still_standing_frames(real, foot_support(real, learned=False), STILL_STANDING).any()
-    end = {v: np.linalg.norm((fuse(airborne, still_standing=v).com[-1] - clip.com[-1])[[0, 2]])
+    end = {v: np.linalg.norm((fuse(airborne, still_standing=v, feet_confidence=None).com[-1] - clip.com[-1])[[0, 2]])
            for v in (None, STILL_STANDING)}
     assert end[None] > lj_end + 0.3 and end[STILL_STANDING] == pytest.approx(lj_end, abs=0.01)  # cm (0.41, 0.02, 0.02)
+    # the feet confidence alone (R 0.97, log k 0.09: ν 0.43) halves the creep; with still standing, the same end
+    assert lj_end < np.linalg.norm((fuse(airborne, still_standing=None).com[-1] - clip.com[-1])[[0, 2]]) < end[None]
     np.testing.assert_array_equal(fuse(airborne).com, fuse(airborne, still_standing=STILL_STANDING).com)
     np.testing.assert_array_equal(fuse(real).com, fuse(real, still_standing=None).com)
     for bad in (0.0, -5.0, "fast", True):

@@ -36,7 +36,9 @@ planted foot is reliable on every rig (stance is rig-independent by nature).  Pe
    joint, and the single-stance weight from ``stance_weight`` to 1.  With the **feet handover**
    (:data:`FEET_HANDOVER`) it also moves there, from a lower R on, when the planted feet say the body
    moves faster than the network does (log k of :func:`clip_speed_ratio`): feet that creep read
-   short, so feet that read long are trusted.
+   short, so feet that read long are trusted.  On the same evidence the **feet confidence**
+   (:data:`FEET_CONFIDENCE`) keeps c_t from falling below a floor: the network's contact
+   probability is no better than its velocity on a source it has not seen.
 8. **Per-clip switch**: where R exceeds r0 of :data:`SWITCH`, the network has not seen this source
    and its contacts mislead too; the result hands over, up to R = r1, to the same fusion with the
    pose-based contacts at full stance weight (:func:`switch_weight`).  Live, R is the stream's so far.
@@ -138,6 +140,14 @@ that runs slow on them hands over sooner.  ``None``: off.  Chosen across sources
 out among nine ramps (docs/results.md, "The feet handover"): the clips ending more than 1 point beyond
 lowest-joint locking 37 → 25 of 240 (LAFAN1 24 → 14), the mean of the source means 5.35 → 5.32 %
 (held out, chosen without the source: 5.36 %), the Bandai test split 6.91 → 6.92 cm after 5 m."""
+
+FEET_CONFIDENCE = (0.25, 0.45, 0.0, 0.2)
+"""``(r0, r1, k0, k1)``: on the same evidence as :data:`FEET_HANDOVER` (the network far from the feet,
+R, and slower than they are, log k), the confidence c_t in a supporting foot is at least ν =
+ramp(R; r0, r1) · ramp(log k; k0, k1) (:func:`feet_weight`): a network that has not seen the source
+runs slow on feet that hold, and its own contact probability, which gates the feet's share, is no
+better there than its velocity.  ``None``: off.  Chosen across sources by leave one source out among
+fifteen ramps (docs/results.md, "The feet confidence")."""
 
 
 def _long_runs(x: np.ndarray, min_len: int) -> np.ndarray:
@@ -262,18 +272,25 @@ def still_standing_frames(traj, pose_lock, max_speed_cm_s: float, standing_frame
     return still & (traj.contact_prob <= 0.5).all(axis=1)  # only where the network calls it a flight
 
 
+def feet_weight(disagreement: float, feet_speed: float, ramp, name: str = "feet_handover") -> float:
+    """ramp(R; r0, r1) · ramp(log k; k0, k1) in [0, 1] for ``ramp`` = ``(r0, r1, k0, k1)``: how far
+    the network is from the planted feet (R, :func:`clip_disagreement`) and how much faster than the
+    network they say the body moves (``feet_speed``, log k of :func:`clip_speed_ratio`).  ``name`` is
+    the setting a bad ramp is reported as."""
+    if np.isscalar(ramp) or len(ramp) != 4:
+        raise ValueError(f"{name} must be (r0, r1, k0, k1), got {ramp!r}")
+    r0, r1, k0, k1 = ramp
+    return switch_weight(disagreement, (r0, r1), name) * switch_weight(feet_speed, (k0, k1), name)
+
+
 def handover_weight(disagreement: float, stance_handover, feet_handover=None, feet_speed: float | None = None) -> float:
     """μ of the stance handover: :func:`switch_weight` of R on ``stance_handover`` and, with
-    ``feet_handover`` ``(r0, r1, k0, k1)`` (:data:`FEET_HANDOVER`), at least ramp(R; r0, r1) ·
-    ramp(``feet_speed``; k0, k1), ``feet_speed`` being log k (:func:`clip_speed_ratio`)."""
+    ``feet_handover`` ``(r0, r1, k0, k1)`` (:data:`FEET_HANDOVER`), at least :func:`feet_weight`,
+    ``feet_speed`` being log k (:func:`clip_speed_ratio`)."""
     mu = switch_weight(disagreement, stance_handover, "stance_handover")
     if feet_handover is None:
         return mu
-    if np.isscalar(feet_handover) or len(feet_handover) != 4:
-        raise ValueError(f"feet_handover must be (r0, r1, k0, k1), got {feet_handover!r}")
-    r0, r1, k0, k1 = feet_handover
-    feet = switch_weight(disagreement, (r0, r1), "feet_handover") * switch_weight(feet_speed, (k0, k1), "feet_handover")
-    return max(mu, feet)
+    return max(mu, feet_weight(disagreement, feet_speed, feet_handover))
 
 
 def switch_weight(disagreement: float, switch: float | tuple[float, float] | None, name: str = "switch") -> float:
@@ -391,7 +408,8 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
          switch: float | tuple[float, float] | None = SWITCH, disagreement: float | None = None,
          pose_lock=None, stance_handover: tuple[float, float] | None = STANCE_HANDOVER,
          feet_handover: tuple[float, float, float, float] | None = FEET_HANDOVER, feet_speed: float | None = None,
-         still_standing: float | None = STILL_STANDING):
+         still_standing: float | None = STILL_STANDING,
+         feet_confidence: tuple[float, float, float, float] | None = FEET_CONFIDENCE):
     """Blend a network :class:`~stride.prediction.core.Trajectory` with foot locking.
 
     Args:
@@ -446,6 +464,9 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
             calls a flight (both learned contacts ≤ 0.5) inside a run of ``standing_frames`` where the
             pose-based contacts have both feet down and the network moves the pelvis slower than
             this (:func:`still_standing_frames`); ``None``: off.
+        feet_confidence: ``(r0, r1, k0, k1)`` (:data:`FEET_CONFIDENCE`): with the learned contacts,
+            the confidence c_t in a supporting foot is at least :func:`feet_weight` of R and log k on
+            this ramp; ``None``: off.
     Returns a new Trajectory (pelvis and CM replaced; uncertainty and contacts kept).
     """
     if standing_lock not in STANDING_LOCKS:
@@ -458,8 +479,9 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
     if still_standing is not None and (isinstance(still_standing, bool) or not isinstance(still_standing, numbers.Real)
                                        or not still_standing > 0):
         raise ValueError(f"still_standing must be a speed in cm/s above 0 (or None: off), got {still_standing!r}")
-    need_r = disagreement is None and (switching or stance_handover is not None or feet_handover is not None)
-    need_k = feet_handover is not None and feet_speed is None
+    need_r = disagreement is None and (switching or stance_handover is not None or feet_handover is not None
+                                       or feet_confidence is not None)
+    need_k = (feet_handover is not None or feet_confidence is not None) and feet_speed is None
     if (need_r or need_k or still_standing is not None) and pose_lock is None:
         pose_lock = foot_support(traj, learned=False)
     if still_standing is not None:
@@ -470,9 +492,11 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
         feet_speed = clip_speed_ratio(traj, pose_lock)
     lam = switch_weight(disagreement, switch) if switching else 0.0
     settings["handover"] = handover_weight(disagreement, stance_handover, feet_handover, feet_speed)
+    if feet_confidence is not None:
+        settings["confidence_floor"] = feet_weight(disagreement, feet_speed, feet_confidence, "feet_confidence")
     if lam == 0.0:
         return _fuse_once(traj, **settings)
-    pose = _fuse_once(traj, **{**settings, "learned": False, "stance_weight": 1.0},
+    pose = _fuse_once(traj, **{**settings, "learned": False, "stance_weight": 1.0, "confidence_floor": 0.0},
                       support=pose_lock if lock == "relative" else None)
     if lam == 1.0:
         return pose
@@ -483,11 +507,11 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
 
 def _fuse_once(traj, stance_weight, flight_weight, smooth_frames, standing_frames, learned, calibrate_s,
                lock_bias, tolerance, still_point, guide_tolerance, bridge_flights, lock, standing_lock, distrust,
-               handover, also_standing=None, support=None):
+               handover, also_standing=None, support=None, confidence_floor=0.0):
     """One fusion with the given settings (those of :func:`fuse`, without the switch; ``handover``: μ
     of :data:`STANCE_HANDOVER`; ``also_standing``: ``(F,)`` frames standing whatever the contacts say,
-    :func:`still_standing_frames`); ``support``: :func:`foot_support` ``(traj, learned, lock)`` if
-    already computed."""
+    :func:`still_standing_frames`; ``confidence_floor``: ν of :data:`FEET_CONFIDENCE`); ``support``:
+    :func:`foot_support` ``(traj, learned, lock)`` if already computed."""
     if still_point not in (None, False, "network", "calibrated"):
         raise ValueError(f"still_point must be 'network', 'calibrated' or None, got {still_point!r}")
     clip = traj.clip
@@ -498,7 +522,7 @@ def _fuse_once(traj, stance_weight, flight_weight, smooth_frames, standing_frame
         standing = standing | also_standing
     net_step = pelvis_steps(traj)
     confidence = _stance_confidence(traj.contact_prob if learned else None, support, net_step, lock_step, distrust,
-                                    clip.fps)
+                                    clip.fps, confidence_floor)
     w = _blend_weights(standing, support, confidence, stance_weight, flight_weight, handover, smooth_frames, clip.fps)
     stance = np.where(support >= 0, confidence, 0.0)
     calibrate = calibrate_s is not None and calibrate_s != 0
@@ -524,15 +548,16 @@ def _fuse_once(traj, stance_weight, flight_weight, smooth_frames, standing_frame
     return dataclasses.replace(traj, pelvis=pelvis, com=pelvis + clip.com_offset, method=f"{traj.method}+fusion")
 
 
-def _stance_confidence(prob, support, net_step, lock_step, distrust, fps) -> np.ndarray:
+def _stance_confidence(prob, support, net_step, lock_step, distrust, fps, floor=0.0) -> np.ndarray:
     """``(F,)`` confidence c_t in the supporting foot: from the learned contact probability ``prob``
-    ``(F, 2)`` of its foot (1 without one), raised by ``distrust`` (:func:`disagreement_confidence`)."""
+    ``(F, 2)`` of its foot (1 without one), at least ``floor`` (:data:`FEET_CONFIDENCE`), raised by
+    ``distrust`` (:func:`disagreement_confidence`)."""
     if prob is None:
         confidence = np.ones(len(support))
     else:
         foot = np.where(np.isin(support, (LEFT_ANKLE, LEFT_TOE)), 0, 1)
         p = prob[np.arange(len(support)), foot]
-        confidence = np.clip((p - CONFIDENT[0]) / (CONFIDENT[1] - CONFIDENT[0]), 0.0, 1.0)
+        confidence = np.maximum(np.clip((p - CONFIDENT[0]) / (CONFIDENT[1] - CONFIDENT[0]), 0.0, 1.0), floor)
     if distrust is not None:  # where the network disagrees with the planted feet, the feet decide
         confidence = np.maximum(confidence, disagreement_confidence(net_step, lock_step, support >= 0, fps,
                                                                     *distrust[:2], *distrust[2:3]))
