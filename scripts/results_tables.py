@@ -482,10 +482,10 @@ def feet_handover(d: Path, indist: Path) -> str:
     """The feet handover's ramps (``loso_eval.FEET_R`` × ``FEET_K``) against the default without it
     (:func:`ramp_table`)."""
     import loso_table as L
-    from loso_eval import FEET_VARIANTS
+    from loso_eval import FEET_CONFIDENCE_VARIANTS, FEET_VARIANTS
 
     return ramp_table(d, indist, L.NO_FEET_HANDOVER, list(FEET_VARIANTS), "feet_handover", L.DEFAULT_FEET,
-                      "without the feet handover")
+                      "without the feet handover", later=list(FEET_CONFIDENCE_VARIANTS))
 
 
 def feet_confidence(d: Path, indist: Path) -> str:
@@ -498,13 +498,15 @@ def feet_confidence(d: Path, indist: Path) -> str:
                       "without the feet confidence")
 
 
-def ramp_table(d: Path, indist: Path, base: str, names: list[str], key: str, chosen: str, off: str) -> str:
+def ramp_table(d: Path, indist: Path, base: str, names: list[str], key: str, chosen: str, off: str,
+               later: list[str] = ()) -> str:
     """A ramp ``(r0, r1, k0, k1)`` of the setting ``key`` measured on the candidates ``names`` against
     ``base`` (the default without it; ``chosen`` the one made default, in bold): per source the mean
     drift (% of path, clips ≥ 1 m) / the clips beyond lowest-joint + 1 point, and the Bandai test
     split in distribution; then, per held-out source, what ``scripts/choose_fusion.py``'s rule (the
     best mean of the other sources' means, within 7 cm in distribution, among all its candidates)
-    picks without it, and how that does on it, against ``base`` (``off``)."""
+    picks without it, and how that does on it, against ``base`` (``off``); the candidates of steps made
+    after this one (``later``) are left out of that choice, as they were when it was made."""
     import choose_fusion
     import loso_table as L
     from loso_eval import VARIANTS
@@ -526,7 +528,8 @@ def ramp_table(d: Path, indist: Path, base: str, names: list[str], key: str, cho
         mark = (lambda x: f"**{x}**") if n == chosen else str
         rows.append([*map(mark, ramps(n)), *cells(n, srcs), f"{choose_fusion.score(table_, srcs, n):.2f}",
                      str(sum(len(L.beyond_lowest_joint(long[s], n)) for s in srcs)), f(bandai[n], 2)])
-    picks = choose_fusion.held_out_choices(table_, bandai)
+    picks = choose_fusion.held_out_choices({s: {c: v for c, v in row.items() if c not in later}
+                                            for s, row in table_.items()}, bandai)
     held, totals = [], {"chosen": [], "off": []}
     for s in srcs:
         c = picks[s]

@@ -146,8 +146,12 @@ FEET_CONFIDENCE = (0.25, 0.45, 0.0, 0.2)
 R, and slower than they are, log k), the confidence c_t in a supporting foot is at least ν =
 ramp(R; r0, r1) · ramp(log k; k0, k1) (:func:`feet_weight`): a network that has not seen the source
 runs slow on feet that hold, and its own contact probability, which gates the feet's share, is no
-better there than its velocity.  ``None``: off.  Chosen across sources by leave one source out among
-fifteen ramps (docs/results.md, "The feet confidence")."""
+better there than its velocity; where it calls a false flight (both p < 0.5 on a planted foot), the
+feet still get ν.  ``None``: off.  Chosen across sources by leave one source out among fifteen ramps
+(docs/results.md, "The network's contact confidence on a source it has not seen"): the mean of the
+source means 5.32 → 5.23 % (held out, chosen without the source: 5.29 %), LAFAN1 2.22 → 1.95 %, the
+clips ending more than 1 point beyond lowest-joint locking 25 → 21 of 240, the Bandai test split
+6.92 cm after 5 m either way."""
 
 
 def _long_runs(x: np.ndarray, min_len: int) -> np.ndarray:
