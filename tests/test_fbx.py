@@ -133,3 +133,23 @@ def test_evaluate_scores_each_fbx_against_its_own_root(fbx_files, tmp_path):
     text = (tmp_path / "report" / "report.md").read_text()
     assert "(viewer/cmu_08_02.html)" in text and (tmp_path / "report" / "viewer" / "cmu_09_11.html").is_file()
     assert (tmp_path / "report" / "viewer" / "stride-viewer.js").is_file()  # the pages share the viewer
+
+
+def test_the_bind_pose_at_frame_0_moves_no_root(fbx_files):
+    """Every shared CMU FBX file keys its rest pose at frame 0 (8–17 of the 20 joints jump into frame
+    1; `Clip.jumps`).  Read as motion, the jump threw the rig-relative lock 4.8 m back on the walk
+    `cmu_07_01` (88 % of its path off, the default 17 %); the locks start again after it and no
+    method takes a step there (measured: foot locking 5.9 %, the default 2.3 %, as on the clip
+    without its frame 0)."""
+    from stride.evaluation import metrics as M
+    from stride.features import load_clip
+    from stride.prediction.core import predict_method
+
+    for f in fbx_files:
+        clip = load_clip(f, fps=100)
+        assert np.flatnonzero(clip.jumps).tolist() == [1], f.name
+    walk = load_clip(fbx_files[1], fps=100)  # cmu_07_01
+    assert fbx_files[1].name == "cmu_07_01.fbx"
+    for method, most in (("foot-locking", 8.0), ("fusion", 4.0)):
+        traj = predict_method(walk, method, step=4)
+        assert M.end_drift(traj.com, walk.com)[1] < most, method

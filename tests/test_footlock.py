@@ -267,3 +267,45 @@ def test_evaluate_knows_the_foot_methods():
     labels, table = parse_methods("fusion,lowest-joint,foot-locking,foot-locking-v1")
     assert labels == ["fusion", "lowest-joint", "foot-locking", "foot-locking-v1"]
     assert table["lowest-joint"] == ("lowest-joint", None)
+
+
+def _bind_pose(frame: np.ndarray) -> np.ndarray:
+    """A T-pose (20, 3) at the place of ``frame``: arms straight out sideways, legs straight down,
+    what exporters key at frame 0 (the shared CMU FBX files)."""
+    import stride.skeleton as sk
+    from stride.skeleton.body import leg_length
+
+    leg = leg_length(frame[None])
+    pose = frame.copy()
+    side = frame[sk.LEFT_HIP] - frame[sk.RIGHT_HIP]
+    side[1] = 0.0
+    side /= np.linalg.norm(side)
+    fwd = np.cross(side, [0.0, 1.0, 0.0])
+    for hip, knee, ankle, toe, s in ((sk.LEFT_HIP, sk.LEFT_KNEE, LEFT_ANKLE, LEFT_TOE, 1),
+                                     (sk.RIGHT_HIP, sk.RIGHT_KNEE, RIGHT_ANKLE, RIGHT_TOE, -1)):
+        pose[knee] = frame[hip] - [0.0, 0.5 * leg, 0.0]
+        pose[ankle] = frame[hip] - [0.0, leg, 0.0]
+        pose[toe] = pose[ankle] - 0.2 * leg * fwd
+    for shoulder, elbow, wrist, s in ((sk.LEFT_SHOULDER, sk.LEFT_ELBOW, sk.LEFT_WRIST, 1),
+                                      (sk.RIGHT_SHOULDER, sk.RIGHT_ELBOW, sk.RIGHT_WRIST, -1)):
+        pose[elbow] = frame[shoulder] + s * 0.35 * leg * side
+        pose[wrist] = frame[shoulder] + s * 0.7 * leg * side
+    return pose
+
+
+def test_a_bind_pose_keyed_at_frame_0_moves_no_root(walk):
+    """Exporters often key the rest pose at frame 0 (every shared CMU FBX file does): the pose jumps
+    by a leg length into frame 1.  pose_jumps finds that frame and nothing in the walk itself; both
+    locks start again after it, so from frame 1 on they give the walk's own trajectory; before, the
+    rig-relative lock turned the jump into a 4.8 m flight (the FBX walk `cmu_07_01`: 88 % of its path
+    off)."""
+    from stride.skeleton.body import pose_jumps
+
+    bound = np.concatenate([_bind_pose(walk[0])[None], walk])
+    assert not pose_jumps(walk, FPS).any()
+    np.testing.assert_array_equal(np.flatnonzero(pose_jumps(bound, FPS)), [1])
+    for lock in (foot_locking, lowest_joint_locking):
+        own, with_bind = lock(walk, FPS), lock(bound, FPS)
+        np.testing.assert_allclose(with_bind[1:, [0, 2]] - with_bind[1, [0, 2]], own[:, [0, 2]] - own[0, [0, 2]],
+                                   atol=1e-6)
+        np.testing.assert_allclose(with_bind[1, [0, 2]], with_bind[0, [0, 2]])  # the bind pose: no step

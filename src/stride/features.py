@@ -30,7 +30,7 @@ import numpy as np
 
 from stride import skeleton as sk
 from stride.geometry import from_heading_frame, to_heading_frame
-from stride.skeleton.body import centre_of_mass, leg_length
+from stride.skeleton.body import centre_of_mass, leg_length, pose_jumps
 
 DEFAULT_FPS = 100.0
 WINDOW = 64
@@ -82,6 +82,12 @@ class Clip:
     def com_offset(self) -> np.ndarray:
         """``(frames, 3)`` CM minus pelvis point: where the CM sits in the pose alone, cm."""
         return self.com - self.joints[:, sk.PELVIS]
+
+    @cached_property
+    def jumps(self) -> np.ndarray:
+        """``(frames,)`` bool: where the pose jumps (:func:`stride.skeleton.body.pose_jumps`: a bind
+        pose, a cut); no method takes a root step there."""
+        return pose_jumps(self.joints, self.fps, self.leg)
 
     @cached_property
     def heading(self) -> np.ndarray:

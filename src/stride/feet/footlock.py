@@ -64,6 +64,7 @@ import numpy as np
 
 from stride.feet.contacts import SPEED_THRESHOLD_CM_S, clean_contacts
 from stride.skeleton import LEFT_ANKLE, LEFT_TOE, PELVIS, RIGHT_ANKLE, RIGHT_TOE
+from stride.skeleton.body import pose_jumps
 
 _JOINTS = np.array([[LEFT_ANKLE, LEFT_TOE], [RIGHT_ANKLE, RIGHT_TOE]])  # (foot, heel/toe)
 TOE_HEIGHT_CM = 4.0
@@ -90,10 +91,15 @@ def lock_state_machine(joints_rel, fps, rest_heights, contact_height_cm, hystere
     passes the learned contact probabilities, thresholded and cleaned).
 
     Returns support (F,) canonical joint index or -1, root_step (F, 2) cm horizontal root
-    motion per frame (row 0 is zero), lowest (F,) cm and contacts (F, 2) bool.
+    motion per frame (row 0 is zero), lowest (F,) cm and contacts (F, 2) bool.  Where the pose
+    jumps (a bind pose, a cut: :func:`stride.skeleton.body.pose_jumps`) the lock starts again.
     """
     rel = np.asarray(joints_rel, float)
     rel = rel - rel[:, PELVIS:PELVIS + 1]
+    parts = by_segments(rel, fps, None, contacts, lambda r, c: lock_state_machine(
+        r, fps, rest_heights, contact_height_cm, hysteresis_cm, speed_threshold_cm_s, landing_speed_cm_s, c))
+    if parts is not None:
+        return parts
     rest = np.array(rest_heights if rest_heights is not None else resting_heights(rel), float)
     idx = _JOINTS.ravel()  # left ankle, left toe, right ankle, right toe
     h = rel[:, idx, 1] - np.tile(rest, 2)  # (F, 4) cm
@@ -104,8 +110,7 @@ def lock_state_machine(joints_rel, fps, rest_heights, contact_height_cm, hystere
         contacts = clean_contacts(near[:, [0, 2]] | near[:, [1, 3]], fps=fps)
     contacts = np.asarray(contacts, dtype=bool)
     ready = near & np.repeat(contacts, 2, axis=1)  # joints that may take the support
-    xz = rel[:, idx][..., [0, 2]]
-    step = np.diff(xz, axis=0, prepend=xz[:1])  # (F, 4, 2) relative motion, cm/frame
+    step = foot_steps(rel)
     v_switch, v_land = speed_threshold_cm_s / fps, landing_speed_cm_s / fps
     hist = max(1, round(FLIGHT_HISTORY * fps / 100))
 
@@ -189,25 +194,50 @@ def lowest_joint_locking(joints_rel, fps=100.0, floor=0.0, start=None) -> np.nda
     motion since the previous frame, root_t = root_{t-1} - (rel_k,t - rel_k,t-1), so the joint
     stays still on the ground.  No thresholds, no resting heights, no hysteresis, no flight.
     Height: the lowest foot joint touches the floor, pelvis_y = floor - min_k rel_k,y (it reads
-    low by that joint's own resting height, ~4 cm for a toe joint).  ``fps`` is accepted for a
-    signature like :func:`foot_locking`'s and not used.
+    low by that joint's own resting height, ~4 cm for a toe joint).  ``fps`` serves only to find
+    where the pose jumps (no step there, :func:`stride.skeleton.body.pose_jumps`).
 
     joints_rel: (F, 20, 3) cm, Y up, pelvis-relative in world orientation (global joints
     work too: the pelvis is subtracted).  start: (3,) cm, horizontal start (its Y is ignored).
     """
-    return root_from_steps(*lowest_joint_steps(joints_rel), floor, start)
+    return root_from_steps(*lowest_joint_steps(joints_rel, fps), floor, start)
 
 
-def lowest_joint_steps(joints_rel) -> tuple[np.ndarray, np.ndarray]:
-    """The root steps (F, 2) cm/frame (row 0 zero) of :func:`lowest_joint_locking` and the height
-    (F,) cm of its planted joint relative to the pelvis."""
+def by_segments(rel: np.ndarray, fps: float, leg: float | None, contacts, lock, jumps=None):
+    """A lock run afresh on each stretch between pose jumps (:func:`stride.skeleton.body.pose_jumps`:
+    a bind pose keyed at frame 0, a cut between takes), its outputs joined: ``lock(rel, contacts)``
+    on each stretch (``contacts`` ``(F, 2)`` or ``None``); ``None`` when the pose never jumps (the
+    caller runs the lock itself).  Each stretch starts with a zero root step and no history.
+    ``jumps``: :func:`~stride.skeleton.body.pose_jumps` of ``rel`` if already known."""
+    cuts = np.flatnonzero(pose_jumps(rel, fps, leg) if jumps is None else jumps)
+    if len(cuts) == 0:
+        return None
+    edges = [0, *cuts.tolist(), len(rel)]
+    parts = [lock(rel[a:b], None if contacts is None else np.asarray(contacts)[a:b]) for a, b in zip(edges, edges[1:])]
+    return tuple(np.concatenate(x) for x in zip(*parts))
+
+
+def foot_steps(rel: np.ndarray) -> np.ndarray:
+    """``(F, 4, 2)`` cm/frame: the horizontal motion of the four foot joints (left ankle, left toe,
+    right ankle, right toe) relative to the pelvis since the previous frame (row 0 zero).  ``rel``:
+    ``(F, 20, 3)`` cm, pelvis-relative."""
+    xz = rel[:, _JOINTS.ravel()][..., [0, 2]]
+    return np.diff(xz, axis=0, prepend=xz[:1])
+
+
+def lowest_joint_steps(joints_rel, fps: float = 100.0, leg: float | None = None,
+                       jumps: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The root steps (F, 2) cm/frame (row 0 zero; zero where the pose jumps,
+    :func:`stride.skeleton.body.pose_jumps`) of :func:`lowest_joint_locking` and the height (F,) cm of
+    its planted joint relative to the pelvis (``leg``: for that test, default the clip's own;
+    ``jumps``: its result if already known, ``Clip.jumps``)."""
     rel = np.asarray(joints_rel, float)
     rel = rel - rel[:, PELVIS:PELVIS + 1]
     feet = rel[:, _JOINTS.ravel()]  # (F, 4, 3)
     low = np.argmin(feet[:, :, 1], axis=1)  # planted joint per frame
     rows = np.arange(len(rel))
-    step = np.zeros((len(rel), 2))
-    step[1:] = -(feet[rows[1:], low[1:]][:, [0, 2]] - feet[rows[:-1], low[1:]][:, [0, 2]])
+    step = -foot_steps(rel)[rows, low]
+    step[pose_jumps(rel, fps, leg) if jumps is None else jumps] = 0.0
     return step, feet[rows, low, 1]
 
 
@@ -233,7 +263,7 @@ def foot_flat_offset(joints_rel) -> float:
 
 def lock_relative(joints_rel, fps, contacts=None, contact_height=CONTACT_HEIGHT_LEG,
                   landing_speed=LANDING_SPEED_LEG_S, max_flight_s=MAX_FLIGHT_S, min_stance_s=MIN_STANCE_S,
-                  history_s=ROOT_HISTORY_S, leg=None):
+                  history_s=ROOT_HISTORY_S, leg=None, jumps=None):
     """Rig-relative support: per frame, the foot joint near the floor that moves least in the world.
 
     1. Heights: h_toe = y_toe, h_ankle = y_ankle - the clip's foot-flat offset
@@ -258,6 +288,10 @@ def lock_relative(joints_rel, fps, contacts=None, contact_height=CONTACT_HEIGHT_
     rel = np.asarray(joints_rel, float)
     rel = rel - rel[:, PELVIS:PELVIS + 1]
     leg = float(leg_length(rel)) if leg is None else float(leg)
+    parts = by_segments(rel, fps, leg, contacts, lambda r, c: lock_relative(
+        r, fps, c, contact_height, landing_speed, max_flight_s, min_stance_s, history_s, leg), jumps)
+    if parts is not None:
+        return parts
     idx = _JOINTS.ravel()  # left ankle, left toe, right ankle, right toe
     h = rel[:, idx, 1] - np.tile([foot_flat_offset(rel), 0.0], 2)
     lowest = h.min(axis=1)
@@ -268,8 +302,7 @@ def lock_relative(joints_rel, fps, contacts=None, contact_height=CONTACT_HEIGHT_
         on = np.repeat(np.asarray(contacts, dtype=bool), 2, axis=1) & near
         near = np.where(on.any(axis=1, keepdims=True), on, near)
     contacts = np.asarray(contacts, dtype=bool)
-    xz = rel[:, idx][..., [0, 2]]
-    step = np.diff(xz, axis=0, prepend=xz[:1])  # (F, 4, 2) relative motion, cm/frame
+    step = foot_steps(rel)  # (F, 4, 2) relative motion, cm/frame
     v_land = landing_speed * leg / fps
     hist = max(1, round(history_s * fps))
     max_flight, min_stance = round(max_flight_s * fps), round(min_stance_s * fps)

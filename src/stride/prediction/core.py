@@ -215,19 +215,21 @@ def _pad(arrays: dict[str, np.ndarray], window: int) -> tuple[dict[str, np.ndarr
 
 
 def integrate_track(mean: np.ndarray, leg: float, origin: np.ndarray, floor: float = 0.0,
-                    vertical: str = "absolute") -> np.ndarray:
+                    vertical: str = "absolute", no_step: np.ndarray | None = None) -> np.ndarray:
     """The tracked point's trajectory ``(frames, 3)`` cm from per-frame ensemble means ``(frames, 3)``
     (world x, z displacement and height or vertical displacement, leg lengths): the displacements
-    integrated from ``origin`` ``(3,)`` (frame 0 has none), the absolute height above ``floor``."""
+    integrated from ``origin`` ``(3,)`` (frame 0 has none, nor the frames ``no_step`` ``(frames,)``
+    bool marks: where the pose jumps, :func:`stride.skeleton.body.pose_jumps`), the absolute height
+    above ``floor``."""
     track = np.zeros((len(mean), 3))
-    d = mean[:, :2] * leg
-    d[0] = 0.0
+    still = np.zeros(len(mean), dtype=bool) if no_step is None else np.asarray(no_step, dtype=bool).copy()
+    still[:1] = True
+    d = np.where(still[:, None], 0.0, mean[:, :2] * leg)
     track[:, [0, 2]] = origin[[0, 2]] + np.cumsum(d, axis=0)
     if vertical == "absolute":
         track[:, 1] = mean[:, 2] * leg + floor
     else:
-        dv = mean[:, 2] * leg
-        dv[0] = 0.0
+        dv = np.where(still, 0.0, mean[:, 2] * leg)
         track[:, 1] = origin[1] + np.cumsum(dv)
     return track
 
@@ -253,7 +255,7 @@ def predict_clip(clip: Clip, model="unet", step: int = DEFAULT_STEP, start: np.n
     leg = clip.leg
     offset = clip.com_offset if runner.target == "cm" else np.zeros((clip.n_frames, 3))  # pelvis → tracked point
     origin = clip.joints[0, sk.PELVIS] + offset[0] if start is None else np.asarray(start, dtype=np.float64)
-    pelvis = integrate_track(mean, leg, origin, clip.floor, runner.vertical) - offset
+    pelvis = integrate_track(mean, leg, origin, clip.floor, runner.vertical, no_step=clip.jumps) - offset
     return Trajectory(com=pelvis + clip.com_offset, pelvis=pelvis, uncertainty=std * leg, fps=clip.fps, clip=clip,
                       method=Path(str(runner.path)).stem, contact_prob=None if contact is None else contact[keep])
 

@@ -398,7 +398,7 @@ def foot_support(traj, learned: bool = True, lock: str = LOCK):
     contacts = None if prob is None else clean_contacts(prob > 0.5, fps=clip.fps)
     rel = clip.joints - clip.joints[:, :1]
     if lock == "relative":
-        return lock_relative(rel, clip.fps, contacts=contacts, leg=clip.leg)
+        return lock_relative(rel, clip.fps, contacts=contacts, leg=clip.leg, jumps=clip.jumps)
     return lock_state_machine(rel, clip.fps, None, CONTACT_HEIGHT_CM, HYSTERESIS_CM,
                               SPEED_THRESHOLD_CM_S, LANDING_SPEED_CM_S, contacts=contacts)
 
@@ -541,11 +541,12 @@ def _fuse_once(traj, stance_weight, flight_weight, smooth_frames, standing_frame
     if calibrate:
         net_step = net_step * scale(lock_step)
     if standing_lock == "lowest":
-        lock_step = np.where(standing[:, None], lowest_joint_steps(rel)[0], lock_step)
+        lock_step = np.where(standing[:, None], lowest_joint_steps(rel, clip.fps, clip.leg, clip.jumps)[0], lock_step)
     step = w[:, None] * lock_step + (1.0 - w[:, None]) * net_step
     if bridge_flights:
         step = bridge_flight_steps(step, support < 0, clip.com_offset[:, [0, 2]], clip.fps)
     step[0] = 0.0
+    step[clip.jumps] = 0.0  # a bind pose or a cut moves no root
     pelvis = traj.pelvis.copy()
     pelvis[:, [0, 2]] = traj.pelvis[0, [0, 2]] + np.cumsum(step, axis=0)
     pelvis[:, 1] = np.maximum(traj.pelvis[:, 1], clip.floor - lowest)  # floor clamp

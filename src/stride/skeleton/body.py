@@ -68,6 +68,39 @@ def leg_length(joints: np.ndarray) -> float:
     return float(np.median(legs)) if len(legs) else float("nan")
 
 
+POSE_JUMP_LEG = 0.1
+POSE_JUMP_JOINTS = 7
+"""The pose jumps where at least :data:`POSE_JUMP_JOINTS` of the 20 joints each move more than
+:data:`POSE_JUMP_LEG` leg lengths in 1/100 s relative to the pelvis (8.5 m/s on an 85 cm leg, a fast
+hand's speed): a third of the body at once is a jump in the data, not motion — a bind pose keyed at
+frame 0 of an export (the shared CMU FBX files: 8–17 joints), a T-pose, a cut between takes.  In the
+training and validation data (Bandai, LAFAN1, CMU-on-CC, the Xsens take, the other rigs) no frame
+has more than 5 (a glitch of the Xsens take; a kick moves 2, a LAFAN1 foot glitch 3)."""
+
+
+def pose_jumps(joints_rel: np.ndarray, fps: float, leg: float | None = None) -> np.ndarray:
+    """Where the pose jumps: ``(frames,)`` bool, True at frame t when at least :data:`POSE_JUMP_JOINTS`
+    joints moved, relative to the pelvis, more than :data:`POSE_JUMP_LEG` · ``leg`` per 1/100 s between
+    frames t − 1 and t (frame 0: False).  The locks start again there and no method takes a root step.
+
+    Args:
+        joints_rel: ``(frames, 20, 3)`` canonical joints (global ones work too: the pelvis is
+            subtracted), any unit.
+        fps: their frame rate.
+        leg: the leg length in that unit (default :func:`leg_length` of ``joints_rel``).
+    """
+    j = np.asarray(joints_rel, dtype=np.float64)
+    out = np.zeros(len(j), dtype=bool)
+    if len(j) > 1:
+        leg = leg_length(j) if leg is None else float(leg)
+        d = np.diff(j, axis=0)
+        d -= d[:, PELVIS:PELVIS + 1]  # relative to the pelvis
+        move2 = np.einsum("fjk,fjk->fj", d, d)  # (F - 1, 20) squared cm per frame
+        limit = (POSE_JUMP_LEG * leg * 100.0 / fps) ** 2
+        out[1:] = np.count_nonzero(move2 > limit, axis=1) >= POSE_JUMP_JOINTS
+    return out
+
+
 def centre_of_mass(joints: np.ndarray, lumbar: np.ndarray, leg: float | None = None) -> np.ndarray:
     """Whole-body centre of mass after Dumas & Wojtusik 2017 (see module docstring).
 
