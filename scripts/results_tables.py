@@ -287,6 +287,8 @@ def render(save: bool = True) -> dict[str, str]:
         out.update(rigs_table1=table1(rigs), rigs_drift=drift(rigs, ("cum_err_1m", "cum_err_2m", "disp_err_2s",
                                                                         "end_drift_cm", "end_drift_pct")),
                    rigs_bar=rigs_bar(rigs), suit=suit_sliding(rigs))
+    if load("fbx/metrics.json"):
+        out["fbx"] = rigs_bar(load("fbx/metrics.json"))
     if load("rig_diagnosis.json"):
         out["diagnosis"] = diagnosis(load("rig_diagnosis.json"), load("rig_diagnosis_fusion.json"))
     if load("latency_curves.json"):
