@@ -153,3 +153,7 @@ def test_the_bind_pose_at_frame_0_moves_no_root(fbx_files):
     for method, most in (("foot-locking", 8.0), ("fusion", 4.0)):
         traj = predict_method(walk, method, step=4)
         assert M.end_drift(traj.com, walk.com)[1] < most, method
+    from stride.inspect_clip import inspect_clip
+
+    info = inspect_clip(fbx_files[1])  # `stride inspect` says so, at the file's own 120 fps
+    assert info["pose_jumps"] == [1] and any("pose jumps into frame 1" in w for w in info["warnings"])

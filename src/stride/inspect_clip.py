@@ -36,6 +36,13 @@ def inspect_clip(path, mapping=None, units: str | None = None, up: str | None = 
                           for k in sk.CANONICAL_JOINTS},
         "warnings": sk.mapping_warnings(clip.joints),
     })
+    jumps = np.flatnonzero(clip.jumps)  # a bind pose keyed at frame 0, a T-pose, a cut between takes
+    info["pose_jumps"] = jumps.tolist()
+    if len(jumps):
+        shown = ", ".join(map(str, jumps[:10])) + (", ..." if len(jumps) > 10 else "")
+        info["warnings"].append(f"the pose jumps into frame {shown} (a third of the joints move faster than any body: "
+                                "a bind pose, a T-pose or a cut between takes); stride takes no root step there and "
+                                "starts its foot locks again after it")
     if hasattr(motion, "fbx_settings"):  # FBX: what the file states and whether stride used it
         from stride.io.fbx import settings_report
 
