@@ -278,6 +278,8 @@ def lock_relative(joints_rel, fps, contacts=None, contact_height=CONTACT_HEIGHT_
     4. Flight: when even that joint moves faster than ``landing_speed`` leg lengths per second
        after at least ``min_stance_s`` of support, the root keeps its recent velocity, for at
        most ``max_flight_s``; then the supporting joint is taken whatever its speed.
+    5. Pose jumps (:func:`stride.skeleton.body.pose_jumps`; ``jumps``: its result if already known,
+       ``Clip.jumps``): a bind pose or a cut; the lock starts again after each (:func:`by_segments`).
 
     Returns (support, root_step, lowest, contacts) like :func:`lock_state_machine` (support: canonical joint
     index, -1 in flight; root_step (F, 2) cm; lowest (F,) cm, min_k h_k; contacts (F, 2) bool:
