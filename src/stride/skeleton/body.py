@@ -69,13 +69,15 @@ def leg_length(joints: np.ndarray) -> float:
 
 
 POSE_JUMP_LEG = 0.1
-POSE_JUMP_JOINTS = 7
+POSE_JUMP_JOINTS = 6
 """The pose jumps where at least :data:`POSE_JUMP_JOINTS` of the 20 joints each move more than
 :data:`POSE_JUMP_LEG` leg lengths in 1/100 s relative to the pelvis (8.5 m/s on an 85 cm leg, a fast
 hand's speed): a third of the body at once is a jump in the data, not motion — a bind pose keyed at
-frame 0 of an export (the shared CMU FBX files: 8–17 joints), a T-pose, a cut between takes.  In the
-training and validation data (Bandai, LAFAN1, CMU-on-CC, the Xsens take, the other rigs) no frame
-has more than 5 (a glitch of the Xsens take; a kick moves 2, a LAFAN1 foot glitch 3)."""
+frame 0 of an export (the shared CMU FBX files: 8–17 joints), a T-pose (the CMU-on-CC clips that
+start with one: 6–10), a cut between takes.  In the training and validation data (Bandai, LAFAN1,
+CMU-on-CC, the Xsens take, the other rigs) no other frame has more than 5 (a glitch of the Xsens
+take; a kick moves 2, a LAFAN1 foot glitch 3).  A jump missed costs metres (the lock reads it as a
+step), one found where there is none costs a frame's step: the bound sits low."""
 
 
 def pose_jumps(joints_rel: np.ndarray, fps: float, leg: float | None = None) -> np.ndarray:
