@@ -140,7 +140,7 @@ def test_the_bind_pose_at_frame_0_moves_no_root(fbx_files):
     1; `Clip.jumps`).  Read as motion, the jump threw the rig-relative lock 4.8 m back on the walk
     `cmu_07_01` (88 % of its path off, the default 17 %); the locks start again after it and no
     method takes a step there (measured: foot locking 5.9 %, the default 2.3 %, as on the clip
-    without its frame 0)."""
+    without its frame 0), offline and live."""
     from stride.evaluation import metrics as M
     from stride.features import load_clip
     from stride.prediction.core import predict_method
@@ -153,6 +153,12 @@ def test_the_bind_pose_at_frame_0_moves_no_root(fbx_files):
     for method, most in (("foot-locking", 8.0), ("fusion", 4.0)):
         traj = predict_method(walk, method, step=4)
         assert M.end_drift(traj.com, walk.com)[1] < most, method
+    from stride.prediction.streaming import StreamingPredictor
+
+    sp = StreamingPredictor(delay=16, start=walk.com[0])  # live, the default fusion (measured 2.4 %)
+    live = [e.com for i in range(walk.n_frames) for e in sp.push(walk.joints[i], walk.lumbar[i])] + \
+        [e.com for e in sp.flush()]
+    assert M.end_drift(np.array(live), walk.com)[1] < 4.0
     from stride.inspect_clip import inspect_clip
 
     info = inspect_clip(fbx_files[1])  # `stride inspect` says so, at the file's own 120 fps
