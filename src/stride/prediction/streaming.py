@@ -26,7 +26,7 @@ import numpy as np
 
 from stride import skeleton as sk
 from stride.skeleton import LUMBAR_FRACTION
-from stride.skeleton.body import centre_of_mass, leg_length
+from stride.skeleton.body import centre_of_mass, leg_length, pose_jumps
 from stride.features import heading_angles, window_inputs
 from stride.nn.files import DEFAULT_MODEL
 from stride.prediction.core import Runner, integrate_track
@@ -161,6 +161,7 @@ class StreamingPredictor:
         self._pose = np.zeros((L, 19, 3), dtype=np.float32)
         self._heading = np.zeros(L, dtype=np.float32)
         self._offset = np.zeros((L, 3))  # CM minus pelvis (from the pose), per frame
+        self._jump = np.zeros(L, dtype=bool)  # the pose jumps into the frame (a bind pose, a cut): no root step
         self._sums = WindowSums(L, self.runner.n_contacts)  # the ensemble; frozen once a frame is emitted
         self._fused = np.zeros((L, 3))  # live fusion: pelvis (x step, height, z step) per pending frame
         self._pos = None  # integrated horizontal position of the last emitted frame
@@ -220,6 +221,8 @@ class StreamingPredictor:
         self._offset[idx] = cm - j[:, sk.PELVIS]
         self._pose[idx] = (j[:, 1:] - j[:, :1]) / self.leg
         self._heading[idx] = heading_angles(j)
+        prev = self._joints[(frames[0] - 1) % self._ring] if frames[0] > 0 else j[0]
+        self._jump[idx] = pose_jumps(np.concatenate([prev[None], j]), self.fps, self.leg)[1:]
         if self._pos is None:
             track = cm[0] if self.runner.target == "cm" else j[0, sk.PELVIS]
             self._pos = (track if self.start is None else self.start)[[0, 2]].copy()
@@ -257,7 +260,7 @@ class StreamingPredictor:
             n = self._sums.count[k]
             mean, std, _ = self._sums.mean(k)
             std = std * self.leg
-            if f > 0:
+            if f > 0 and not self._jump[k]:
                 self._pos = self._pos + mean[:2] * self.leg
             track = np.array([self._pos[0], mean[2] * self.leg + self.floor, self._pos[1]])
             pelvis = track - self._offset[k] if target_cm else track
@@ -280,7 +283,7 @@ class StreamingPredictor:
         idx = frames % self._ring
         pending = frames > self.emitted
         mean, _, contact = self._sums.mean(idx)  # emitted frames: their ensemble as emitted
-        track = integrate_track(mean, self.leg, np.zeros(3), self.floor)
+        track = integrate_track(mean, self.leg, np.zeros(3), self.floor, no_step=self._jump[idx])
         offset = self._offset[idx]
         pelvis = track - offset if self.runner.target == "cm" else track
         clip = Clip(joints=self._joints[idx], lumbar=self._lumbar[idx], fps=self.fps, floor=self.floor)
