@@ -309,3 +309,20 @@ def test_a_bind_pose_keyed_at_frame_0_moves_no_root(walk):
         np.testing.assert_allclose(with_bind[1:, [0, 2]] - with_bind[1, [0, 2]], own[:, [0, 2]] - own[0, [0, 2]],
                                    atol=1e-6)
         np.testing.assert_allclose(with_bind[1, [0, 2]], with_bind[0, [0, 2]])  # the bind pose: no step
+
+
+def test_pose_jumps_need_a_third_of_the_body_at_once(walk):
+    """A glitch or a kick moves a joint or two faster than 0.1 leg lengths per 1/100 s (the data's own:
+    up to 5 joints, a glitch of the Xsens take); a bind pose or a cut moves most of the body. One
+    frame of the walk with k joints displaced by 0.2 leg lengths jumps (in and out) only from k = 6."""
+    from stride.skeleton.body import POSE_JUMP_JOINTS, leg_length, pose_jumps
+
+    leg = leg_length(walk)
+    for k in (1, 5, POSE_JUMP_JOINTS, 12):
+        glitch = walk.copy()
+        glitch[100, 1:k + 1, 0] += 0.2 * leg  # joints 1..k (not the pelvis) 0.2 leg along x
+        expected = [100, 101] if k >= 6 else []
+        assert np.flatnonzero(pose_jumps(glitch, FPS, leg)).tolist() == expected, k
+    assert POSE_JUMP_JOINTS == 6
+    slow = walk[::4]  # 25 fps: per 1/100 s the same motion, no jump
+    assert not pose_jumps(slow, FPS / 4).any()
