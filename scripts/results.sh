@@ -16,6 +16,8 @@ stride evaluate "$DATA/dataset" --manifest cache/bandai/manifest.json --split te
   --title "Bandai test split" > /dev/null
 stride evaluate ../shared/data/other-rigs --methods fusion,unet,cnn,foot-locking,lowest-joint \
   --report docs/results/other-rigs --title "Other rigs (never trained on)" > /dev/null
+stride evaluate ../shared/data/fbx --methods fusion,unet,foot-locking,lowest-joint \
+  --report docs/results/fbx --no-viewers --title "CMU FBX files (bind pose at frame 0)" > /dev/null
 python scripts/fusion_sweep.py "$DATA/dataset" cache/bandai/manifest.json ../shared/data/other-rigs \
   --clips-max 80 --json docs/results/fusion_sweep.json
 python scripts/retarget_experiment.py ../shared/data/other-rigs --out docs/results/retarget_experiment.json
