@@ -64,7 +64,7 @@ import numpy as np
 
 from stride.feet.contacts import SPEED_THRESHOLD_CM_S, clean_contacts
 from stride.skeleton import LEFT_ANKLE, LEFT_TOE, PELVIS, RIGHT_ANKLE, RIGHT_TOE
-from stride.skeleton.body import pose_jumps
+from stride.skeleton.body import leg_length, pose_jumps
 
 _JOINTS = np.array([[LEFT_ANKLE, LEFT_TOE], [RIGHT_ANKLE, RIGHT_TOE]])  # (foot, heel/toe)
 TOE_HEIGHT_CM = 4.0
@@ -285,8 +285,6 @@ def lock_relative(joints_rel, fps, contacts=None, contact_height=CONTACT_HEIGHT_
     index, -1 in flight; root_step (F, 2) cm; lowest (F,) cm, min_k h_k; contacts (F, 2) bool:
     the given ones, or the feet with a near joint, cleaned).
     """
-    from stride.skeleton.body import leg_length
-
     rel = np.asarray(joints_rel, float)
     rel = rel - rel[:, PELVIS:PELVIS + 1]
     leg = float(leg_length(rel)) if leg is None else float(leg)
