@@ -26,7 +26,7 @@ STEPS = (1, 2, 4, 8, 16, 32)
 def stream_clip(runner, clip, delay: int, stride: int) -> np.ndarray:
     """``(frames, 3)`` CM estimates of the clip streamed frame by frame."""
     sp = StreamingPredictor(runner, delay=delay, stride=stride, start=clip.com[0])
-    est = [e for i in range(clip.n_frames) for e in sp.push(clip.joints[i], clip.lumbar[i])] + sp.flush()
+    est = sp.push_all(clip.joints, clip.lumbar)
     return np.array([e.com for e in est])
 
 

@@ -27,7 +27,7 @@ DELAYS = (0, 4, 8, 16, 32, 64)
 
 def stream(runner, clip, delay: int, method: str) -> np.ndarray:
     sp = StreamingPredictor(runner, delay=delay, method=method, start=clip.com[0])
-    est = [e for i in range(clip.n_frames) for e in sp.push(clip.joints[i], clip.lumbar[i])] + sp.flush()
+    est = sp.push_all(clip.joints, clip.lumbar)
     return np.array([e.com for e in est])
 
 

@@ -30,7 +30,7 @@ from stride.prediction.streaming import DEFAULT_DELAY, STREAM_DECIDED, Streaming
 def live_com(runner, clip, delay: int, settings: dict) -> np.ndarray:
     """``(F, 3)`` CM of ``clip`` streamed at ``delay`` with the live fusion's ``settings``."""
     sp = StreamingPredictor(runner, delay=delay, start=clip.com[0], fusion_settings=settings)
-    est = [e for i in range(clip.n_frames) for e in sp.push(clip.joints[i], clip.lumbar[i])] + sp.flush()
+    est = sp.push_all(clip.joints, clip.lumbar)
     return np.array([e.com for e in est])
 
 

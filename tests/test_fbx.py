@@ -156,9 +156,8 @@ def test_the_bind_pose_at_frame_0_moves_no_root(fbx_files):
     from stride.prediction.streaming import StreamingPredictor
 
     sp = StreamingPredictor(delay=16, start=walk.com[0])  # live, the default fusion (measured 2.4 %)
-    live = [e.com for i in range(walk.n_frames) for e in sp.push(walk.joints[i], walk.lumbar[i])] + \
-        [e.com for e in sp.flush()]
-    assert M.end_drift(np.array(live), walk.com)[1] < 4.0
+    live = np.array([e.com for e in sp.push_all(walk.joints, walk.lumbar)])
+    assert M.end_drift(live, walk.com)[1] < 4.0
     from stride.inspect_clip import inspect_clip
 
     info = inspect_clip(fbx_files[1])  # `stride inspect` says so, at the file's own 120 fps

@@ -148,11 +148,7 @@ def send_paced(sock_send, packets, hz=400.0):
 
 
 def offline(runner, joints, lumbar, delay):
-    sp = StreamingPredictor(runner, delay=delay)
-    est = []
-    for j, lum in zip(joints, lumbar):
-        est += sp.push(j, lum)
-    est += sp.flush()
+    est = StreamingPredictor(runner, delay=delay).push_all(joints, lumbar)
     assert [e.frame for e in est] == list(range(len(joints)))
     return np.array([e.pelvis for e in est])
 

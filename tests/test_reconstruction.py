@@ -58,10 +58,7 @@ def test_short_clip_is_padded_not_dropped(samples, tiny_model):
 
 
 def streamed(sp: StreamingPredictor, clip) -> list:
-    est = []
-    for i in range(clip.n_frames):
-        est += sp.push(clip.joints[i], clip.lumbar[i])
-    return est + sp.flush()
+    return sp.push_all(clip.joints, clip.lumbar)
 
 
 @pytest.mark.parametrize("delay, stride", [(64, 1), (63, 1), (64, 8), (64, 5), (64, 32)])

@@ -196,6 +196,13 @@ class StreamingPredictor:
             self._add_window(t - T + 1)
         return self._emit(t - self.delay)
 
+    def push_all(self, joints: np.ndarray, lumbar: np.ndarray | None = None) -> list[Estimate]:
+        """A whole take streamed frame by frame: every frame :meth:`push`-ed, then :meth:`flush`; the
+        estimates of every frame, in order.  ``joints`` ``(frames, 20, 3)`` cm, ``lumbar``
+        ``(frames, 3)`` (default: each frame's own, as :meth:`push`)."""
+        lumbar = [None] * len(joints) if lumbar is None else lumbar
+        return [e for j, lum in zip(joints, lumbar) for e in self.push(j, lum)] + self.flush()
+
     def flush(self) -> list[Estimate]:
         """End of the take: a last window on the last frame, then every pending frame."""
         if self.t < 0:
