@@ -24,11 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
-from loso_eval import FUSE_DEFAULTS, eval_clip, kept_metrics, select_files
+from loso_eval import eval_clip, kept_metrics, select_files
 import loso_table as L
 from stride.evaluation import metrics as M
 from stride.prediction.core import Runner, predict_clip, predict_method
-from stride.prediction.fusion import fuse
+from stride.prediction.fusion import FUSE_DEFAULTS, fuse
 
 
 def build(source: str, model: str, inputs: list[str], out: Path, manifest: str | None, split: str) -> None:

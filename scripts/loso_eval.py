@@ -16,7 +16,6 @@ clip's path length.
 from __future__ import annotations
 
 import argparse
-import inspect
 import json
 import sys
 from pathlib import Path
@@ -28,7 +27,7 @@ from stride.evaluation import metrics as M
 from stride.features import DEFAULT_FPS, load_clip, trim_jumps
 from stride.skeleton import FEET
 from stride.prediction.core import Runner, expand_inputs, predict_clip, predict_method
-from stride.prediction.fusion import foot_support, fuse
+from stride.prediction.fusion import FUSE_DEFAULTS, foot_support, fuse
 
 METHODS = ("unet", "fusion", "foot-locking", "lowest-joint")
 BASE = {"standing_lock": "lowest", "stance_weight": 0.9, "lock_bias": 1.0, "learned": True, "calibrate_s": 1.0,
@@ -98,10 +97,6 @@ VARIANTS = {  # settings of the fusion measured across sources (fuse's keyword a
 }
 """The stance handover (``stance_handover``) is measured on a grid, with the switch off and at three
 settings: ``scripts/handover_eval.py`` chooses both by leave one source out."""
-
-
-FUSE_DEFAULTS = {k: p.default for k, p in inspect.signature(fuse).parameters.items()
-                 if p.default is not inspect.Parameter.empty}
 
 
 def settings_key(kw: dict) -> tuple:

@@ -84,7 +84,7 @@ def resting_heights(joints_rel, toe_height_cm=TOE_HEIGHT_CM) -> tuple[float, flo
 
 
 def lock_state_machine(joints_rel, fps, rest_heights, contact_height_cm, hysteresis_cm, speed_threshold_cm_s,
-          landing_speed_cm_s, contacts=None):
+          landing_speed_cm_s, contacts=None, jumps=None):
     """Support state machine (module doc, steps 2-5).
 
     ``contacts`` (F, 2) bool replaces the height-based per-foot contacts of step 3 (the fusion
@@ -92,12 +92,14 @@ def lock_state_machine(joints_rel, fps, rest_heights, contact_height_cm, hystere
 
     Returns support (F,) canonical joint index or -1, root_step (F, 2) cm horizontal root
     motion per frame (row 0 is zero), lowest (F,) cm and contacts (F, 2) bool.  Where the pose
-    jumps (a bind pose, a cut: :func:`stride.skeleton.body.pose_jumps`) the lock starts again.
+    jumps (a bind pose, a cut: :func:`stride.skeleton.body.pose_jumps`; ``jumps``: its result if already
+    known) the lock starts again.
     """
     rel = np.asarray(joints_rel, float)
     rel = rel - rel[:, PELVIS:PELVIS + 1]
     parts = by_segments(rel, fps, None, contacts, lambda r, c: lock_state_machine(
-        r, fps, rest_heights, contact_height_cm, hysteresis_cm, speed_threshold_cm_s, landing_speed_cm_s, c))
+        r, fps, rest_heights, contact_height_cm, hysteresis_cm, speed_threshold_cm_s, landing_speed_cm_s, c,
+        jumps=np.zeros(len(r), bool)), jumps)
     if parts is not None:
         return parts
     rest = np.array(rest_heights if rest_heights is not None else resting_heights(rel), float)
@@ -289,7 +291,8 @@ def lock_relative(joints_rel, fps, contacts=None, contact_height=CONTACT_HEIGHT_
     rel = rel - rel[:, PELVIS:PELVIS + 1]
     leg = float(leg_length(rel)) if leg is None else float(leg)
     parts = by_segments(rel, fps, leg, contacts, lambda r, c: lock_relative(
-        r, fps, c, contact_height, landing_speed, max_flight_s, min_stance_s, history_s, leg), jumps)
+        r, fps, c, contact_height, landing_speed, max_flight_s, min_stance_s, history_s, leg,
+        jumps=np.zeros(len(r), bool)), jumps)
     if parts is not None:
         return parts
     idx = _JOINTS.ravel()  # left ankle, left toe, right ankle, right toe

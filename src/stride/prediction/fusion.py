@@ -46,6 +46,7 @@ planted foot is reliable on every rig (stance is rig-independent by nature).  Pe
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import numbers
 
 import numpy as np
@@ -400,7 +401,7 @@ def foot_support(traj, learned: bool = True, lock: str = LOCK):
     if lock == "relative":
         return lock_relative(rel, clip.fps, contacts=contacts, leg=clip.leg, jumps=clip.jumps)
     return lock_state_machine(rel, clip.fps, None, CONTACT_HEIGHT_CM, HYSTERESIS_CM,
-                              SPEED_THRESHOLD_CM_S, LANDING_SPEED_CM_S, contacts=contacts)
+                              SPEED_THRESHOLD_CM_S, LANDING_SPEED_CM_S, contacts=contacts, jumps=clip.jumps)
 
 
 def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIGHT_WEIGHT,
@@ -507,6 +508,12 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
     own = _fuse_once(traj, **settings)
     pelvis = (1.0 - lam) * own.pelvis + lam * pose.pelvis
     return dataclasses.replace(own, pelvis=pelvis, com=pelvis + traj.clip.com_offset)
+
+
+FUSE_DEFAULTS = {name: p.default for name, p in inspect.signature(fuse).parameters.items()
+                 if p.default is not inspect.Parameter.empty}
+"""Every setting of :func:`fuse` with its default, by name: the one list the live fusion's
+``fusion_settings`` and the scripts' ``--set`` are checked against."""
 
 
 def _fuse_once(traj, stance_weight, flight_weight, smooth_frames, standing_frames, learned, calibrate_s,

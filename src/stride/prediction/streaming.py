@@ -52,12 +52,10 @@ pose lock of the fused frames): not ``fusion_settings``."""
 def _checked_fusion_settings(settings: dict | None) -> dict:
     """``settings`` as a dict of :func:`stride.prediction.fusion.fuse`'s keyword arguments, or a
     ValueError naming the unknown ones and listing the valid ones."""
-    import inspect
-
-    from stride.prediction.fusion import fuse
+    from stride.prediction.fusion import FUSE_DEFAULTS
 
     settings = dict(settings or {})
-    valid = [n for n in list(inspect.signature(fuse).parameters)[1:] if n not in STREAM_DECIDED]
+    valid = [n for n in FUSE_DEFAULTS if n not in STREAM_DECIDED]
     unknown = [k for k in settings if k not in valid]
     if unknown:
         raise ValueError(f"fusion_settings: unknown {', '.join(map(repr, unknown))}; the live fusion's settings are "
