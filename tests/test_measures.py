@@ -42,3 +42,15 @@ def test_the_tables_default_is_the_fusions_default():
     default = loso_eval.VARIANTS[loso_table.DEFAULT]
     assert loso_eval.VARIANTS[loso_table.NO_FEET_CONFIDENCE] == {**default, "feet_confidence": None}
     assert loso_eval.VARIANTS[loso_table.DEFAULT_FEET] == {**default, "feet_confidence": None, "still_standing": None}
+
+
+def test_the_worst_second_finds_where_the_error_grows():
+    """``miss_anatomy.worst_second``: an error that stays 2 cm for 300 frames, grows by 30 cm within
+    frames 300–350 and then stays put is one burst holding nearly all of the end error."""
+    from miss_anatomy import worst_second
+
+    along = np.concatenate([np.full(300, 2.0), np.linspace(2.0, 32.0, 50), np.full(250, 32.0)])
+    err = np.stack([along * 0.6, along * -0.8], axis=1)  # along a direction of length 1
+    start, share = worst_second(err, 100)
+    assert 249 <= start <= 300  # every second holding all of the growth (frames 300–349)
+    assert abs(share - 30.0 / 32.0) < 1e-9
