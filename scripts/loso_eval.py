@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from loso_table import DEFAULT_FEET, NO_FEET_CONFIDENCE, NO_FEET_HANDOVER
+from loso_table import DEFAULT_FEET, NO_DIRECTION_CHECK, NO_FEET_CONFIDENCE, NO_FEET_HANDOVER
 from stride.evaluation import metrics as M
 from stride.features import DEFAULT_FPS, load_clip, trim_jumps
 from stride.skeleton import FEET
@@ -32,7 +32,7 @@ from stride.prediction.fusion import FUSE_DEFAULTS, foot_support, fuse
 METHODS = ("unet", "fusion", "foot-locking", "lowest-joint")
 BASE = {"standing_lock": "lowest", "stance_weight": 0.9, "lock_bias": 1.0, "learned": True, "calibrate_s": 1.0,
         "switch": None, "stance_handover": None, "still_point": "network", "guide_tolerance": 0.0,
-        "feet_handover": None, "still_standing": None, "feet_confidence": None}
+        "feet_handover": None, "still_standing": None, "feet_confidence": None, "direction_check": None}
 """Every variant states all of these (not the defaults of the day, which change)."""
 
 
@@ -73,6 +73,16 @@ CONFIDENCE_K = ((-0.05, 0.0), (0.0, 0.1), (0.05, 0.15), (0.0, 0.2), (0.1, 0.2))
 FEET_CONFIDENCE_VARIANTS = {f"{NO_FEET_CONFIDENCE}, feet confidence {r0:g}-{r1:g} at log k {k0:g}-{k1:g}":
                             _variant(**STANDING_SETTINGS, feet_confidence=(r0, r1, k0, k1))
                             for r0, r1 in CONFIDENCE_R for k0, k1 in CONFIDENCE_K}
+CONFIDENCE_SETTINGS = {**STANDING_SETTINGS, "feet_confidence": (0.25, 0.45, 0.0, 0.2)}
+"""The settings of ``loso_table.NO_DIRECTION_CHECK`` (session 10), on which the direction check is measured."""
+DIRECTION_WINDOWS = (0.25, 0.5, 0.75)
+DIRECTION_ANGLES = ((20.0, 40.0), (30.0, 60.0))
+DIRECTION_STRAIGHT = ((0.4, 0.7), (0.5, 0.8), (0.6, 0.9))
+"""The direction check's settings measured (``direction_check=(window_s, deg0, deg1, straight0,
+straight1)``, session 11)."""
+DIRECTION_VARIANTS = {f"{NO_DIRECTION_CHECK}, direction check ±{w:g} s at {a0:g}-{a1:g} deg, straight {s0:g}-{s1:g}":
+                      _variant(**CONFIDENCE_SETTINGS, direction_check=(w, a0, a1, s0, s1))
+                      for w in DIRECTION_WINDOWS for a0, a1 in DIRECTION_ANGLES for s0, s1 in DIRECTION_STRAIGHT}
 VARIANTS = {  # settings of the fusion measured across sources (fuse's keyword arguments)
     "fusion, before issue 13": _variant(standing_lock="lock"),
     "fusion, standing lowest": _variant(),
@@ -94,6 +104,7 @@ VARIANTS = {  # settings of the fusion measured across sources (fuse's keyword a
     **FEET_VARIANTS,
     **STILL_STANDING_VARIANTS,
     **FEET_CONFIDENCE_VARIANTS,
+    **DIRECTION_VARIANTS,
 }
 """The stance handover (``stance_handover``) is measured on a grid, with the switch off and at three
 settings: ``scripts/handover_eval.py`` chooses both by leave one source out."""

@@ -27,7 +27,9 @@ DEFAULT_FEET = f"{NO_FEET_HANDOVER}, feet handover 0.15-0.35 at log k -0.05-0"
 """The default with the feet handover (session 9), before the still standing."""
 NO_FEET_CONFIDENCE = f"{DEFAULT_FEET}, still standing 40 cm/s"
 """The default with the still standing (session 9), before the feet confidence."""
-DEFAULT = f"{NO_FEET_CONFIDENCE}, feet confidence 0.25-0.45 at log k 0-0.2"
+NO_DIRECTION_CHECK = f"{NO_FEET_CONFIDENCE}, feet confidence 0.25-0.45 at log k 0-0.2"
+"""The default with the feet confidence (session 10), before the direction check."""
+DEFAULT = f"{NO_DIRECTION_CHECK}, direction check ±0.5 s at 20-40 deg, straight 0.5-0.8"
 """The fusion's default settings (stride.prediction.fusion), by their explicit name in loso_eval's
 VARIANTS: the ``fusion`` entry of a run is whatever the default was when it ran."""
 NETWORK_STILL_POINT = "fusion, standing lowest, lock_bias 1.05, switch 0.8-1.2, handover 0.25-0.65"
@@ -37,7 +39,8 @@ NO_HANDOVER = "fusion, standing lowest, lock_bias 1.05, switch 0.8-1.2"
 it know: the comparisons of networks (``results_tables.recipe_table``, ``compare_table``) use it."""
 NO_SWITCH = "fusion, standing lowest, lock_bias 1.05"
 """The default before the per-clip switch (session 4 of issue 13)."""
-METHODS = (("default (fusion)", DEFAULT), ("without the feet confidence", NO_FEET_CONFIDENCE),
+METHODS = (("default (fusion)", DEFAULT), ("without the direction check", NO_DIRECTION_CHECK),
+           ("without the feet confidence", NO_FEET_CONFIDENCE),
            ("without the feet handover", NO_FEET_HANDOVER),
            ("still point by the network's velocity", NETWORK_STILL_POINT),
            ("without the stance handover", NO_HANDOVER),

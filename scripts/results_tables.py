@@ -477,32 +477,53 @@ def loso_tables(d: Path) -> dict[str, str]:
             "loso_choice": "\n".join(choose_fusion.tables(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json")),
             "feet_handover": feet_handover(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json"),
             "still_standing": still_standing(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json"),
-            "feet_confidence": feet_confidence(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json")}
+            "feet_confidence": feet_confidence(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json"),
+            "direction_check": direction_check(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json")}
 
 
 def feet_handover(d: Path, indist: Path) -> str:
     """The feet handover's ramps (``loso_eval.FEET_R`` × ``FEET_K``) against the default without it
     (:func:`ramp_table`)."""
     import loso_table as L
-    from loso_eval import FEET_CONFIDENCE_VARIANTS, FEET_VARIANTS
+    from loso_eval import DIRECTION_VARIANTS, FEET_CONFIDENCE_VARIANTS, FEET_VARIANTS
 
     return ramp_table(d, indist, L.NO_FEET_HANDOVER, list(FEET_VARIANTS), "feet_handover", L.DEFAULT_FEET,
-                      "without the feet handover", later=list(FEET_CONFIDENCE_VARIANTS))
+                      "without the feet handover", later=[*FEET_CONFIDENCE_VARIANTS, *DIRECTION_VARIANTS])
 
 
 def feet_confidence(d: Path, indist: Path) -> str:
     """The feet confidence's ramps (``loso_eval.CONFIDENCE_R`` × ``CONFIDENCE_K``) against the default
     without it (:func:`ramp_table`)."""
     import loso_table as L
-    from loso_eval import FEET_CONFIDENCE_VARIANTS
+    from loso_eval import DIRECTION_VARIANTS, FEET_CONFIDENCE_VARIANTS
 
-    return ramp_table(d, indist, L.NO_FEET_CONFIDENCE, list(FEET_CONFIDENCE_VARIANTS), "feet_confidence", L.DEFAULT,
-                      "without the feet confidence")
+    return ramp_table(d, indist, L.NO_FEET_CONFIDENCE, list(FEET_CONFIDENCE_VARIANTS), "feet_confidence",
+                      L.NO_DIRECTION_CHECK, "without the feet confidence", later=list(DIRECTION_VARIANTS))
+
+
+def direction_check(d: Path, indist: Path) -> str:
+    """The direction check's settings (``loso_eval.DIRECTION_WINDOWS`` × ``DIRECTION_ANGLES`` ×
+    ``DIRECTION_STRAIGHT``) against the default without it (:func:`ramp_table`)."""
+    import loso_table as L
+    from loso_eval import DIRECTION_VARIANTS
+
+    def describe(v) -> list[str]:
+        return ["off", "", ""] if v is None else [f"±{v[0]:g} s", f"{v[1]:g}–{v[2]:g}°", f"{v[3]:g}–{v[4]:g}"]
+
+    return ramp_table(d, indist, L.NO_DIRECTION_CHECK, list(DIRECTION_VARIANTS), "direction_check", L.DEFAULT,
+                      "without the direction check", columns=("window", "angle ramp", "straightness ramp"),
+                      describe=describe)
+
+
+def _r_and_k(r) -> list[str]:
+    """The cells of a ramp ``(r0, r1, k0, k1)`` on R and log k (``None``: off)."""
+    return ["off", ""] if r is None else [f"{r[0]:g}–{r[1]:g}", f"{r[2]:g}–{r[3]:g}"]
 
 
 def ramp_table(d: Path, indist: Path, base: str, names: list[str], key: str, chosen: str, off: str,
-               later: list[str] = ()) -> str:
-    """A ramp ``(r0, r1, k0, k1)`` of the setting ``key`` measured on the candidates ``names`` against
+               later: list[str] = (), columns: tuple[str, ...] = ("R ramp", "log k ramp"), describe=_r_and_k) -> str:
+    """A ramp (by default ``(r0, r1, k0, k1)``: ``columns`` and ``describe``, the cells of a setting) of
+    the setting ``key`` measured on the candidates ``names`` against
     ``base`` (the default without it; ``chosen`` the one made default, in bold): per source the mean
     drift (% of path, clips ≥ 1 m) / the clips beyond lowest-joint + 1 point, and the Bandai test
     split in distribution; then, per held-out source, what ``scripts/choose_fusion.py``'s rule (the
@@ -520,15 +541,11 @@ def ramp_table(d: Path, indist: Path, base: str, names: list[str], key: str, cho
     def cells(n: str, sources) -> list[str]:
         return [f"{L.mean_pct(long[s], n):.2f} / {len(L.beyond_lowest_joint(long[s], n))}" for s in sources]
 
-    def ramps(n: str) -> list[str]:
-        r = VARIANTS[n][key]
-        return ["off", ""] if r is None else [f"{r[0]:g}–{r[1]:g}", f"{r[2]:g}–{r[3]:g}"]
-
     srcs = list(long)
     rows = []
     for n in sorted([base, *names], key=lambda n: choose_fusion.score(table_, srcs, n)):
         mark = (lambda x: f"**{x}**") if n == chosen else str
-        rows.append([*map(mark, ramps(n)), *cells(n, srcs), f"{choose_fusion.score(table_, srcs, n):.2f}",
+        rows.append([*map(mark, describe(VARIANTS[n][key])), *cells(n, srcs), f"{choose_fusion.score(table_, srcs, n):.2f}",
                      str(sum(len(L.beyond_lowest_joint(long[s], n)) for s in srcs)), f(bandai[n], 2)])
     picks = choose_fusion.held_out_choices({s: {c: v for c, v in row.items() if c not in later}
                                             for s, row in table_.items()}, bandai)
@@ -540,7 +557,7 @@ def ramp_table(d: Path, indist: Path, base: str, names: list[str], key: str, cho
             totals[k].append((L.mean_pct(long[s], n), len(L.beyond_lowest_joint(long[s], n))))
     held.append(["**mean / all clips**", "", *(f"{np.mean([t[0] for t in v]):.2f} / {sum(t[1] for t in v)}"
                                               for v in totals.values())])
-    return (table(["R ramp", "log k ramp", *srcs, "mean of the sources", "clips > lowest-joint + 1 pt",
+    return (table([*columns, *srcs, "mean of the sources", "clips > lowest-joint + 1 pt",
                    "Bandai test in distribution, cm at 5 m"], rows)
             + "\n\n" + table(["held-out source", "chosen on the others", "there: % / clips > lowest-joint + 1 pt",
                                 off], held))

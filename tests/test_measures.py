@@ -33,15 +33,17 @@ def test_the_tables_default_is_the_fusions_default():
     """docs/results.md reports the default by the name ``loso_table.DEFAULT``, which
     ``scripts/loso_eval.py`` fuses with explicit settings (``VARIANTS``): those must be
     :func:`stride.prediction.fusion.fuse`'s defaults, or the tables describe another fusion.  The
-    named steps before it (``NO_FEET_CONFIDENCE``, ``DEFAULT_FEET``) differ from it only by the step
-    they name."""
+    named steps before it (``NO_DIRECTION_CHECK``, ``NO_FEET_CONFIDENCE``, ``DEFAULT_FEET``) differ from
+    it only by the steps they name."""
     import loso_eval
     import loso_table
 
     assert loso_eval.settings_key(loso_eval.VARIANTS[loso_table.DEFAULT]) == loso_eval.settings_key({})
     default = loso_eval.VARIANTS[loso_table.DEFAULT]
-    assert loso_eval.VARIANTS[loso_table.NO_FEET_CONFIDENCE] == {**default, "feet_confidence": None}
-    assert loso_eval.VARIANTS[loso_table.DEFAULT_FEET] == {**default, "feet_confidence": None, "still_standing": None}
+    before = {**default, "direction_check": None}
+    assert loso_eval.VARIANTS[loso_table.NO_DIRECTION_CHECK] == before
+    assert loso_eval.VARIANTS[loso_table.NO_FEET_CONFIDENCE] == {**before, "feet_confidence": None}
+    assert loso_eval.VARIANTS[loso_table.DEFAULT_FEET] == {**before, "feet_confidence": None, "still_standing": None}
 
 
 def test_the_worst_second_finds_where_the_error_grows():

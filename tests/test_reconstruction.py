@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from stride import skeleton as sk
+from stride.evaluation import metrics as M
 from stride.features import load_clip
 from stride.io import read_bvh, write_bvh
 from stride.prediction.core import (Runner, apply_to_motion, predict, predict_files, save_trajectory,
@@ -219,6 +220,30 @@ def test_speed_scale_measures_the_network_against_the_feet():
     assert np.all(local[:150] < 0.7) and np.allclose(local[-50:], 1.0)  # no stance nearby: the prior, k = 1
 
 
+def test_direction_confidence_trusts_feet_that_walk_straight_where_the_network_turns_away():
+    """``direction_confidence``: 0 where the network heads where the feet do, the angle's ramp (20–40°)
+    where it turns away from feet walking straight, 0 where the feet zigzag (a spin, a shuffle) or
+    hardly move, or the foot is in the air."""
+    from stride.prediction.fusion import direction_confidence
+
+    frames, fps = 300, 100.0
+    lock = np.tile([1.0, 0.0], (frames, 1))  # cm/frame, straight along +x
+    support = np.zeros(frames, dtype=int)
+    turned = lambda deg: np.tile([np.cos(np.radians(deg)), np.sin(np.radians(deg))], (frames, 1))  # noqa: E731
+    check = (0.5, 20.0, 40.0, 0.5, 0.8)
+    np.testing.assert_allclose(direction_confidence(lock, support, turned(0.0), fps, *check), 0.0)
+    np.testing.assert_allclose(direction_confidence(lock, support, turned(30.0), fps, *check), 0.5)
+    np.testing.assert_allclose(direction_confidence(lock, support, turned(-90.0), fps, *check), 1.0)
+    zigzag = lock * np.where(np.arange(frames) % 2, 1.0, -0.8)[:, None]  # back and forth: straightness 1/9
+    np.testing.assert_allclose(direction_confidence(zigzag, support, turned(90.0), fps, *check), 0.0)
+    still = 0.01 * lock  # 1 cm over ±0.5 s: under DIRECTION_MIN_CM
+    np.testing.assert_allclose(direction_confidence(still, support, turned(90.0), fps, *check), 0.0)
+    air = np.full(frames, -1)
+    np.testing.assert_allclose(direction_confidence(lock, air, turned(90.0), fps, *check), 0.0)
+    with pytest.raises(ValueError, match="deg0 < deg1"):
+        direction_confidence(lock, support, turned(90.0), fps, 0.5, 40.0, 20.0, 0.5, 0.8)
+
+
 def test_fusion_with_learned_contacts(samples, tiny_model):
     """Fusion reads ``contact_prob``: none down = the network's path; the reference contacts
     with full weight = foot locking on them (close to the truth, with either lock; the
@@ -231,8 +256,10 @@ def test_fusion_with_learned_contacts(samples, tiny_model):
     clip = raw.clip
     path = np.linalg.norm(np.diff(clip.com[:, [0, 2]], axis=0), axis=1).sum()
     end_error = lambda t: np.linalg.norm((t.com[-1] - t.com[0] - clip.com[-1] + clip.com[0])[[0, 2]])  # noqa: E731
-    # (the feet confidence, off here, gives a far and slow network's flights to the feet: tested below)
-    none = fuse(dataclasses.replace(raw, contact_prob=np.zeros((clip.n_frames, 2))), calibrate_s=0, feet_confidence=None)
+    # (the feet confidence and the direction check, off here, give a far and slow network's flights, and
+    # a network heading away from the feet, to the feet: tested below)
+    none = fuse(dataclasses.replace(raw, contact_prob=np.zeros((clip.n_frames, 2))), calibrate_s=0, feet_confidence=None,
+                direction_check=None)
     np.testing.assert_allclose(none.pelvis[:, [0, 2]], raw.pelvis[:, [0, 2]], atol=1e-9)  # height: floor clamp
     truth = dataclasses.replace(raw, contact_prob=foot_contacts(clip.joints, clip.fps).astype(float))
     locked = fuse(truth, stance_weight=1.0, calibrate_s=0, still_point=None, bridge_flights=False, lock="v1")
@@ -336,10 +363,12 @@ def test_live_fusion_switches_on_the_streams_disagreement(samples):
         expected = fuse(raw, switch=None) if low else fuse(raw, learned=False, stance_weight=1.0)
         np.testing.assert_array_equal(fuse(raw).com, expected.com)
         assert np.abs(com - expected.com).max() < 2.0  # cm (measured 0.4 and 0.8)
-    neither = fuse(raw, switch=None, stance_handover=None).com  # the network's contacts and still points
+    neither = fuse(raw, switch=None, stance_handover=None, direction_check=None).com  # the network's contacts
     assert np.abs(neither - expected.com).max() > 100.0  # the switch and the stance handover matter there
-    handover = fuse(raw, switch=None).com  # R ≈ 2: single stance is the feet's alone
-    assert np.abs(handover - expected.com).max() < 20.0  # the handover alone mends most of it (measured 10.7)
+    handover = fuse(raw, switch=None, direction_check=None)  # R ≈ 2: single stance is the feet's alone
+    assert np.abs(handover.com - expected.com).max() < 20.0  # the handover alone mends most of it (measured 10.7)
+    # the direction check trusts the feet where a network walks the other way (measured 8.6 → 6.1 %)
+    assert M.end_drift(fuse(raw, switch=None).com, clip.com)[1] < M.end_drift(handover.com, clip.com)[1] - 1.0
 
 
 def test_live_fusion_needs_a_contact_head(tiny_model):

@@ -38,7 +38,10 @@ planted foot is reliable on every rig (stance is rig-independent by nature).  Pe
    moves faster than the network does (log k of :func:`clip_speed_ratio`): feet that creep read
    short, so feet that read long are trusted.  On the same evidence the **feet confidence**
    (:data:`FEET_CONFIDENCE`) keeps c_t from falling below a floor: the network's contact
-   probability is no better than its velocity on a source it has not seen.
+   probability is no better than its velocity on a source it has not seen.  The **direction check**
+   (:data:`DIRECTION_CHECK`) raises c_t the same way, per frame, where the network heads tens of
+   degrees away from planted feet that walk straight (:func:`direction_confidence`): the turns of
+   a source it has not seen.
 8. **Per-clip switch**: where R exceeds r0 of :data:`SWITCH`, the network has not seen this source
    and its contacts mislead too; the result hands over, up to R = r1, to the same fusion with the
    pose-based contacts at full stance weight (:func:`switch_weight`).  Live, R is the stream's so far.
@@ -153,6 +156,15 @@ feet still get ν.  ``None``: off.  Chosen across sources by leave one source ou
 source means 5.32 → 5.23 % (held out, chosen without the source: 5.29 %), LAFAN1 2.22 → 1.95 %, the
 clips ending more than 1 point beyond lowest-joint locking 25 → 21 of 240, the Bandai test split
 6.92 cm after 5 m either way."""
+DIRECTION_CHECK = (0.5, 20.0, 40.0, 0.5, 0.8)
+"""``(window_s, deg0, deg1, straight0, straight1)`` of :func:`direction_confidence`: where the network
+heads 20–40° or more away from planted feet that walk at least half straight over ±0.5 s, c_t is at
+least the confidence it gives; ``None``: off.  Chosen across sources by leave one source out among
+eighteen settings (docs/results.md, "The direction check"): the clips ending more than 1 point beyond
+lowest-joint locking 21 → 19 of 240 (LAFAN1's sharp turns: `fight1_subject3_walk` 7.95 → 4.32 %),
+LAFAN1 1.95 → 1.90 %, the mean of the source means 5.23 → 5.22 %, no source worse, the Bandai test
+split 6.92 cm after 5 m either way."""
+DIRECTION_MIN_CM = 5.0  # the feet must move this far within the window for their direction to count
 
 
 def _long_runs(x: np.ndarray, min_len: int) -> np.ndarray:
@@ -275,6 +287,36 @@ def still_standing_frames(traj, pose_lock, max_speed_cm_s: float, standing_frame
     if traj.contact_prob is None:
         return still
     return still & (traj.contact_prob <= 0.5).all(axis=1)  # only where the network calls it a flight
+
+
+def direction_confidence(lock_step: np.ndarray, support: np.ndarray, net_step: np.ndarray, fps: float,
+                         window_s: float, deg0: float, deg1: float, straight0: float, straight1: float) -> np.ndarray:
+    """Per-frame confidence (F,) in the feet where the network heads elsewhere than they do.
+
+    Over the supported frames within ``window_s`` of t, let D_lock and D_net be the sums of the
+    lock's and the network's root steps: the confidence is ramp(angle(D_net, D_lock); ``deg0``,
+    ``deg1``) · ramp(|D_lock| / Σ |d_lock|; ``straight0``, ``straight1``), and 0 where |D_lock| is
+    under :data:`DIRECTION_MIN_CM`.  Planted feet that walk straight know the direction of travel on
+    any rig; a network that turns away from them by tens of degrees is lost (the turns of a source it
+    has not seen), while a network in its own distribution heads where they do, even where the feet
+    creep.  Feet that zigzag (spins, pivots, shuffling) are not trusted on direction.
+
+    Args:
+        lock_step, net_step: ``(F, 2)`` horizontal root steps, cm/frame.
+        support: ``(F,)`` supporting joint of the lock, -1 in flight.
+    """
+    if not (window_s > 0 and deg0 < deg1 and straight0 < straight1):
+        raise ValueError("direction_check must be (window_s, deg0, deg1, straight0, straight1) with window_s > 0, "
+                         f"deg0 < deg1 and straight0 < straight1, got {(window_s, deg0, deg1, straight0, straight1)!r}")
+    half = max(1, round(window_s * fps))
+    stance = (support >= 0).astype(float)
+    a = np.stack([_window_sums(stance * lock_step[:, i], half) for i in (0, 1)], axis=1)
+    b = np.stack([_window_sums(stance * net_step[:, i], half) for i in (0, 1)], axis=1)
+    angle = np.degrees(np.abs(np.arctan2(b[:, 0] * a[:, 1] - b[:, 1] * a[:, 0], (a * b).sum(axis=1))))
+    moved = np.linalg.norm(a, axis=1)
+    straight = moved / np.maximum(_window_sums(stance * np.linalg.norm(lock_step, axis=1), half), 1e-9)
+    ramp = lambda x, x0, x1: np.clip((x - x0) / max(x1 - x0, 1e-9), 0.0, 1.0)  # noqa: E731
+    return np.where(moved > DIRECTION_MIN_CM, ramp(angle, deg0, deg1) * ramp(straight, straight0, straight1), 0.0)
 
 
 def feet_weight(disagreement: float, feet_speed: float, ramp, name: str = "feet_handover") -> float:
@@ -414,7 +456,8 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
          pose_lock=None, stance_handover: tuple[float, float] | None = STANCE_HANDOVER,
          feet_handover: tuple[float, float, float, float] | None = FEET_HANDOVER, feet_speed: float | None = None,
          still_standing: float | None = STILL_STANDING,
-         feet_confidence: tuple[float, float, float, float] | None = FEET_CONFIDENCE):
+         feet_confidence: tuple[float, float, float, float] | None = FEET_CONFIDENCE,
+         direction_check: tuple[float, float, float, float, float] | None = DIRECTION_CHECK):
     """Blend a network :class:`~stride.prediction.core.Trajectory` with foot locking.
 
     Args:
@@ -472,6 +515,9 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
         feet_confidence: ``(r0, r1, k0, k1)`` (:data:`FEET_CONFIDENCE`): with the learned contacts,
             the confidence c_t in a supporting foot is at least :func:`feet_weight` of R and log k on
             this ramp; ``None``: off.
+        direction_check: ``(window_s, deg0, deg1, straight0, straight1)`` (:data:`DIRECTION_CHECK`):
+            with the learned contacts, c_t is also at least :func:`direction_confidence` of the
+            pose-based lock and the network's steps; ``None``: off.
     Returns a new Trajectory (pelvis and CM replaced; uncertainty and contacts kept).
     """
     if standing_lock not in STANDING_LOCKS:
@@ -481,13 +527,16 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
                     tolerance=tolerance, still_point=still_point, guide_tolerance=guide_tolerance,
                     bridge_flights=bridge_flights, lock=lock, standing_lock=standing_lock, distrust=distrust)
     switching = switch is not None and learned and traj.contact_prob is not None
+    checking = direction_check is not None and learned and traj.contact_prob is not None
+    if checking and (np.isscalar(direction_check) or len(direction_check) != 5):
+        raise ValueError(f"direction_check must be (window_s, deg0, deg1, straight0, straight1), got {direction_check!r}")
     if still_standing is not None and (isinstance(still_standing, bool) or not isinstance(still_standing, numbers.Real)
                                        or not still_standing > 0):
         raise ValueError(f"still_standing must be a speed in cm/s above 0 (or None: off), got {still_standing!r}")
     need_r = disagreement is None and (switching or stance_handover is not None or feet_handover is not None
                                        or feet_confidence is not None)
     need_k = (feet_handover is not None or feet_confidence is not None) and feet_speed is None
-    if (need_r or need_k or still_standing is not None) and pose_lock is None:
+    if (need_r or need_k or still_standing is not None or checking) and pose_lock is None:
         pose_lock = foot_support(traj, learned=False)
     if still_standing is not None:
         settings["also_standing"] = still_standing_frames(traj, pose_lock, still_standing, standing_frames)
@@ -499,6 +548,9 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
     settings["handover"] = handover_weight(disagreement, stance_handover, feet_handover, feet_speed)
     if feet_confidence is not None:
         settings["confidence_floor"] = feet_weight(disagreement, feet_speed, feet_confidence, "feet_confidence")
+    if checking:
+        lost = direction_confidence(pose_lock[1], pose_lock[0], pelvis_steps(traj), traj.clip.fps, *direction_check)
+        settings["confidence_floor"] = np.maximum(settings.get("confidence_floor", 0.0), lost)
     if lam == 0.0:
         return _fuse_once(traj, **settings)
     pose = _fuse_once(traj, **{**settings, "learned": False, "stance_weight": 1.0, "confidence_floor": 0.0},
@@ -521,7 +573,8 @@ def _fuse_once(traj, stance_weight, flight_weight, smooth_frames, standing_frame
                handover, also_standing=None, support=None, confidence_floor=0.0):
     """One fusion with the given settings (those of :func:`fuse`, without the switch; ``handover``: μ
     of :data:`STANCE_HANDOVER`; ``also_standing``: ``(F,)`` frames standing whatever the contacts say,
-    :func:`still_standing_frames`; ``confidence_floor``: ν of :data:`FEET_CONFIDENCE`); ``support``:
+    :func:`still_standing_frames`; ``confidence_floor``: the least c_t, ν of :data:`FEET_CONFIDENCE` or
+    ``(F,)`` with the direction check); ``support``:
     :func:`foot_support` ``(traj, learned, lock)`` if already computed."""
     if still_point not in (None, False, "network", "calibrated"):
         raise ValueError(f"still_point must be 'network', 'calibrated' or None, got {still_point!r}")
@@ -562,8 +615,9 @@ def _fuse_once(traj, stance_weight, flight_weight, smooth_frames, standing_frame
 
 def _stance_confidence(prob, support, net_step, lock_step, distrust, fps, floor=0.0) -> np.ndarray:
     """``(F,)`` confidence c_t in the supporting foot: from the learned contact probability ``prob``
-    ``(F, 2)`` of its foot (1 without one), at least ``floor`` (:data:`FEET_CONFIDENCE`), raised by
-    ``distrust`` (:func:`disagreement_confidence`)."""
+    ``(F, 2)`` of its foot (1 without one), at least ``floor`` (a number or ``(F,)``:
+    :data:`FEET_CONFIDENCE`, :data:`DIRECTION_CHECK`), raised by ``distrust``
+    (:func:`disagreement_confidence`)."""
     if prob is None:
         confidence = np.ones(len(support))
     else:
