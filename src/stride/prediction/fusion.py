@@ -520,19 +520,14 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
             pose-based lock and the network's steps; ``None``: off.
     Returns a new Trajectory (pelvis and CM replaced; uncertainty and contacts kept).
     """
-    if standing_lock not in STANDING_LOCKS:
-        raise ValueError(f"standing_lock must be one of {STANDING_LOCKS}, got {standing_lock!r}")
+    _check_settings(standing_lock, still_standing, direction_check)
     settings = dict(stance_weight=stance_weight, flight_weight=flight_weight, smooth_frames=smooth_frames,
                     standing_frames=standing_frames, learned=learned, calibrate_s=calibrate_s, lock_bias=lock_bias,
                     tolerance=tolerance, still_point=still_point, guide_tolerance=guide_tolerance,
                     bridge_flights=bridge_flights, lock=lock, standing_lock=standing_lock, distrust=distrust)
-    switching = switch is not None and learned and traj.contact_prob is not None
-    checking = direction_check is not None and learned and traj.contact_prob is not None
-    if checking and (np.isscalar(direction_check) or len(direction_check) != 5):
-        raise ValueError(f"direction_check must be (window_s, deg0, deg1, straight0, straight1), got {direction_check!r}")
-    if still_standing is not None and (isinstance(still_standing, bool) or not isinstance(still_standing, numbers.Real)
-                                       or not still_standing > 0):
-        raise ValueError(f"still_standing must be a speed in cm/s above 0 (or None: off), got {still_standing!r}")
+    own_contacts = learned and traj.contact_prob is not None
+    switching = switch is not None and own_contacts
+    checking = direction_check is not None and own_contacts
     need_r = disagreement is None and (switching or stance_handover is not None or feet_handover is not None
                                        or feet_confidence is not None)
     need_k = (feet_handover is not None or feet_confidence is not None) and feet_speed is None
@@ -544,17 +539,42 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
         disagreement = clip_disagreement(traj, pose_lock)
     if need_k:
         feet_speed = clip_speed_ratio(traj, pose_lock)
-    lam = switch_weight(disagreement, switch) if switching else 0.0
     settings["handover"] = handover_weight(disagreement, stance_handover, feet_handover, feet_speed)
-    if feet_confidence is not None:
-        settings["confidence_floor"] = feet_weight(disagreement, feet_speed, feet_confidence, "feet_confidence")
-    if checking:
-        lost = direction_confidence(pose_lock[1], pose_lock[0], pelvis_steps(traj), traj.clip.fps, *direction_check)
-        settings["confidence_floor"] = np.maximum(settings.get("confidence_floor", 0.0), lost)
+    settings["confidence_floor"] = _confidence_floor(traj, pose_lock, disagreement, feet_speed, feet_confidence,
+                                                     direction_check if checking else None)
+    lam = switch_weight(disagreement, switch) if switching else 0.0
+    return _switched(traj, settings, lam, pose_lock if lock == "relative" else None)
+
+
+def _check_settings(standing_lock, still_standing, direction_check) -> None:
+    """ValueError for the settings of :func:`fuse` that its steps do not check themselves."""
+    if standing_lock not in STANDING_LOCKS:
+        raise ValueError(f"standing_lock must be one of {STANDING_LOCKS}, got {standing_lock!r}")
+    if still_standing is not None and (isinstance(still_standing, bool) or not isinstance(still_standing, numbers.Real)
+                                       or not still_standing > 0):
+        raise ValueError(f"still_standing must be a speed in cm/s above 0 (or None: off), got {still_standing!r}")
+    if direction_check is not None and (np.isscalar(direction_check) or len(direction_check) != 5):
+        raise ValueError(f"direction_check must be (window_s, deg0, deg1, straight0, straight1), got {direction_check!r}")
+
+
+def _confidence_floor(traj, pose_lock, disagreement, feet_speed, feet_confidence, direction_check):
+    """The least c_t of :func:`fuse`'s own fusion: ν of :data:`FEET_CONFIDENCE` (a number) and, with
+    ``direction_check``, :func:`direction_confidence` per frame (then ``(F,)``)."""
+    floor = 0.0 if feet_confidence is None else feet_weight(disagreement, feet_speed, feet_confidence, "feet_confidence")
+    if direction_check is None:
+        return floor
+    lost = direction_confidence(pose_lock[1], pose_lock[0], pelvis_steps(traj), traj.clip.fps, *direction_check)
+    return np.maximum(floor, lost)
+
+
+def _switched(traj, settings: dict, lam: float, pose_support):
+    """The per-clip switch: (1 − λ) · the fusion with ``settings`` + λ · the same with the pose-based
+    contacts at full stance weight (``pose_support``: :func:`foot_support` without the learned contacts,
+    if already computed)."""
     if lam == 0.0:
         return _fuse_once(traj, **settings)
     pose = _fuse_once(traj, **{**settings, "learned": False, "stance_weight": 1.0, "confidence_floor": 0.0},
-                      support=pose_lock if lock == "relative" else None)
+                      support=pose_support)
     if lam == 1.0:
         return pose
     own = _fuse_once(traj, **settings)
