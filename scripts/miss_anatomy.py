@@ -37,12 +37,12 @@ def worst_second(err: np.ndarray, frames: int) -> tuple[int, float]:
     return start, float(growth[start] / max(along[-1], 1e-9))
 
 
-def anatomy(row: dict) -> dict:
-    """The figures of one stored clip (see the module doc)."""
+def anatomy(row: dict, fused) -> dict:
+    """The figures of one stored clip (see the module doc); ``fused``: the default on it."""
     traj = row["traj"]
     clip = traj.clip
     ref = clip.com[:, [0, 2]]
-    paths = {"default": fuse(traj).com[:, [0, 2]], "lowest-joint": predict_method(clip, "lowest-joint").com[:, [0, 2]],
+    paths = {"default": fused.com[:, [0, 2]], "lowest-joint": predict_method(clip, "lowest-joint").com[:, [0, 2]],
              "network": traj.com[:, [0, 2]]}
     err = {k: p - ref for k, p in paths.items()}
     second = round(clip.fps)
@@ -68,11 +68,12 @@ def main(argv: list[str] | None = None) -> int:
         for row in run["clips"]:
             if row["path_cm"] < L.LONG_CM:
                 continue
-            own = kept_metrics(fuse(row["traj"]), row["traj"].clip)["end_drift_pct"]
+            fused = fuse(row["traj"])
+            own = kept_metrics(fused, row["traj"].clip)["end_drift_pct"]
             lowest = row["lowest-joint"]["end_drift_pct"]
             if own <= lowest + L.PCT_MARGIN:
                 continue
-            x = anatomy(row)
+            x = anatomy(row, fused)
             misses += 1
             lucky += x["max_lowest"] > x["max_default"]
             burst += x["share"] > 0.5
