@@ -20,10 +20,16 @@ from stride.evaluation import metrics as M
 from stride.evaluation.report import STATIONARY
 from stride.nn.dataset import labels_from_name
 from stride.features import load_clip
-from stride.feet.footlock import foot_locking
+from stride.feet.footlock import foot_locking_v1
 from stride.prediction.fusion import foot_support, fuse
 from stride.prediction.core import Runner, Trajectory, predict_clip
 
+SWEEP_BASE = {"lock": "v1", "standing_lock": "lock", "lock_bias": 1.0, "still_point": "network", "guide_tolerance": 0.0,
+              "switch": None, "stance_handover": None, "feet_handover": None, "still_standing": None,
+              "feet_confidence": None, "direction_check": None}
+"""The fusion's defaults when this sweep was made (issue 8), stated so that the table stays the one it
+chose from: the v1 lock, no lock bias, the still point by the network's own velocity, and none of the
+later steps (docs/results.md, "Leave one source out", chose those)."""
 OFF = {"calibrate_s": 0, "still_point": None, "bridge_flights": False}
 SETTINGS = [
     ("network alone", None, {}),
@@ -38,7 +44,8 @@ SETTINGS = [
     ("default, calibration tolerance 5 %", 0.9, {"tolerance": 0.05}),
     ("default, pose-based contacts", 0.9, {"learned": False}),
 ]
-"""(label, stance weight or None for the network alone, other fuse() arguments; the rest default)."""
+"""(label, stance weight or None for the network alone, other fuse() arguments; the rest
+:data:`SWEEP_BASE`, then fuse()'s defaults)."""
 
 
 def score(traj: Trajectory, clip) -> dict:
@@ -93,11 +100,11 @@ def main() -> None:
             if which == "rigs" and path < 100:
                 continue
             base = predict_clip(clip, runner, step=8)
-            lock = foot_locking(clip.joints - clip.joints[:, :1], clip.fps, floor=clip.floor, start=clip.joints[0, 0])
+            lock = foot_locking_v1(clip.joints - clip.joints[:, :1], clip.fps, floor=clip.floor, start=clip.joints[0, 0])
             trajs = {"foot-locking": Trajectory(com=lock + clip.com_offset, pelvis=lock, uncertainty=base.uncertainty,
                                                 fps=clip.fps, clip=clip)}
             for label, w, kw in SETTINGS:
-                trajs[label] = base if w is None else fuse(base, stance_weight=w, **kw)
+                trajs[label] = base if w is None else fuse(base, stance_weight=w, **{**SWEEP_BASE, **kw})
             idle = labels_from_name(f.name)[0] in STATIONARY
             for label, t in trajs.items():
                 r = score(t, clip)
