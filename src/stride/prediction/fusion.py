@@ -176,10 +176,15 @@ def _long_runs(x: np.ndarray, min_len: int) -> np.ndarray:
 
 
 def _window_sums(x: np.ndarray, half: int) -> np.ndarray:
-    """Sum of ``x`` (F,) over frames t - half .. t + half (cut at the ends)."""
-    c = np.concatenate([[0.0], np.cumsum(x)])
+    """Sum of ``x`` ``(F,)`` or ``(F, k)`` over frames t - half .. t + half (cut at the ends)."""
+    c = np.concatenate([np.zeros((1,) + x.shape[1:]), np.cumsum(x, axis=0)])
     t = np.arange(len(x))
     return c[np.minimum(t + half + 1, len(x))] - c[np.maximum(t - half, 0)]
+
+
+def _ramp(x, x0: float, x1: float):
+    """0 up to ``x0``, 1 from ``x1``, linear between (``x`` a number or an array)."""
+    return np.clip((x - x0) / max(x1 - x0, 1e-9), 0.0, 1.0)
 
 
 def speed_scale(lock_step: np.ndarray, net_step: np.ndarray, weight: np.ndarray, fps: float,
@@ -310,13 +315,12 @@ def direction_confidence(lock_step: np.ndarray, support: np.ndarray, net_step: n
                          f"deg0 < deg1 and straight0 < straight1, got {(window_s, deg0, deg1, straight0, straight1)!r}")
     half = max(1, round(window_s * fps))
     stance = (support >= 0).astype(float)
-    a = np.stack([_window_sums(stance * lock_step[:, i], half) for i in (0, 1)], axis=1)
-    b = np.stack([_window_sums(stance * net_step[:, i], half) for i in (0, 1)], axis=1)
+    a = _window_sums(stance[:, None] * lock_step, half)
+    b = _window_sums(stance[:, None] * net_step, half)
     angle = np.degrees(np.abs(np.arctan2(b[:, 0] * a[:, 1] - b[:, 1] * a[:, 0], (a * b).sum(axis=1))))
     moved = np.linalg.norm(a, axis=1)
     straight = moved / np.maximum(_window_sums(stance * np.linalg.norm(lock_step, axis=1), half), 1e-9)
-    ramp = lambda x, x0, x1: np.clip((x - x0) / max(x1 - x0, 1e-9), 0.0, 1.0)  # noqa: E731
-    return np.where(moved > DIRECTION_MIN_CM, ramp(angle, deg0, deg1) * ramp(straight, straight0, straight1), 0.0)
+    return np.where(moved > DIRECTION_MIN_CM, _ramp(angle, deg0, deg1) * _ramp(straight, straight0, straight1), 0.0)
 
 
 def feet_weight(disagreement: float, feet_speed: float, ramp, name: str = "feet_handover") -> float:
@@ -370,7 +374,7 @@ def disagreement_confidence(net_step: np.ndarray, lock_step: np.ndarray, stance:
     k = max(1, round(window_s * fps))
     off = _window_sums(np.linalg.norm(net_step - lock_step, axis=1) * stance, k)
     ref = _window_sums(np.linalg.norm(lock_step, axis=1) * stance, k)
-    return np.clip((off / (ref + prior_cm) - r0) / max(r1 - r0, 1e-9), 0.0, 1.0)
+    return _ramp(off / (ref + prior_cm), r0, r1)
 
 
 def still_point_steps(rel: np.ndarray, support: np.ndarray, net_step: np.ndarray,
@@ -643,7 +647,7 @@ def _stance_confidence(prob, support, net_step, lock_step, distrust, fps, floor=
     else:
         foot = np.where(np.isin(support, (LEFT_ANKLE, LEFT_TOE)), 0, 1)
         p = prob[np.arange(len(support)), foot]
-        confidence = np.maximum(np.clip((p - CONFIDENT[0]) / (CONFIDENT[1] - CONFIDENT[0]), 0.0, 1.0), floor)
+        confidence = np.maximum(_ramp(p, *CONFIDENT), floor)
     if distrust is not None:  # where the network disagrees with the planted feet, the feet decide
         confidence = np.maximum(confidence, disagreement_confidence(net_step, lock_step, support >= 0, fps,
                                                                     *distrust[:2], *distrust[2:3]))
