@@ -544,9 +544,10 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
     if need_k:
         feet_speed = clip_speed_ratio(traj, pose_lock)
     settings["handover"] = handover_weight(disagreement, stance_handover, feet_handover, feet_speed)
-    settings["confidence_floor"] = _confidence_floor(traj, pose_lock, disagreement, feet_speed, feet_confidence,
-                                                     direction_check if checking else None)
     lam = switch_weight(disagreement, switch) if switching else 0.0
+    if lam < 1.0:  # the pose-contact fusion, all there is at λ = 1, has no floor
+        settings["confidence_floor"] = _confidence_floor(traj, pose_lock, disagreement, feet_speed, feet_confidence,
+                                                         direction_check if checking else None)
     return _switched(traj, settings, lam, pose_lock if lock == "relative" else None)
 
 
