@@ -20,10 +20,10 @@ import torch
 
 from stride import skeleton as sk
 from stride.nn.dataset import Cache, prepare
-from stride.features import frame_arrays, load_clip, window_inputs
+from stride.features import frame_arrays, heading_frame_windows, load_clip, window_inputs
 from stride.nn.model import (CNN, MODELS_DIR, SHIPPED, Network, UNet, conv_macs, count_parameters, load_checkpoint,
                           load_matching, load_network, resolve_model_path)
-from stride.nn.train import RIG_RANGES, augment_pose, make_batch, train
+from stride.nn.train import RIG_RANGES, augment_pose, make_batch, train, warped_windows
 from stride.skeleton import PARENTS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -165,6 +165,35 @@ def test_make_batch_contacts_follow_mirroring(cache):
                                 np.random.default_rng(0), contacts=c.contacts)
     flipped = (mirrored != labels).any(axis=(1, 2))
     np.testing.assert_array_equal(mirrored[flipped], labels[flipped][..., ::-1])
+
+
+def test_time_warp_plays_windows_faster_and_slower(cache):
+    """Speed 1 is the window itself; speed 2 is every second frame, with steps of two frames; a
+    window near its clip's end is slowed so it stays inside the clip."""
+    c = Cache.load(cache)
+    clip = c.clips()[0]
+    starts = np.array([clip["start"] + 1, clip["start"] + 40, clip["start"] + clip["frames"] - 64])
+    x1, y1, l1 = make_batch(c.arrays, "cm", starts, 64, "absolute", contacts=c.contacts)
+    pose, step, height, frames = warped_windows(c.arrays, "cm", starts, 64, np.ones(3), c.clip_bounds)
+    x, y = heading_frame_windows(pose, step, height, c.arrays["heading"][starts])
+    np.testing.assert_allclose(x, x1, atol=1e-6)
+    np.testing.assert_allclose(y, y1, atol=1e-6)
+    pose, step, height, frames = warped_windows(c.arrays, "cm", starts, 64, np.full(3, 2.0), c.clip_bounds)
+    cm = c.arrays["cm"]
+    idx = starts[1] + 2 * np.arange(64)
+    np.testing.assert_allclose(pose[1], c.arrays["pose"][idx], atol=1e-6)
+    np.testing.assert_allclose(step[1], cm[idx] - cm[idx - 2], atol=1e-6)  # two frames' motion per step
+    assert np.abs(step[1, :, [0, 2]]).sum() > 1.5 * np.abs(cm[idx] - cm[idx - 1])[:, [0, 2]].sum()
+    np.testing.assert_array_equal(frames[1], idx)
+    assert frames[0, 0] == starts[0] and frames[2].max() <= clip["start"] + clip["frames"] - 1  # slowed inside
+    np.testing.assert_allclose(step[0, 0], cm[starts[0]] - cm[starts[0] - 1], atol=1e-6)  # not before frame 0
+    pose, step, _, _ = warped_windows(c.arrays, "cm", starts, 64, np.full(3, 0.5), c.clip_bounds)
+    np.testing.assert_allclose(pose[1, 1], 0.5 * (c.arrays["pose"][starts[1]] + c.arrays["pose"][starts[1] + 1]),
+                               atol=1e-6)
+    x, y, labels = make_batch(c.arrays, "cm", starts, 64, "absolute", {"time_warp": 0.25},
+                              np.random.default_rng(0), contacts=c.contacts, bounds=c.clip_bounds)
+    assert x.shape == x1.shape and y.shape == y1.shape and labels.shape == l1.shape
+    assert not np.allclose(y, y1)
 
 
 # ----------------------------------------------------------------------------------------

@@ -230,14 +230,24 @@ def window_batch(pose: np.ndarray, heading: np.ndarray, track: np.ndarray, start
         0 at a clip's first frame is avoided by the caller) and its absolute height (or
         vertical displacement).  All / leg length, per frame at the clip's rate.
     """
+    idx = starts[:, None] + np.arange(window)[None, :]  # (B, T)
+    d = track[idx] - track[np.maximum(idx - 1, 0)]  # (B, T, 3) per-frame displacement
+    return heading_frame_windows(pose[idx], d, track[idx, 1], heading[starts], vertical, yaw, mirror)
+
+
+def heading_frame_windows(pose: np.ndarray, step: np.ndarray, height: np.ndarray, theta: np.ndarray,
+                          vertical: str = "absolute", yaw: np.ndarray | None = None,
+                          mirror: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`window_batch` on windows already gathered: ``pose`` ``(B, T, 19, 3)``, the track
+    point's ``step`` ``(B, T, 3)`` into each frame and ``height`` ``(B, T)``, ``theta`` ``(B,)`` the
+    heading of each window's first frame (radians).  Returns ``(x, y)`` as there."""
     if vertical not in VERTICALS:
         raise ValueError(f"vertical must be one of {VERTICALS}, got {vertical!r}")
-    idx = starts[:, None] + np.arange(window)[None, :]  # (B, T)
-    theta = heading[starts].astype(np.float64)
+    theta = np.asarray(theta, dtype=np.float64)
     if yaw is not None:
         theta = theta + yaw
-    p = pose[idx]  # (B, T, 19, 3)
-    px, py, pz = p[..., 0], p[..., 1], p[..., 2]
+    B, T = pose.shape[:2]
+    px, py, pz = pose[..., 0], pose[..., 1], pose[..., 2]
     fwd, lat = to_heading_frame(px, pz, theta[:, None, None])
     if mirror is not None:
         m = mirror[:, None, None]
@@ -245,14 +255,11 @@ def window_batch(pose: np.ndarray, heading: np.ndarray, track: np.ndarray, start
         lat = np.where(m, -lat[..., perm], lat)
         py = np.where(m, py[..., perm], py)
         fwd = np.where(m, fwd[..., perm], fwd)
-    x = np.stack([lat, py, fwd], axis=-1).reshape(len(starts), window, -1)
-
-    prev = np.maximum(idx - 1, 0)
-    d = track[idx] - track[prev]  # (B, T, 3) per-frame displacement
-    y_fwd, y_lat = to_heading_frame(d[..., 0], d[..., 2], theta[:, None])
+    x = np.stack([lat, py, fwd], axis=-1).reshape(B, T, -1)
+    y_fwd, y_lat = to_heading_frame(step[..., 0], step[..., 2], theta[:, None])
     if mirror is not None:
         y_lat = np.where(mirror[:, None], -y_lat, y_lat)
-    y_v = track[idx, 1] if vertical == "absolute" else d[..., 1]
+    y_v = height if vertical == "absolute" else step[..., 1]
     y = np.stack([y_fwd, y_lat, y_v], axis=-1)
     return x.astype(np.float32), y.astype(np.float32)
 

@@ -19,7 +19,8 @@ from stride.nn.dataset import SUBSETS
 from stride.features import TARGETS, VERTICALS, WINDOW
 
 ARCHS = ("unet", "cnn")
-DEFAULT_AUGMENT = {"mirror": True, "yaw_deg": 5.0, "proportions": 0.15, "rotation_noise_deg": 0.0, "rig": 0.0}
+DEFAULT_AUGMENT = {"mirror": True, "yaw_deg": 5.0, "proportions": 0.15, "rotation_noise_deg": 0.0, "rig": 0.0,
+                   "time_warp": 0.0}
 """The augmentation every shipped model was trained with (the defaults of :class:`TrainConfig`)."""
 DROP_JOINTS = {
     "arms": (sk.LEFT_SHOULDER, sk.LEFT_ELBOW, sk.LEFT_WRIST, sk.RIGHT_SHOULDER, sk.RIGHT_ELBOW, sk.RIGHT_WRIST),
@@ -85,6 +86,8 @@ class TrainConfig:
                                         "per-bone rotation noise, std in degrees")
     rig: float = _option(DEFAULT_AUGMENT["rig"], "synthetic rigs: hip width, shoulder girdle and neck scaled "
                          "within RIG_RANGES (1 = the full ranges, 0 = off)")
+    time_warp: float = _option(DEFAULT_AUGMENT["time_warp"], "speed augmentation: each window resampled at a speed "
+                               "drawn log-uniformly from 1/(1+A) .. 1+A times the clip's (0 = off)", metavar="A")
     # Contact head, fine-tuning, input subsets.
     contacts: bool = _option(False, "also learn per-foot contact probabilities (for the fusion)")
     contact_weight: float = _option(CONTACT_WEIGHT, "contact loss weight against the displacement MSE")
@@ -113,7 +116,8 @@ class TrainConfig:
 
     @property
     def augment(self) -> dict:
-        """``{"mirror", "yaw_deg", "proportions", "rotation_noise_deg", "rig"}``, as :data:`DEFAULT_AUGMENT`."""
+        """``{"mirror", "yaw_deg", "proportions", "rotation_noise_deg", "rig", "time_warp"}``, as
+        :data:`DEFAULT_AUGMENT`."""
         return {k: getattr(self, k) for k in DEFAULT_AUGMENT}
 
     def replace(self, **changes) -> "TrainConfig":
@@ -154,6 +158,7 @@ _REAL_RANGE = {"lr": (0.0, False, "a positive number"), "weight_decay": (0.0, Tr
                "yaw_deg": (0.0, True, "a non-negative number of degrees"),
                "rotation_noise_deg": (0.0, True, "a non-negative number of degrees"),
                "rig": (0.0, True, "a non-negative number (1 = the full RIG_RANGES)"),
+               "time_warp": (0.0, True, "a non-negative fraction (speeds 1/(1+A) .. 1+A)"),
                "checkpoint_every_s": (0.0, False, "a positive number of seconds"),
                "source_balance": (0.0, True, "a number in [0, 1]")}
 _OPTIONAL_REAL = {"time_limit_s": "None (no limit) or a positive number of seconds",

@@ -296,6 +296,15 @@ class Cache:
             out[sl] = foot_contacts(joints, self.fps)
         return out
 
+    @cached_property
+    def clip_bounds(self) -> np.ndarray:
+        """``(frames, 2)`` int64: the first and last cached frame of the clip each frame belongs to
+        (what a window resampled at another speed may reach, ``stride.nn.train.warped_windows``)."""
+        out = np.zeros((len(self.arrays["pose"]), 2), dtype=np.int64)
+        for c in self.manifest["clips"]:
+            out[c["start"]:c["start"] + c["frames"]] = (c["start"], c["start"] + c["frames"] - 1)
+        return out
+
     @property
     def sources(self) -> list[str]:
         """The names of the cache's sources (one ``""`` for a cache made before sources existed)."""

@@ -15,7 +15,7 @@ field of :class:`~stride.nn.config.TrainConfig`) fits a :class:`~stride.nn.model
   paper's Figure 4;
 * **augmentation** (training windows only): left/right mirroring and heading (yaw) noise
   through ``window_batch``; random body proportions and per-bone rotation noise in
-  :func:`augment_pose`;
+  :func:`augment_pose`; optionally speed (``time_warp``, :func:`warped_windows`);
 * **files** in ``out_dir`` (rank 0 only): ``last.pt`` (resumable: model, optimizer, epoch,
   history, RNG state) after every epoch and every ~5 minutes inside an epoch, ``best.pt``
   (lowest validation loss), ``history.json`` and ``loss.png`` (log-scale losses per epoch,
@@ -59,7 +59,7 @@ from stride.geometry import axis_angle_to_matrix
 from stride.io.atomic import atomic_write
 from stride.nn.dataset import Cache
 from stride.skeleton import BONES_OF_JOINTS, JOINTS_OF_BONES
-from stride.features import N_FEATURES, window_batch
+from stride.features import N_FEATURES, heading_frame_windows, window_batch
 from stride.nn.model import ARCH_ARGS, N_CONTACTS, Network, load_matching, save_checkpoint
 from stride.nn.config import (CHECKPOINT_EVERY_S, DESCRIPTION, DROP_JOINTS, TrainConfig, add_arguments,  # noqa: F401
                               config_from_args)
@@ -152,12 +152,13 @@ def augment_pose(x: np.ndarray, rng: np.random.Generator, proportions: float = 0
 
 def make_batch(arrays: dict, track: str, starts: np.ndarray, window: int, vertical: str,
                augment: dict | None = None, rng: np.random.Generator | None = None,
-               contacts: np.ndarray | None = None):
+               contacts: np.ndarray | None = None, bounds: np.ndarray | None = None):
     """Inputs ``(B, T, 57)`` and targets ``(B, T, 3)`` of windows, augmented when ``augment`` is given.
 
     With ``contacts`` (``(frames, 2)`` bool, :attr:`stride.nn.dataset.Cache.contacts`) a third
     array ``(B, T, 2)`` float32 holds the windows' (left, right) foot contact labels, swapped
-    where a window is mirrored.
+    where a window is mirrored.  ``augment["time_warp"]`` needs ``bounds``
+    (:attr:`stride.nn.dataset.Cache.clip_bounds`): see :func:`warped_windows`.
     """
     yaw = mirror = None
     B = len(starts)
@@ -166,17 +167,52 @@ def make_batch(arrays: dict, track: str, starts: np.ndarray, window: int, vertic
             mirror = rng.random(B) < 0.5
         if augment.get("yaw_deg"):
             yaw = np.deg2rad(augment["yaw_deg"]) * rng.uniform(-1.0, 1.0, B)
-    x, y = window_batch(arrays["pose"], arrays["heading"], arrays[track], starts, window, vertical,
-                        yaw=yaw, mirror=mirror)
+    if augment and augment.get("time_warp"):
+        a = np.log1p(augment["time_warp"])
+        pose, step, height, frames = warped_windows(arrays, track, starts, window, np.exp(rng.uniform(-a, a, B)),
+                                                    bounds)
+        x, y = heading_frame_windows(pose, step, height, arrays["heading"][starts], vertical, yaw=yaw, mirror=mirror)
+    else:
+        frames = starts[:, None] + np.arange(window)[None, :]
+        x, y = window_batch(arrays["pose"], arrays["heading"], arrays[track], starts, window, vertical,
+                            yaw=yaw, mirror=mirror)
     if augment:
         x = augment_pose(x, rng, augment.get("proportions", 0.0), augment.get("rotation_noise_deg", 0.0),
                          augment.get("rig", 0.0))
     if contacts is None:
         return x, y
-    c = contacts[starts[:, None] + np.arange(window)[None, :]].astype(np.float32)  # (B, T, 2)
+    c = contacts[frames].astype(np.float32)  # (B, T, 2)
     if mirror is not None:
         c = np.where(mirror[:, None, None], c[..., ::-1], c)
     return x, y, np.ascontiguousarray(c)
+
+
+def warped_windows(arrays: dict, track: str, starts: np.ndarray, window: int, speed: np.ndarray,
+                   bounds: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Windows played ``speed`` ``(B,)`` times as fast: frame k of window b is the clip at the
+    fractional frame ``starts[b] + speed[b] · k`` (pose and track linearly interpolated), and its
+    step is the track's motion over the ``speed[b]`` frames before, so planted feet stay planted and
+    every per-frame displacement scales by the speed.  A speed is lowered where the window would
+    leave its clip (``bounds`` ``(frames, 2)``: first and last frame of each frame's clip).
+
+    Returns ``pose`` ``(B, T, 19, 3)``, ``step`` ``(B, T, 3)``, ``height`` ``(B, T)`` for
+    :func:`~stride.features.heading_frame_windows`, and ``(B, T)`` the nearest cached frames (for
+    the contact labels).
+    """
+    first, last = bounds[starts, 0], bounds[starts, 1]
+    room = np.minimum((last - starts) / max(window - 1, 1), starts - first)  # speeds that stay inside the clip
+    speed = np.minimum(speed, np.maximum(room, 1.0))
+    t = starts[:, None] + speed[:, None] * np.arange(window)[None, :]  # (B, T) fractional frames
+
+    def at(a: np.ndarray, t: np.ndarray) -> np.ndarray:
+        i = np.minimum(np.floor(t).astype(np.int64), last[:, None] - 1)
+        f = (t - i).reshape(t.shape + (1,) * (a.ndim - 1)).astype(np.float32)
+        return a[i] * (1.0 - f) + a[i + 1] * f
+
+    tr = arrays[track]
+    here = at(tr, t)
+    step = here - at(tr, t - speed[:, None])
+    return at(arrays["pose"], t), step, here[..., 1], np.rint(t).astype(np.int64)
 
 
 def normalisation_stats(arrays: dict, track: str, starts: np.ndarray, window: int, vertical: str,
@@ -463,7 +499,8 @@ def _prepare_batch(run: Run, epoch: int, shard: np.ndarray, step: int) -> list[t
     cfg = run.cfg
     rng = np.random.default_rng([cfg.seed, epoch, step, run.dist.rank])
     arrs = make_batch(run.data.arrays, cfg.target, shard[step * cfg.batch_size:(step + 1) * cfg.batch_size],
-                      cfg.window, cfg.vertical, cfg.augment, rng, contacts=run.data.labels)
+                      cfg.window, cfg.vertical, cfg.augment, rng, contacts=run.data.labels,
+                      bounds=run.data.cache.clip_bounds if cfg.time_warp else None)
     arrs = [torch.from_numpy(a) for a in arrs]
     return [a.pin_memory() for a in arrs] if run.dev.type == "cuda" else arrs
 
