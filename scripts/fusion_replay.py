@@ -12,7 +12,8 @@ number, ``a,b`` for a pair, ``none``, ``true``/``false`` or a word, e.g. ``--set
 stance_handover=0.2,0.6 --set still_point=network``) and prints, per run and for both: the mean end
 drift (% of path) over the clips ≥ 1 m, the clips more than 1 point beyond lowest-joint locking,
 the short clips ending more than 5 cm off, and the mean cumulative error at 5 m (a run of the Bandai
-test split). The default's figures are those of ``scripts/loso_table.py`` on the same runs.
+test split); first, the network's own mean end drift and clips beyond lowest-joint + 1 point. The
+default's figures are those of ``scripts/loso_table.py`` on the same runs.
 """
 from __future__ import annotations
 
@@ -87,8 +88,17 @@ def score(run: dict, settings: dict) -> dict:
             "cum_err_5m": float(np.mean(cum)) if cum else math.nan}
 
 
+def network_alone(run: dict) -> str:
+    """The network's own mean end drift (% of path, clips ≥ 1 m) and its clips beyond lowest-joint + 1."""
+    rows = [{"methods": {"lowest-joint": r["lowest-joint"], "net": kept_metrics(r["traj"], r["traj"].clip)}}
+            for r in run["clips"] if r["path_cm"] >= L.LONG_CM]
+    return (f"{run['source']} {L.mean_pct(rows, 'net'):.2f} % ({len(L.beyond_lowest_joint(rows, 'net'))}/{len(rows)} "
+            "beyond lj+1)" if rows else f"{run['source']} –")
+
+
 def report(runs: list[dict], settings: dict) -> None:
-    """Print the default's figures on every run and, with ``settings``, theirs."""
+    """Print the network alone and the default's figures on every run and, with ``settings``, theirs."""
+    print("network alone:\n  " + "\n  ".join(network_alone(run) for run in runs))
     variants = [("default", {})] + ([(", ".join(f"{k}={v}" for k, v in settings.items()), settings)] if settings else [])
     for label, kw in variants:
         cells = []
