@@ -1,6 +1,6 @@
 """The leave-one-source-out tables of docs/results.md from ``scripts/loso_eval.py`` folders.
 
-    python scripts/loso_table.py DIR [--clips] [--json OUT]
+    python scripts/loso_table.py DIR [--clips] [--kinds]
 
 DIR holds one folder per source (``bandai60``, ``lafan1``, ``cmu-iclone``, ``xsens``,
 ``other-rigs``), each written by ``scripts/loso_eval.py`` with the model trained without that
@@ -11,11 +11,14 @@ source (other-rigs: never trained on; the model trained on every source).
 2. Per clip, issue 13's bars for the default: clips ≥ 1 m more than 1 point worse than the better
    of the u-net and foot locking ("its own parts"), and more than 1 point worse than lowest-joint
    locking; clips < 1 m ending more than 5 cm off, and further off than lowest-joint locking.
+3. With ``--kinds``, per kind of motion where the clips' names say it (LAFAN1 takes, Bandai
+   contents): the default against its rivals.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -126,6 +129,41 @@ def bars(d: Path, method: str = DEFAULT, listing: bool = False) -> tuple[list[st
     return out, missed
 
 
+KIND_METHODS = (("default", DEFAULT), ("unet", "unet"), ("foot-locking", "foot-locking"),
+                ("lowest-joint", "lowest-joint"))
+
+
+def kind_of(source: str, file: str) -> str | None:
+    """The kind of motion a clip's name says: a LAFAN1 take without its number (``fightAndSports1_subject1_…``
+    → ``fightAndSports``), a Bandai content label (``dataset-2_walk-turn-left_…`` → ``walk-turn-left``);
+    ``None`` for the sources whose names say nothing."""
+    stem = Path(file).stem
+    if source == "lafan1":
+        return re.sub(r"\d+$", "", stem.split("_")[0])
+    if source.startswith("bandai"):
+        parts = stem.split("_")
+        return parts[1] if len(parts) > 2 else None
+    return None
+
+
+def kind_rows(d: Path, method: str = DEFAULT) -> list[str]:
+    """Per source whose names say the motion (LAFAN1, Bandai) and per kind, over the clips ≥ 1 m: the
+    mean end drift (% of path) of the default and of its rivals, and the clips more than 1 point beyond
+    lowest-joint locking."""
+    out = ["| source: motion (clips ≥ 1 m) | " + " | ".join(m[0] for m in KIND_METHODS) + " | > lowest-joint + 1 pt |",
+           "|---|" + "---|" * (len(KIND_METHODS) + 1)]
+    for s, _, long, _ in sources(d):
+        kinds: dict[str, list[dict]] = {}
+        for r in long:
+            if (k := kind_of(s, r["file"])) is not None:
+                kinds.setdefault(k, []).append(r)
+        for k, rows in sorted(kinds.items()):
+            cells = [f"{mean_pct(rows, m):.1f}" for _, m in KIND_METHODS]
+            out.append(f"| {s}: {k} ({len(rows)}) | " + " | ".join(cells) +
+                       f" | {len(beyond_lowest_joint(rows, method))} |")
+    return out
+
+
 BOOTSTRAP_DRAWS = 5000
 
 
@@ -155,6 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("dir", type=Path)
     ap.add_argument("--clips", action="store_true", help="list the clips that miss a bar")
+    ap.add_argument("--kinds", action="store_true", help="also the table per kind of motion (LAFAN1, Bandai)")
     args = ap.parse_args(argv)
     print("\n".join(drift_rows(args.dir)))
     print()
@@ -162,6 +201,9 @@ def main(argv: list[str] | None = None) -> int:
     print("\n".join(table))
     print()
     print("\n".join(intervals(args.dir)))
+    if args.kinds:
+        print()
+        print("\n".join(kind_rows(args.dir)))
     if args.clips:
         print("\n".join(sorted(set(missed))))
     return 0

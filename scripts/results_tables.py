@@ -474,6 +474,7 @@ def loso_tables(d: Path) -> dict[str, str]:
 
     return {"loso": "\n".join(loso_table.drift_rows(d)), "loso_bars": "\n".join(loso_table.bars(d)[0]),
             "loso_intervals": "\n".join(loso_table.intervals(d)),
+            "loso_kinds": "\n".join(loso_table.kind_rows(d)),
             "loso_choice": "\n".join(choose_fusion.tables(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json")),
             "feet_handover": feet_handover(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json"),
             "still_standing": still_standing(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json"),

@@ -56,3 +56,13 @@ def test_the_worst_second_finds_where_the_error_grows():
     start, share = worst_second(err, 100)
     assert 249 <= start <= 300  # every second holding all of the growth (frames 300–349)
     assert abs(share - 30.0 / 32.0) < 1e-9
+
+
+def test_kinds_of_motion_from_clip_names():
+    import loso_table
+
+    assert loso_table.kind_of("lafan1", "fightAndSports1_subject1_backward2_filtered.bvh") == "fightAndSports"
+    assert loso_table.kind_of("lafan1", "obstacles6_subject4_walk2_filtered.bvh") == "obstacles"
+    assert loso_table.kind_of("bandai60", "dataset-2_walk-turn-left_feminine_026.bvh") == "walk-turn-left"
+    assert loso_table.kind_of("cmu-iclone", "005_02.bvh") is None
+    assert loso_table.kind_of("bandai60", "odd.bvh") is None
