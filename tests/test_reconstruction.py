@@ -244,6 +244,20 @@ def test_direction_confidence_trusts_feet_that_walk_straight_where_the_network_t
         direction_confidence(lock, support, turned(90.0), fps, 0.5, 40.0, 20.0, 0.5, 0.8)
 
 
+def test_fuse_refuses_a_bad_direction_check_whether_or_not_it_runs(samples, tiny_model):
+    """A bad ``direction_check`` is an error before anything runs, also where the check would not
+    (a network without a contact head, as the tiny one)."""
+    from stride.prediction.fusion import fuse
+
+    raw = predict(samples["bandai_walk"], model=tiny_model, method="unet")
+    assert raw.contact_prob is None
+    for bad, match in (((0.5, 40.0, 20.0, 0.5, 0.8), "deg0 < deg1"), ((0.5, 20.0, 40.0), "window_s, deg0"),
+                       (0.5, "window_s, deg0"), ((0.0, 20.0, 40.0, 0.5, 0.8), "window_s > 0"),
+                       ((0.5, 20.0, 40.0, "a", 0.8), "window_s, deg0")):
+        with pytest.raises(ValueError, match=match):
+            fuse(raw, direction_check=bad)
+
+
 def test_fusion_with_learned_contacts(samples, tiny_model):
     """Fusion reads ``contact_prob``: none down = the network's path; the reference contacts
     with full weight = foot locking on them (close to the truth, with either lock; the

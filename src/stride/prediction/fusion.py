@@ -310,9 +310,7 @@ def direction_confidence(lock_step: np.ndarray, support: np.ndarray, net_step: n
         lock_step, net_step: ``(F, 2)`` horizontal root steps, cm/frame.
         support: ``(F,)`` supporting joint of the lock, -1 in flight.
     """
-    if not (window_s > 0 and deg0 < deg1 and straight0 < straight1):
-        raise ValueError("direction_check must be (window_s, deg0, deg1, straight0, straight1) with window_s > 0, "
-                         f"deg0 < deg1 and straight0 < straight1, got {(window_s, deg0, deg1, straight0, straight1)!r}")
+    _check_direction((window_s, deg0, deg1, straight0, straight1))
     half = max(1, round(window_s * fps))
     stance = (support >= 0).astype(float)
     a = _window_sums(stance[:, None] * lock_step, half)
@@ -558,8 +556,20 @@ def _check_settings(standing_lock, still_standing, direction_check) -> None:
     if still_standing is not None and (isinstance(still_standing, bool) or not isinstance(still_standing, numbers.Real)
                                        or not still_standing > 0):
         raise ValueError(f"still_standing must be a speed in cm/s above 0 (or None: off), got {still_standing!r}")
-    if direction_check is not None and (np.isscalar(direction_check) or len(direction_check) != 5):
+    if direction_check is not None:
+        _check_direction(direction_check)
+
+
+def _check_direction(direction_check) -> None:
+    """ValueError unless ``direction_check`` is ``(window_s, deg0, deg1, straight0, straight1)`` with
+    window_s > 0, deg0 < deg1 and straight0 < straight1 (:func:`direction_confidence`)."""
+    if (np.isscalar(direction_check) or len(direction_check) != 5
+            or not all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in direction_check)):
         raise ValueError(f"direction_check must be (window_s, deg0, deg1, straight0, straight1), got {direction_check!r}")
+    window_s, deg0, deg1, straight0, straight1 = direction_check
+    if not (window_s > 0 and deg0 < deg1 and straight0 < straight1):
+        raise ValueError("direction_check must be (window_s, deg0, deg1, straight0, straight1) with window_s > 0, "
+                         f"deg0 < deg1 and straight0 < straight1, got {tuple(direction_check)!r}")
 
 
 def _confidence_floor(traj, pose_lock, disagreement, feet_speed, feet_confidence, direction_check):
