@@ -1,14 +1,15 @@
 """Where the default's misses come from: the clips ≥ 1 m it ends more than 1 point (% of path) beyond
 lowest-joint locking, on stored network runs (``scripts/fusion_replay.py build``).
 
-    python scripts/miss_anatomy.py RUN.pkl...
+    python scripts/miss_anatomy.py RUN.pkl... [--speed]
 
 Per miss: the largest error along the path of the default and of lowest-joint locking (cm; a
 larger one for lowest-joint means its nearer end is luck), and the second (100 frames) in which the
 default's error grows most towards its end error: that growth as a share of the end error, the body's
 turn in that second (degrees, from the pose's heading) and the error each of the default, lowest-joint
-locking and the network alone adds in it (cm).  docs/results.md, "Where the remaining misses come
-from".
+locking and the network alone adds in it (cm).  With ``--speed``, per run instead: the median over
+its clips ≥ 1 m of each method's horizontal path length over the reference's (below 1: the method
+travels too little).  docs/results.md, "Where the remaining misses come from".
 """
 from __future__ import annotations
 
@@ -55,10 +56,36 @@ def anatomy(row: dict, fused) -> dict:
             "added": {k: float(np.linalg.norm(e[b] - e[a])) for k, e in err.items()}}
 
 
+def path_ratios(row: dict) -> dict[str, float]:
+    """Each method's horizontal path length over the reference's on one stored clip."""
+    traj = row["traj"]
+    clip = traj.clip
+
+    def length(com: np.ndarray) -> float:
+        return float(np.linalg.norm(np.diff(com[:, [0, 2]], axis=0), axis=1).sum())
+
+    ref = max(length(clip.com), 1e-9)
+    return {"default": length(fuse(traj).com) / ref, "network": length(traj.com) / ref,
+            "lowest-joint": length(predict_method(clip, "lowest-joint").com) / ref}
+
+
+def speed_table(paths: list[Path]) -> None:
+    print("| source (clips ≥ 1 m) | default | network alone | lowest-joint |\n|---|---|---|---|")
+    for path in paths:
+        run = pickle.loads(path.read_bytes())
+        ratios = [path_ratios(row) for row in run["clips"] if row["path_cm"] >= L.LONG_CM]
+        cells = " | ".join(f"{np.median([r[k] for r in ratios]):.3f}" for k in ("default", "network", "lowest-joint"))
+        print(f"| {run['source']} ({len(ratios)}) | {cells} |")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", nargs="+", type=Path, help="RUN.pkl files of scripts/fusion_replay.py build")
+    ap.add_argument("--speed", action="store_true", help="the median path length of each method over the reference's")
     args = ap.parse_args(argv)
+    if args.speed:
+        speed_table(args.runs)
+        return 0
     misses = lucky = burst = 0
     print("| source | clip | default % | lowest-joint % | largest error, default / lowest-joint cm | "
           "worst second | share of the end error | turn ° | added there: default / lowest-joint / network cm |")

@@ -66,3 +66,18 @@ def test_kinds_of_motion_from_clip_names():
     assert loso_table.kind_of("bandai60", "dataset-2_walk-turn-left_feminine_026.bvh") == "walk-turn-left"
     assert loso_table.kind_of("cmu-iclone", "005_02.bvh") is None
     assert loso_table.kind_of("bandai60", "odd.bvh") is None
+
+
+def test_path_ratios_are_one_for_the_reference_itself(samples):
+    """``miss_anatomy.path_ratios``: a network whose path is the reference's has ratio 1; lowest-joint
+    locking on a clean Bandai walk travels within 10 % of it."""
+    import dataclasses as dc
+
+    from miss_anatomy import path_ratios
+    from stride.prediction.core import predict
+
+    traj = predict(samples["bandai_walk"], method="unet")  # the shipped default network
+    ref = dc.replace(traj, com=traj.clip.com.copy(), pelvis=traj.clip.joints[:, 0].copy())
+    ratios = path_ratios({"traj": ref})
+    assert abs(ratios["network"] - 1.0) < 1e-9
+    assert 0.9 < ratios["lowest-joint"] < 1.1
