@@ -23,6 +23,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import loso_table as L  # noqa: E402
 from loso_eval import kept_metrics  # noqa: E402
+from stride.evaluation import metrics as M  # noqa: E402
 from stride.prediction.core import predict_method  # noqa: E402
 from stride.prediction.fusion import fuse  # noqa: E402
 
@@ -60,13 +61,9 @@ def path_ratios(row: dict) -> dict[str, float]:
     """Each method's horizontal path length over the reference's on one stored clip."""
     traj = row["traj"]
     clip = traj.clip
-
-    def length(com: np.ndarray) -> float:
-        return float(np.linalg.norm(np.diff(com[:, [0, 2]], axis=0), axis=1).sum())
-
-    ref = max(length(clip.com), 1e-9)
-    return {"default": length(fuse(traj).com) / ref, "network": length(traj.com) / ref,
-            "lowest-joint": length(predict_method(clip, "lowest-joint").com) / ref}
+    ref = max(float(M.path_length(clip.com)[-1]), 1e-9)
+    paths = {"default": fuse(traj).com, "network": traj.com, "lowest-joint": predict_method(clip, "lowest-joint").com}
+    return {k: float(M.path_length(p)[-1]) / ref for k, p in paths.items()}
 
 
 def speed_table(paths: list[Path]) -> None:
