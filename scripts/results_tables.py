@@ -472,14 +472,13 @@ def loso_tables(d: Path) -> dict[str, str]:
     import choose_fusion
     import loso_table
 
+    indist = RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json"  # the default network on the Bandai test split
     return {"loso": "\n".join(loso_table.drift_rows(d)), "loso_bars": "\n".join(loso_table.bars(d)[0]),
             "loso_intervals": "\n".join(loso_table.intervals(d)),
             "loso_kinds": "\n".join(loso_table.kind_rows(d)),
-            "loso_choice": "\n".join(choose_fusion.tables(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json")),
-            "feet_handover": feet_handover(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json"),
-            "still_standing": still_standing(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json"),
-            "feet_confidence": feet_confidence(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json"),
-            "direction_check": direction_check(d, RESULTS / f"loso_{DEFAULT_MODEL}_bandai_test.json")}
+            "loso_choice": "\n".join(choose_fusion.tables(d, indist)),
+            "feet_handover": feet_handover(d, indist), "still_standing": still_standing(d, indist),
+            "feet_confidence": feet_confidence(d, indist), "direction_check": direction_check(d, indist)}
 
 
 def feet_handover(d: Path, indist: Path) -> str:
