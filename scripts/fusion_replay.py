@@ -74,11 +74,17 @@ def parse_settings(items: list[str], reserved: tuple[str, ...] = ()) -> dict:
     return settings
 
 
+def metric_rows(run: dict, label: str, method) -> list[dict]:
+    """``loso_table``'s rows of one stored run: per clip its path and the metrics of lowest-joint
+    locking and, under ``label``, of ``method(traj)`` on the stored network trajectory."""
+    return [{"path_cm": r["path_cm"], "methods": {"lowest-joint": r["lowest-joint"],
+                                                  label: kept_metrics(method(r["traj"]), r["traj"].clip)}}
+            for r in run["clips"]]
+
+
 def score(run: dict, settings: dict) -> dict:
     """The figures of one fusion setting on one stored run, by ``loso_table``'s rules."""
-    rows = [{"path_cm": r["path_cm"], "methods": {"lowest-joint": r["lowest-joint"],
-                                                  "fused": kept_metrics(fuse(r["traj"], **settings), r["traj"].clip)}}
-            for r in run["clips"]]
+    rows = metric_rows(run, "fused", lambda traj: fuse(traj, **settings))
     long = [r for r in rows if r["path_cm"] >= L.LONG_CM]
     short = [r for r in rows if r["path_cm"] < L.LONG_CM]
     cum = [r["methods"]["fused"]["cum_err_5m"] for r in rows if not math.isnan(r["methods"]["fused"]["cum_err_5m"])]
@@ -90,8 +96,7 @@ def score(run: dict, settings: dict) -> dict:
 
 def network_alone(run: dict) -> str:
     """The network's own mean end drift (% of path, clips ≥ 1 m) and its clips beyond lowest-joint + 1."""
-    rows = [{"methods": {"lowest-joint": r["lowest-joint"], "net": kept_metrics(r["traj"], r["traj"].clip)}}
-            for r in run["clips"] if r["path_cm"] >= L.LONG_CM]
+    rows = [r for r in metric_rows(run, "net", lambda traj: traj) if r["path_cm"] >= L.LONG_CM]
     return (f"{run['source']} {L.mean_pct(rows, 'net'):.2f} % ({len(L.beyond_lowest_joint(rows, 'net'))}/{len(rows)} "
             "beyond lj+1)" if rows else f"{run['source']} –")
 

@@ -204,15 +204,18 @@ def warped_windows(arrays: dict, track: str, starts: np.ndarray, window: int, sp
     speed = np.minimum(speed, np.maximum(room, 1.0))
     t = starts[:, None] + speed[:, None] * np.arange(window)[None, :]  # (B, T) fractional frames
 
-    def at(a: np.ndarray, t: np.ndarray) -> np.ndarray:
+    def index(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # the frame before t and the fraction past it
         i = np.minimum(np.floor(t).astype(np.int64), last[:, None] - 1)
-        f = (t - i).reshape(t.shape + (1,) * (a.ndim - 1)).astype(np.float32)
+        return i, (t - i).astype(np.float32)
+
+    def at(a: np.ndarray, i: np.ndarray, f: np.ndarray) -> np.ndarray:
+        f = f.reshape(f.shape + (1,) * (a.ndim - 1))
         return a[i] * (1.0 - f) + a[i + 1] * f
 
-    tr = arrays[track]
-    here = at(tr, t)
-    step = here - at(tr, t - speed[:, None])
-    return at(arrays["pose"], t), step, here[..., 1], np.rint(t).astype(np.int64)
+    now = index(t)
+    here = at(arrays[track], *now)
+    step = here - at(arrays[track], *index(t - speed[:, None]))
+    return at(arrays["pose"], *now), step, here[..., 1], np.rint(t).astype(np.int64)
 
 
 def normalisation_stats(arrays: dict, track: str, starts: np.ndarray, window: int, vertical: str,
