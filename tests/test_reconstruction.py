@@ -478,6 +478,43 @@ def test_stance_handover_gives_single_stance_to_the_feet_as_r_rises(samples):
         fuse(raw, stance_handover=(0.6, 0.3))
 
 
+def test_fuse_reports_what_it_decided_and_predict_says_it(samples, tmp_path, capsys):
+    """The default's result carries R, log k, λ, μ and ν of the clip, the values its parts compute;
+    `stride predict` says them in one line per file and writes them into the JSON; the other methods
+    carry none.  The shipped u-net on the Bandai walk agrees with the feet (R 0.12: λ = μ = 0); a
+    given R past the switch's r1 hands the clip to the pose's contacts, and the line says so."""
+    import json
+
+    from stride.cli import main
+    from stride.prediction.fusion import (FEET_CONFIDENCE, SWITCH, clip_disagreement, clip_speed_ratio,
+                                          describe_decisions, feet_weight, fuse)
+
+    raw = predict(samples["bandai_walk"], method="unet")
+    assert raw.fusion is None and describe_decisions(raw.fusion) == ""
+    fused = fuse(raw)
+    r, k = clip_disagreement(raw), clip_speed_ratio(raw)
+    assert fused.fusion == pytest.approx({"disagreement": r, "feet_speed": k, "switch": 0.0, "handover": 0.0,
+                                          "feet_confidence": feet_weight(r, k, FEET_CONFIDENCE)})
+    assert 0.05 < r < SWITCH[0]
+    assert describe_decisions(fused.fusion).startswith(f"the network agrees with the planted feet (R {r:.2f})")
+    far = fuse(raw, disagreement=SWITCH[1] + 0.1).fusion
+    assert far["switch"] == 1.0 and far["handover"] == 1.0 and far["feet_confidence"] is None
+    assert describe_decisions(far).startswith(f"the network's path leaves the planted feet's (R {SWITCH[1] + 0.1:.2f}): "
+                                              "the feet decide, 100% on the pose's contacts")
+    part = describe_decisions(fuse(raw, disagreement=0.75 * SWITCH[0] + 0.25 * SWITCH[1]).fusion)
+    assert "partly off the planted feet's" in part and "single stance 100% on the feet, 25% on the pose's contacts" in part
+    slow = describe_decisions({**fused.fusion, "feet_speed": np.log(1.2)})
+    assert slow.endswith("; the planted feet measure 20% more speed than the network")
+    assert main(["predict", str(samples["bandai_walk"]), "-o", str(tmp_path), "--formats", "json"]) == 0
+    default = predict(samples["bandai_walk"]).fusion  # the default network's (DEFAULT_MODEL)
+    assert f"  {describe_decisions(default)}\n" in capsys.readouterr().out
+    assert json.loads((tmp_path / "bandai_walk.json").read_text())["fusion"] == pytest.approx(default)
+    assert main(["predict", str(samples["bandai_walk"]), "-o", str(tmp_path), "--formats", "json",
+                 "--method", "lowest-joint"]) == 0
+    assert "the network" not in capsys.readouterr().out
+    assert "fusion" not in json.loads((tmp_path / "bandai_walk.json").read_text())
+
+
 class _SlowRunner(Runner):
     """The shipped u-net with its horizontal velocity halved: a network that runs slow on the feet."""
 

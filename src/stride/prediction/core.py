@@ -145,6 +145,8 @@ class Trajectory:
         clip: the canonical clip predicted on (pose and its source conventions).
         contact_prob: ``(frames, 2)`` learned (left, right) foot contact probability, mean over
             the windows, when the network has a contact head; else ``None``.
+        fusion: what the default method decided on this clip (R, log k, λ, μ, ν by name:
+            :func:`stride.prediction.fusion.fuse`); ``None`` for every other method.
     """
 
     com: np.ndarray
@@ -154,6 +156,7 @@ class Trajectory:
     clip: Clip = field(repr=False)
     method: str = "unet"
     contact_prob: np.ndarray | None = None
+    fusion: dict | None = None
 
     @property
     def n_frames(self) -> int:
@@ -440,6 +443,7 @@ def save_trajectory(traj: Trajectory, path: str | os.PathLike) -> Path:
         atomic_write(path, lambda tmp: np.savez(open(tmp, "wb"), fps=traj.fps, **cols))
     elif suffix == ".json":
         doc = {"fps": traj.fps, "frame": "canonical: cm, Y up", "method": traj.method,
+               **({"fusion": traj.fusion} if traj.fusion else {}),
                **{k: np.round(v, 6).tolist() for k, v in cols.items()}}
         atomic_write(path, lambda tmp: Path(tmp).write_text(json.dumps(doc)))
     else:
@@ -475,16 +479,22 @@ def expand_inputs(inputs: list[str]) -> list[Path]:
 
 def predict_file(path: Path, out: Path, formats: tuple[str, ...], model=None, step: int = DEFAULT_STEP,
                  clean_feet: bool = False, method: str = DEFAULT_METHOD, flight: bool = False,
-                 **load) -> list[Path]:
+                 notes: dict | None = None, **load) -> list[Path]:
     """Predict one file and write the requested outputs ``out/<stem>.<format>`` (or ``out`` itself
     when it ends in ``.bvh`` and only one input is given).  ``clean_feet``: plant the feet of the
     output BVH with :func:`stride.feet.cleanup.clean_feet` (leg rotations only); ``flight``: ballistic
-    flight phases (:func:`stride.feet.cleanup.apply_flight`)."""
+    flight phases (:func:`stride.feet.cleanup.apply_flight`); ``notes``: a dict that gets, by the
+    file's path, what the default method decided, in words
+    (:func:`stride.prediction.fusion.describe_decisions`; ``""`` for the other methods)."""
     from stride.io import read_motion, write_bvh
     from stride.evaluation.plots import trajectory_figure
 
     motion = read_motion(path)
     traj = predict(motion, model=model, method=method, step=step, **load)
+    if notes is not None:
+        from stride.prediction.fusion import describe_decisions
+
+        notes[str(path)] = describe_decisions(traj.fusion)
     if flight:
         from stride.feet.cleanup import apply_flight
 
@@ -524,18 +534,22 @@ def _worker_init(model, backend):
 
 def _worker_run(job):
     path, out, formats, step, clean, method, flight, load = job
+    notes: dict = {}
     try:
-        return str(path), [str(p) for p in predict_file(path, out, formats, _WORKER["runner"], step, clean,
-                                                        method, flight, **load)], None
+        written = predict_file(path, out, formats, _WORKER["runner"], step, clean, method, flight, notes, **load)
+        return str(path), [str(p) for p in written], None, notes.get(str(path), "")
     except Exception as e:  # one bad file must not stop the others
-        return str(path), [], f"{type(e).__name__}: {e}"
+        return str(path), [], f"{type(e).__name__}: {e}", ""
 
 
 def predict_files(inputs: list[str], out: str | os.PathLike, formats=("bvh", "csv", "png"), model=None,
                   step: int = DEFAULT_STEP, workers: int | None = None, backend: str = "auto",
                   progress: bool = True, clean_feet: bool = False, method: str = DEFAULT_METHOD,
-                  flight: bool = False, **load) -> tuple[dict[str, list[str]], dict[str, str]]:
-    """Predict many files in parallel; returns ``(written, failed)`` keyed by input path."""
+                  flight: bool = False, notes: dict | None = None,
+                  **load) -> tuple[dict[str, list[str]], dict[str, str]]:
+    """Predict many files in parallel; returns ``(written, failed)`` keyed by input path.  ``notes``:
+    a dict that gets, by input path, what the default method decided on each file, in words
+    (:func:`stride.prediction.fusion.describe_decisions`; the other methods leave it empty)."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
@@ -560,11 +574,13 @@ def predict_files(inputs: list[str], out: str | os.PathLike, formats=("bvh", "cs
         ex = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
                                  initializer=_worker_init, initargs=(model, backend))
         results = ex.map(_worker_run, jobs)
-    for path, paths, err in tqdm(results, total=len(jobs), desc="predict", unit="file", disable=not progress):
+    for path, paths, err, note in tqdm(results, total=len(jobs), desc="predict", unit="file", disable=not progress):
         if err:
             failed[path] = err
         else:
             written[path] = paths
+        if note and notes is not None:
+            notes[path] = note
     if workers > 1:
         ex.shutdown()
     return written, failed
@@ -591,13 +607,16 @@ def register_cli(sub) -> None:
                    help="ballistic flight phases (off by default: 1.56 -> 1.50 cm airborne height error on runs)")
 
     def run(args) -> int:
+        notes: dict = {}
         written, failed = predict_files(args.inputs, args.out, tuple(args.formats.split(",")), args.model,
                                         args.step, args.workers, args.backend, clean_feet=args.clean_feet,
-                                        method=args.method, flight=args.flight,
+                                        method=args.method, flight=args.flight, notes=notes,
                                         mapping=args.mapping,
                                         units=args.units, up=args.up, floor=args.floor)
         for path, paths in written.items():
             print(f"{path} -> {', '.join(paths)}")
+            if notes.get(path):
+                print(f"  {notes[path]}")
         for path, err in failed.items():
             print(f"FAILED {path}: {err}")
         print(f"{len(written)} done, {len(failed)} failed")

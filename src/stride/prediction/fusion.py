@@ -520,7 +520,10 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
         direction_check: ``(window_s, deg0, deg1, straight0, straight1)`` (:data:`DIRECTION_CHECK`):
             with the learned contacts, c_t is also at least :func:`direction_confidence` of the
             pose-based lock and the network's steps; ``None``: off.
-    Returns a new Trajectory (pelvis and CM replaced; uncertainty and contacts kept).
+    Returns a new Trajectory (pelvis and CM replaced; uncertainty and contacts kept), whose
+    ``fusion`` holds what was decided on this clip: ``disagreement`` (R), ``feet_speed`` (log k),
+    ``switch`` (λ), ``handover`` (μ) and ``feet_confidence`` (ν); ``None`` for what was not needed
+    (:func:`describe_decisions` says it in words).
     """
     _check_settings(standing_lock, still_standing, direction_check)
     settings = dict(stance_weight=stance_weight, flight_weight=flight_weight, smooth_frames=smooth_frames,
@@ -543,10 +546,38 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
         feet_speed = clip_speed_ratio(traj, pose_lock)
     settings["handover"] = handover_weight(disagreement, stance_handover, feet_handover, feet_speed)
     lam = switch_weight(disagreement, switch) if switching else 0.0
+    nu = None if feet_confidence is None or lam == 1.0 else feet_weight(disagreement, feet_speed, feet_confidence,
+                                                                      "feet_confidence")
     if lam < 1.0:  # the pose-contact fusion, all there is at λ = 1, has no floor
-        settings["confidence_floor"] = _confidence_floor(traj, pose_lock, disagreement, feet_speed, feet_confidence,
-                                                         direction_check if checking else None)
-    return _switched(traj, settings, lam, pose_lock if lock == "relative" else None)
+        settings["confidence_floor"] = _confidence_floor(traj, pose_lock, nu, direction_check if checking else None)
+    fused = _switched(traj, settings, lam, pose_lock if lock == "relative" else None)
+    decisions = {"disagreement": disagreement, "feet_speed": feet_speed, "switch": lam,
+                 "handover": settings["handover"], "feet_confidence": nu}
+    return dataclasses.replace(fused, fusion={k: None if v is None else float(v) for k, v in decisions.items()})
+
+
+def describe_decisions(decisions: dict | None) -> str:
+    """One line in words on what :func:`fuse` decided on a clip (``decisions``: its result's
+    ``fusion``); ``""`` without them.  How far the network's path left the planted feet's (R) says
+    whether it has seen a body and motion like this one: near the feet its learned contacts are
+    trusted; further off, single stance goes to the feet (μ) and then the contacts to the pose (λ,
+    the switch).  Log k, the planted feet's speed over the network's, is named where it is 5 % or
+    more."""
+    if not decisions or decisions.get("disagreement") is None:
+        return ""
+    r, lam, mu = decisions["disagreement"], decisions["switch"], decisions["handover"]
+    if lam >= 0.5:
+        text = (f"the network's path leaves the planted feet's (R {r:.2f}): the feet decide, {lam:.0%} on the "
+                "pose's contacts (a body or motion the network has not seen? compare --method foot-locking)")
+    elif lam > 0.0 or mu > 0.0:
+        text = f"the network's path is partly off the planted feet's (R {r:.2f}): single stance {mu:.0%} on the feet"
+        text += f", {lam:.0%} on the pose's contacts" if lam > 0.0 else ""
+    else:
+        text = f"the network agrees with the planted feet (R {r:.2f}): its learned contacts are trusted"
+    k = decisions.get("feet_speed")
+    if k is not None and abs(k) >= 0.05:
+        text += f"; the planted feet measure {abs(np.expm1(k)):.0%} {'more' if k > 0 else 'less'} speed than the network"
+    return text
 
 
 def _check_settings(standing_lock, still_standing, direction_check) -> None:
@@ -572,10 +603,10 @@ def _check_direction(direction_check) -> None:
                          f"deg0 < deg1 and straight0 < straight1, got {tuple(direction_check)!r}")
 
 
-def _confidence_floor(traj, pose_lock, disagreement, feet_speed, feet_confidence, direction_check):
-    """The least c_t of :func:`fuse`'s own fusion: ν of :data:`FEET_CONFIDENCE` (a number) and, with
-    ``direction_check``, :func:`direction_confidence` per frame (then ``(F,)``)."""
-    floor = 0.0 if feet_confidence is None else feet_weight(disagreement, feet_speed, feet_confidence, "feet_confidence")
+def _confidence_floor(traj, pose_lock, nu, direction_check):
+    """The least c_t of :func:`fuse`'s own fusion: ν of :data:`FEET_CONFIDENCE` (a number, ``None``:
+    off) and, with ``direction_check``, :func:`direction_confidence` per frame (then ``(F,)``)."""
+    floor = 0.0 if nu is None else nu
     if direction_check is None:
         return floor
     lost = direction_confidence(pose_lock[1], pose_lock[0], pelvis_steps(traj), traj.clip.fps, *direction_check)
