@@ -500,7 +500,8 @@ def test_fuse_reports_what_it_decided_and_predict_says_it(samples, tmp_path, cap
     far = fuse(raw, disagreement=SWITCH[1] + 0.1).fusion
     assert far["switch"] == 1.0 and far["handover"] == 1.0 and far["feet_confidence"] is None
     assert describe_decisions(far).startswith(f"the network's path leaves the planted feet's (R {SWITCH[1] + 0.1:.2f}): "
-                                              "the feet decide, 100% on the pose's contacts")
+                                              "a body or motion it has not seen, so the feet decide (100% on the "
+                                              "pose's contacts)")
     part = describe_decisions(fuse(raw, disagreement=0.75 * SWITCH[0] + 0.25 * SWITCH[1]).fusion)
     assert "partly off the planted feet's" in part and "single stance 100% on the feet, 25% on the pose's contacts" in part
     slow = describe_decisions({**fused.fusion, "feet_speed": np.log(1.2)})

@@ -567,8 +567,8 @@ def describe_decisions(decisions: dict | None) -> str:
         return ""
     r, lam, mu = decisions["disagreement"], decisions["switch"], decisions["handover"]
     if lam >= 0.5:
-        text = (f"the network's path leaves the planted feet's (R {r:.2f}): the feet decide, {lam:.0%} on the "
-                "pose's contacts: a body or motion the network has not seen, and the result rests on the feet")
+        text = (f"the network's path leaves the planted feet's (R {r:.2f}): a body or motion it has not seen, "
+                f"so the feet decide ({lam:.0%} on the pose's contacts)")
     elif lam > 0.0 or mu > 0.0:
         text = f"the network's path is partly off the planted feet's (R {r:.2f}): single stance {mu:.0%} on the feet"
         text += f", {lam:.0%} on the pose's contacts" if lam > 0.0 else ""
