@@ -504,6 +504,9 @@ def test_fuse_reports_what_it_decided_and_predict_says_it(samples, tmp_path, cap
                                               "pose's contacts)")
     part = describe_decisions(fuse(raw, disagreement=0.75 * SWITCH[0] + 0.25 * SWITCH[1]).fusion)
     assert "partly off the planted feet's" in part and "single stance 100% on the feet, 25% on the pose's contacts" in part
+    short = describe_decisions(far, path_cm=40.0)
+    assert short.startswith(f"a short path (40 cm), on which R {SWITCH[1] + 0.1:.2f} says little: single stance 100% "
+                            "on the feet, 100% on the pose's contacts")
     slow = describe_decisions({**fused.fusion, "feet_speed": np.log(1.2)})
     assert slow.endswith("; the planted feet measure 20% more speed than the network")
     assert main(["predict", str(samples["bandai_walk"]), "-o", str(tmp_path), "--formats", "json"]) == 0

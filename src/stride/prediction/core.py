@@ -492,9 +492,10 @@ def predict_file(path: Path, out: Path, formats: tuple[str, ...], model=None, st
     motion = read_motion(path)
     traj = predict(motion, model=model, method=method, step=step, **load)
     if notes is not None:
+        from stride.evaluation.metrics import path_length
         from stride.prediction.fusion import describe_decisions
 
-        notes[str(path)] = describe_decisions(traj.fusion)
+        notes[str(path)] = describe_decisions(traj.fusion, float(path_length(traj.com)[-1]))
     if flight:
         from stride.feet.cleanup import apply_flight
 

@@ -164,6 +164,7 @@ eighteen settings (docs/results.md, "The direction check"): the clips ending mor
 lowest-joint locking 21 → 19 of 240 (LAFAN1's sharp turns: `fight1_subject3_walk` 7.95 → 4.32 %),
 LAFAN1 1.95 → 1.90 %, the mean of the source means 5.23 → 5.22 %, no source worse, the Bandai test
 split 6.92 cm after 5 m either way."""
+SHORT_PATH_CM = 100.0  # a clip travelling less has too little path for R to judge the network by (describe_decisions)
 DIRECTION_MIN_CM = 5.0  # the feet must move this far within the window for their direction to count
 
 
@@ -556,22 +557,25 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
     return dataclasses.replace(fused, fusion={k: None if v is None else float(v) for k, v in decisions.items()})
 
 
-def describe_decisions(decisions: dict | None) -> str:
+def describe_decisions(decisions: dict | None, path_cm: float | None = None) -> str:
     """One line in words on what :func:`fuse` decided on a clip (``decisions``: its result's
     ``fusion``); ``""`` without them.  How far the network's path left the planted feet's (R) says
     whether it has seen a body and motion like this one: near the feet its learned contacts are
     trusted; further off, single stance goes to the feet (μ) and then the contacts to the pose (λ,
-    the switch).  Log k, the planted feet's speed over the network's, is named where it is 5 % or
-    more."""
+    the switch).  On a path shorter than :data:`SHORT_PATH_CM` (``path_cm``, the result's horizontal
+    path, if given) R says little, and the line says so.  Log k, the planted feet's speed over the
+    network's, is named where it is 5 % or more."""
     if not decisions or decisions.get("disagreement") is None:
         return ""
     r, lam, mu = decisions["disagreement"], decisions["switch"], decisions["handover"]
-    if lam >= 0.5:
+    stance = f"single stance {mu:.0%} on the feet" + (f", {lam:.0%} on the pose's contacts" if lam > 0.0 else "")
+    if path_cm is not None and path_cm < SHORT_PATH_CM:
+        text = f"a short path ({path_cm:.0f} cm), on which R {r:.2f} says little: {stance}"
+    elif lam >= 0.5:
         text = (f"the network's path leaves the planted feet's (R {r:.2f}): a body or motion it has not seen, "
                 f"so the feet decide ({lam:.0%} on the pose's contacts)")
     elif lam > 0.0 or mu > 0.0:
-        text = f"the network's path is partly off the planted feet's (R {r:.2f}): single stance {mu:.0%} on the feet"
-        text += f", {lam:.0%} on the pose's contacts" if lam > 0.0 else ""
+        text = f"the network's path is partly off the planted feet's (R {r:.2f}): {stance}"
     else:
         text = f"the network agrees with the planted feet (R {r:.2f}): its learned contacts are trusted"
     k = decisions.get("feet_speed")
