@@ -338,6 +338,8 @@ def render(save: bool = True) -> dict[str, str]:
         out["switch"] = switch(load("loso_switch.json"))
     if load("loso_handover.json"):
         out["handover"] = handover(load("loso_handover.json"))
+    if load("standing_lock.json"):
+        out["standing_lock"] = standing_lock(load("standing_lock.json"))
     return out
 
 
@@ -438,6 +440,28 @@ def switch(d: dict) -> str:
     return (table(["switch r0–r1 (one number: hard)", *srcs, "mean", "Bandai test in distribution, cm at 5 m"], rows)
             + "\n\n" + table(["held-out source", "switch chosen on the others", "its drift there, %",
                                 "without the switch, %"], held))
+
+
+def standing_lock(d: dict) -> str:
+    """Foot locking's standing lock per speed and source, and the held-out choice
+    (scripts/standing_lock_eval.py --json): mean % ≥ 1 m · mean cm < 1 m (clips beyond lowest-joint + 0.5 cm)."""
+    runs, chosen = d["runs"], d["chosen"]
+    names = {"None": "no standing lock (before)", "1000000000.0": "both feet down, no speed test",
+             "lowest-joint": "lowest-joint locking"}
+
+    def name(k: str) -> str:
+        return names[k] if k in names else f"under {float(k):g}"
+
+    def cell(v) -> str:
+        pct, cm, beyond = v
+        return f(pct, 2) + ("" if cm is None else f" · {f(cm, 2)} cm ({beyond})")
+
+    keys = list(next(iter(runs.values())))
+    rows = [[name(k), *(cell(runs[s][k]) for s in runs)] for k in keys]
+    held = [[s, name(c), cell(runs[s][c]), cell(runs[s]["None"])]
+            for s, c in chosen.items()]
+    return (table(["standing lock: the ankles' speed against each other, leg lengths/s", *runs], rows) + "\n\n"
+            + table(["held-out source", "chosen on the others", "there", "without a standing lock"], held))
 
 
 HANDOVER_ROWS = 12

@@ -72,6 +72,14 @@ def bool_runs(x: np.ndarray):
     return starts, np.diff(np.r_[starts, len(x)]), x[starts]
 
 
+def long_runs(x: np.ndarray, min_len: int) -> np.ndarray:
+    """``x`` (F,) bool with the True runs shorter than ``min_len`` removed (also at the ends)."""
+    if len(x) == 0:
+        return x
+    _, lens, vals = bool_runs(x)
+    return np.repeat(vals & (lens >= min_len), lens)
+
+
 def _flip_short_runs(x: np.ndarray, value: bool, max_len: int) -> np.ndarray:
     """Flip interior runs of ``value`` shorter than ``max_len`` (runs touching an end kept)."""
     if len(x) == 0:

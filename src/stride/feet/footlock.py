@@ -6,7 +6,8 @@ Three locks, all from the pose alone (``--method`` names):
   fusion's lock (:func:`stride.prediction.fusion.foot_support`) — per frame the foot
   joint near the floor (within 3 % of the leg length of the lowest, the ankle counted from the
   clip's own foot-flat offset) that moves least in the world, flights bridged for at most 0.1 s
-  and only after 0.2 s of support;
+  and only after 0.2 s of support; while the body stands (:func:`standing_frames`), the lowest
+  foot joint's steps, as the fusion's standing lock;
 * ``lowest-joint`` (:func:`lowest_joint_locking`): the lowest foot joint is planted, nothing else;
 * ``foot-locking-v1`` (:func:`foot_locking_v1`, :func:`lock_state_machine`): the state machine described
   below (cm thresholds, an assumed 4 cm toe height, hysteresis), the earlier baseline
@@ -62,7 +63,7 @@ from collections import deque
 
 import numpy as np
 
-from stride.feet.contacts import SPEED_THRESHOLD_CM_S, clean_contacts
+from stride.feet.contacts import SPEED_THRESHOLD_CM_S, clean_contacts, long_runs
 from stride.skeleton import LEFT_ANKLE, LEFT_TOE, PELVIS, RIGHT_ANKLE, RIGHT_TOE
 from stride.skeleton.body import leg_length, pose_jumps
 
@@ -353,9 +354,35 @@ def _support_loop(step: list, near: list, v_land: float, hist: int, max_flight: 
     return support, root_step
 
 
-def foot_locking(joints_rel, fps, floor=0.0, start=None, **kw) -> np.ndarray:
+STANDING_S = 0.3  # both feet down this long: standing (the fusion's STANDING_FRAMES at 100 Hz)
+STANDING_SPEED_LEG_S = 1.5
+"""Leg lengths per second: the ankles move against each other slower than this while a body stands
+(mean over 0.05 s).  A walk's swinging foot, near the floor by height for much of a slow stride on
+some rigs, moves faster.  Chosen by leave one source out among 0.3-2 leg lengths/s and no speed
+test (docs/results.md, "A standing lock for foot locking")."""
+
+
+def standing_frames(rel: np.ndarray, support: np.ndarray, contacts: np.ndarray, fps: float, leg: float,
+                    max_speed: float = STANDING_SPEED_LEG_S, min_s: float = STANDING_S) -> np.ndarray:
+    """``(F,)`` bool: the frames of a standing body, from the pose alone: both feet in contact
+    (``contacts`` ``(F, 2)``) with a support joint (``support`` ``(F,)``, -1 in flight: a lock's
+    outputs), the two ankles moving against each other horizontally slower than ``max_speed`` leg
+    lengths (``leg``, cm) per second, all for at least ``min_s`` seconds.  ``rel``: ``(F, 20, 3)``
+    cm, pelvis-relative, at ``fps``."""
+    apart = rel[:, LEFT_ANKLE, [0, 2]] - rel[:, RIGHT_ANKLE, [0, 2]]
+    speed = np.linalg.norm(np.diff(apart, axis=0, prepend=apart[:1]), axis=1) * fps / leg
+    k = max(1, round(0.05 * fps))
+    speed = np.convolve(speed, np.ones(k) / k, mode="same")
+    both = np.asarray(contacts, dtype=bool).all(axis=1) & (np.asarray(support) >= 0)
+    return long_runs(both & (speed < max_speed), max(1, round(min_s * fps)))
+
+
+def foot_locking(joints_rel, fps, floor=0.0, start=None, standing_speed: float | None = STANDING_SPEED_LEG_S,
+                 **kw) -> np.ndarray:
     """Root (pelvis) trajectory (F, 3) cm from a pose-only clip by foot locking: the
-    rig-relative lock (:func:`lock_relative`, ``--method foot-locking``).
+    rig-relative lock (:func:`lock_relative`, ``--method foot-locking``); while the body stands
+    (:func:`standing_frames` at ``standing_speed`` leg lengths/s; ``None``: off), the steps of the
+    lowest foot joint (:func:`lowest_joint_steps`), as the fusion's standing lock takes them.
 
     joints_rel: (F, 20, 3) cm, Y up, pelvis-relative in world orientation, at ``fps``
     (global joints work too: the pelvis is subtracted).  floor: floor height, cm.  start: (3,)
@@ -363,5 +390,11 @@ def foot_locking(joints_rel, fps, floor=0.0, start=None, **kw) -> np.ndarray:
     to :func:`lock_relative`.  Height: the lowest foot joint on the floor, the ankle counted from
     its foot-flat offset: pelvis_y = floor - min_k h_k.
     """
-    _, step, lowest, _ = lock_relative(joints_rel, fps, **kw)
+    rel = np.asarray(joints_rel, float)
+    rel = rel - rel[:, PELVIS:PELVIS + 1]
+    support, step, lowest, contacts = lock_relative(rel, fps, **kw)
+    if standing_speed is not None:
+        leg = float(leg_length(rel)) if kw.get("leg") is None else float(kw["leg"])
+        standing = standing_frames(rel, support, contacts, fps, leg, standing_speed)
+        step = np.where(standing[:, None], lowest_joint_steps(rel, fps, leg)[0], step)
     return root_from_steps(step, lowest, floor, start)

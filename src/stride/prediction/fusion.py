@@ -54,7 +54,7 @@ import numbers
 
 import numpy as np
 
-from stride.feet.contacts import bool_runs, clean_contacts
+from stride.feet.contacts import bool_runs, clean_contacts, long_runs
 from stride.feet.footlock import (
     CONTACT_HEIGHT_CM,
     HYSTERESIS_CM,
@@ -168,14 +168,6 @@ SHORT_PATH_CM = 100.0  # a clip travelling less has too little path for R to jud
 DIRECTION_MIN_CM = 5.0  # the feet must move this far within the window for their direction to count
 
 
-def _long_runs(x: np.ndarray, min_len: int) -> np.ndarray:
-    """``x`` (F,) bool with the True runs shorter than ``min_len`` removed (also at the ends)."""
-    if len(x) == 0:
-        return x
-    _, lens, vals = bool_runs(x)
-    return np.repeat(vals & (lens >= min_len), lens)
-
-
 def _window_sums(x: np.ndarray, half: int) -> np.ndarray:
     """Sum of ``x`` ``(F,)`` or ``(F, k)`` over frames t - half .. t + half (cut at the ends)."""
     c = np.concatenate([np.zeros((1,) + x.shape[1:]), np.cumsum(x, axis=0)])
@@ -227,10 +219,10 @@ def track_disagreement(net: np.ndarray, lock: np.ndarray, lock_cm: np.ndarray) -
 
 
 def disagreement_steps(traj, pose_lock=None) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`track_disagreement` of a trajectory's pelvis and the pelvis of foot locking
-    (:func:`stride.feet.footlock.foot_locking`) on the pose alone.  :func:`clip_disagreement` is
-    Σ off / Σ path; a stream adds them up as it goes.  ``pose_lock``: that lock's
-    :func:`foot_support` (``learned=False``) if already computed."""
+    """:func:`track_disagreement` of a trajectory's pelvis and the pelvis of the rig-relative lock
+    (:func:`stride.feet.footlock.lock_relative`: foot locking without its standing lock) on the pose
+    alone.  :func:`clip_disagreement` is Σ off / Σ path; a stream adds them up as it goes.
+    ``pose_lock``: that lock's :func:`foot_support` (``learned=False``) if already computed."""
     clip = traj.clip
     if pose_lock is None:
         pose_lock = foot_support(traj, learned=False)
@@ -289,7 +281,7 @@ def still_standing_frames(traj, pose_lock, max_speed_cm_s: float, standing_frame
     clip = traj.clip
     net = pelvis_steps(traj)
     slow = np.linalg.norm(net, axis=1) * clip.fps < max_speed_cm_s
-    still = _long_runs(contacts.all(axis=1) & (support >= 0) & slow, max(1, round(standing_frames * clip.fps / 100)))
+    still = long_runs(contacts.all(axis=1) & (support >= 0) & slow, max(1, round(standing_frames * clip.fps / 100)))
     if traj.contact_prob is None:
         return still
     return still & (traj.contact_prob <= 0.5).all(axis=1)  # only where the network calls it a flight
@@ -651,7 +643,7 @@ def _fuse_once(traj, stance_weight, flight_weight, smooth_frames, standing_frame
     clip = traj.clip
     rel = clip.joints - clip.joints[:, :1]
     support, lock_step, lowest, contacts = foot_support(traj, learned, lock) if support is None else support
-    standing = _long_runs(contacts.all(axis=1) & (support >= 0), max(1, round(standing_frames * clip.fps / 100)))
+    standing = long_runs(contacts.all(axis=1) & (support >= 0), max(1, round(standing_frames * clip.fps / 100)))
     if also_standing is not None:
         standing = standing | also_standing
     net_step = pelvis_steps(traj)
