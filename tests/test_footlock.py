@@ -330,8 +330,8 @@ def test_pose_jumps_need_a_third_of_the_body_at_once(walk):
 
 def test_foot_locking_standing_lock_on_other_rigs(other_rigs):
     """While the body stands (both feet down 0.3 s, the ankles still against each other) foot locking
-    takes the lowest joint's steps: the Perception Neuron clip of getting down and up (0.9 m of path)
-    ends as near as lowest-joint locking or nearer (measured 2.8 cm; without the standing lock 7.5,
+    takes the lowest joint's steps: the Perception Neuron clip (0.9 m of path, mostly standing) ends
+    as near as lowest-joint locking or nearer (measured 2.8 cm; without the standing lock 7.5,
     lowest-joint 4.6); a walk whose swinging foot stays low by height is no standing body (the same
     end either way, 5.1 cm, lowest-joint 36.3)."""
     from stride.features import load_clip
@@ -340,7 +340,8 @@ def test_foot_locking_standing_lock_on_other_rigs(other_rigs):
     def ends(name):
         ref = load_clip(other_rigs / name)
         rel, start = ref.joints - ref.joints[:, :1], ref.joints[0, PELVIS]
-        roots = (foot_locking(rel, ref.fps, ref.floor, start), foot_locking(rel, ref.fps, ref.floor, start, standing_speed=None),
+        roots = (foot_locking(rel, ref.fps, ref.floor, start),
+                 foot_locking(rel, ref.fps, ref.floor, start, standing_speed=None),
                  lowest_joint_locking(rel, ref.fps, ref.floor, start))
         return [metrics.end_drift(r + ref.com_offset, ref.com)[0] for r in roots]
 
@@ -348,3 +349,5 @@ def test_foot_locking_standing_lock_on_other_rigs(other_rigs):
     assert standing < 3.5 and off > 6.5 and standing <= lowest
     standing, off, lowest = ends("cmu-rig_xia_sexy_01_000.bvh")
     assert standing == pytest.approx(off, abs=1e-6) and standing < 6.0 and lowest > 30.0
+    with pytest.raises(ValueError, match="standing_speed must be a speed"):
+        foot_locking(np.zeros((10, 20, 3)), FPS, standing_speed=-1.0)

@@ -59,6 +59,7 @@ a few tenths of a millimetre per frame while planted.
 from __future__ import annotations
 
 import math
+import numbers
 from collections import deque
 
 import numpy as np
@@ -355,6 +356,7 @@ def _support_loop(step: list, near: list, v_land: float, hist: int, max_flight: 
 
 
 STANDING_S = 0.3  # both feet down this long: standing (the fusion's STANDING_FRAMES at 100 Hz)
+STANDING_SMOOTH_S = 0.05  # the ankles' speed against each other is a running mean over this long
 STANDING_SPEED_LEG_S = 1.5
 """Leg lengths per second: the ankles move against each other slower than this while a body stands
 (mean over 0.05 s).  A walk's swinging foot, near the floor by height for much of a slow stride on
@@ -371,7 +373,7 @@ def standing_frames(rel: np.ndarray, support: np.ndarray, contacts: np.ndarray, 
     cm, pelvis-relative, at ``fps``."""
     apart = rel[:, LEFT_ANKLE, [0, 2]] - rel[:, RIGHT_ANKLE, [0, 2]]
     speed = np.linalg.norm(np.diff(apart, axis=0, prepend=apart[:1]), axis=1) * fps / leg
-    k = max(1, round(0.05 * fps))
+    k = max(1, round(STANDING_SMOOTH_S * fps))
     speed = np.convolve(speed, np.ones(k) / k, mode="same")
     both = np.asarray(contacts, dtype=bool).all(axis=1) & (np.asarray(support) >= 0)
     return long_runs(both & (speed < max_speed), max(1, round(min_s * fps)))
@@ -390,6 +392,10 @@ def foot_locking(joints_rel, fps, floor=0.0, start=None, standing_speed: float |
     to :func:`lock_relative`.  Height: the lowest foot joint on the floor, the ankle counted from
     its foot-flat offset: pelvis_y = floor - min_k h_k.
     """
+    if standing_speed is not None and (isinstance(standing_speed, bool) or not isinstance(standing_speed, numbers.Real)
+                                       or not standing_speed > 0):
+        raise ValueError(f"standing_speed must be a speed in leg lengths/s above 0 (or None: no standing lock), "
+                         f"got {standing_speed!r}")
     rel = np.asarray(joints_rel, float)
     rel = rel - rel[:, PELVIS:PELVIS + 1]
     support, step, lowest, contacts = lock_relative(rel, fps, **kw)
