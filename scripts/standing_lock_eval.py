@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+import loso_table as L
 from stride.evaluation import metrics as M
 from stride.feet.footlock import foot_locking
 
@@ -38,7 +39,7 @@ def run_rows(run: dict) -> dict:
     shorter clips beyond lowest-joint + 0.5 cm]; under ``"lowest-joint"`` the same for it."""
     long_, short, lj_long, lj_short = {s: [] for s in SPEEDS}, {s: [] for s in SPEEDS}, [], []
     for r in run["clips"]:
-        clip, is_long = r["traj"].clip, r["path_cm"] >= 100
+        clip, is_long = r["traj"].clip, r["path_cm"] >= L.LONG_CM
         (lj_long if is_long else lj_short).append(r["lowest-joint"]["end_drift_pct" if is_long else "end_drift_cm"])
         for s in SPEEDS:
             cm, pct = end_offsets(clip, s)

@@ -398,9 +398,12 @@ def foot_locking(joints_rel, fps, floor=0.0, start=None, standing_speed: float |
                          f"got {standing_speed!r}")
     rel = np.asarray(joints_rel, float)
     rel = rel - rel[:, PELVIS:PELVIS + 1]
-    support, step, lowest, contacts = lock_relative(rel, fps, **kw)
-    if standing_speed is not None:
-        leg = float(leg_length(rel)) if kw.get("leg") is None else float(kw["leg"])
-        standing = standing_frames(rel, support, contacts, fps, leg, standing_speed)
-        step = np.where(standing[:, None], lowest_joint_steps(rel, fps, leg)[0], step)
+    if standing_speed is None:
+        _, step, lowest, _ = lock_relative(rel, fps, **kw)
+        return root_from_steps(step, lowest, floor, start)
+    leg = float(leg_length(rel)) if kw.get("leg") is None else float(kw["leg"])
+    jumps = pose_jumps(rel, fps, leg) if kw.get("jumps") is None else kw["jumps"]  # once, for both locks
+    support, step, lowest, contacts = lock_relative(rel, fps, **{**kw, "leg": leg, "jumps": jumps})
+    standing = standing_frames(rel, support, contacts, fps, leg, standing_speed)
+    step = np.where(standing[:, None], lowest_joint_steps(rel, fps, leg, jumps)[0], step)
     return root_from_steps(step, lowest, floor, start)
