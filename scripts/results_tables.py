@@ -446,7 +446,7 @@ def standing_lock(d: dict) -> str:
     """Foot locking's standing lock per speed and source, and the held-out choice
     (scripts/standing_lock_eval.py --json): mean % ≥ 1 m · mean cm < 1 m (clips beyond lowest-joint + 0.5 cm)."""
     runs, chosen = d["runs"], d["chosen"]
-    names = {"None": "no standing lock (before)", "1000000000.0": "both feet down, no speed test",
+    names = {"None": "no standing lock (before)", "inf": "both feet down, no speed test",
              "lowest-joint": "lowest-joint locking"}
 
     def name(k: str) -> str:

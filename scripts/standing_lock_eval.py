@@ -5,7 +5,7 @@
 
 RUN.pkl: runs stored by ``scripts/fusion_replay.py build`` (their clips and lowest-joint metrics; the
 network's output is not used). For each ``standing_speed`` of :func:`stride.feet.footlock.foot_locking`
-(``None``: no standing lock; a huge value: no speed test, both feet down is enough) it prints per run
+(``None``: no standing lock; ``math.inf``: no speed test, both feet down is enough) it prints per run
 the mean end drift of foot locking over the clips >= 1 m (% of path), the mean end offset of the
 shorter clips (cm) and how many of those end more than 0.5 cm further off than lowest-joint locking;
 then, per held-out run, the speed the other runs choose (the lowest mean of their means >= 1 m) and
@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import pickle
 from pathlib import Path
 
@@ -24,7 +25,7 @@ import loso_table as L
 from stride.evaluation import metrics as M
 from stride.feet.footlock import foot_locking
 
-SPEEDS = (None, 0.3, 0.5, 1.0, 1.5, 2.0, 1e9)
+SPEEDS = (None, 0.3, 0.5, 1.0, 1.5, 2.0, math.inf)
 
 
 def end_offsets(clip, standing_speed) -> tuple[float, float]:

@@ -328,6 +328,26 @@ def test_pose_jumps_need_a_third_of_the_body_at_once(walk):
     assert not pose_jumps(slow, FPS / 4).any()
 
 
+def test_standing_frames_of_the_wave_and_the_walk(walk, wave):
+    """A standing body is both feet down with a support for 0.3 s and the ankles still against each
+    other: the bundled wave (the actor stands in place) stands on most of its frames, the walk on none
+    (its double supports last less than 0.3 s); every standing frame has both feet down, and each run
+    lasts 0.3 s or more."""
+    from stride.feet.contacts import both_feet_down
+    from stride.feet.footlock import STANDING_S, lock_relative, standing_frames
+    from stride.skeleton.body import leg_length
+
+    for clip, least, most in ((wave, 0.95, 1.0), (walk, 0.0, 0.0)):
+        rel = clip - clip[:, :1]
+        support, _, _, contacts = lock_relative(rel, FPS)
+        standing = standing_frames(rel, support, contacts, FPS, float(leg_length(rel)))
+        assert least <= standing.mean() <= most
+        assert (contacts[standing].all(axis=1) & (support[standing] >= 0)).all()
+        down = both_feet_down(support, contacts, round(STANDING_S * FPS))
+        assert not (standing & ~down).any()
+        assert not both_feet_down(support, contacts, 1, where=np.zeros(len(rel), bool)).any()
+
+
 def test_foot_locking_standing_lock_on_other_rigs(other_rigs):
     """While the body stands (both feet down 0.3 s, the ankles still against each other) foot locking
     takes the lowest joint's steps: the Perception Neuron clip (0.9 m of path, mostly standing) ends
@@ -349,5 +369,6 @@ def test_foot_locking_standing_lock_on_other_rigs(other_rigs):
     assert standing < 3.5 and off > 6.5 and standing <= lowest
     standing, off, lowest = ends("cmu-rig_xia_sexy_01_000.bvh")
     assert standing == pytest.approx(off, abs=1e-6) and standing < 6.0 and lowest > 30.0
-    with pytest.raises(ValueError, match="standing_speed must be a speed"):
-        foot_locking(np.zeros((10, 20, 3)), FPS, standing_speed=-1.0)
+    for bad in (-1.0, 0, True, "1.5"):
+        with pytest.raises(ValueError, match=r"standing_speed must be a speed in leg lengths/s above 0 \(or None"):
+            foot_locking(np.zeros((10, 20, 3)), FPS, standing_speed=bad)

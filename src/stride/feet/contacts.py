@@ -80,6 +80,14 @@ def long_runs(x: np.ndarray, min_len: int) -> np.ndarray:
     return np.repeat(vals & (lens >= min_len), lens)
 
 
+def both_feet_down(support: np.ndarray, contacts: np.ndarray, min_len: int, where: np.ndarray | None = None) -> np.ndarray:
+    """``(F,)`` bool: the runs of at least ``min_len`` frames with both feet in contact (``contacts``
+    ``(F, 2)``) with a support joint (``support`` ``(F,)``, -1 in flight: a lock's outputs) and, if
+    given, ``where`` ``(F,)`` True: a standing body, as each standing lock finds it."""
+    both = np.asarray(contacts, dtype=bool).all(axis=1) & (np.asarray(support) >= 0)
+    return long_runs(both if where is None else both & where, min_len)
+
+
 def _flip_short_runs(x: np.ndarray, value: bool, max_len: int) -> np.ndarray:
     """Flip interior runs of ``value`` shorter than ``max_len`` (runs touching an end kept)."""
     if len(x) == 0:

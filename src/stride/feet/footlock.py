@@ -59,12 +59,12 @@ a few tenths of a millimetre per frame while planted.
 from __future__ import annotations
 
 import math
-import numbers
 from collections import deque
 
 import numpy as np
 
-from stride.feet.contacts import SPEED_THRESHOLD_CM_S, clean_contacts, long_runs
+from stride.checks import check_positive_or_none
+from stride.feet.contacts import SPEED_THRESHOLD_CM_S, both_feet_down, clean_contacts
 from stride.skeleton import LEFT_ANKLE, LEFT_TOE, PELVIS, RIGHT_ANKLE, RIGHT_TOE
 from stride.skeleton.body import leg_length, pose_jumps
 
@@ -375,8 +375,7 @@ def standing_frames(rel: np.ndarray, support: np.ndarray, contacts: np.ndarray, 
     speed = np.linalg.norm(np.diff(apart, axis=0, prepend=apart[:1]), axis=1) * fps / leg
     k = max(1, round(STANDING_SMOOTH_S * fps))
     speed = np.convolve(speed, np.ones(k) / k, mode="same")
-    both = np.asarray(contacts, dtype=bool).all(axis=1) & (np.asarray(support) >= 0)
-    return long_runs(both & (speed < max_speed), max(1, round(min_s * fps)))
+    return both_feet_down(support, contacts, max(1, round(min_s * fps)), where=speed < max_speed)
 
 
 def foot_locking(joints_rel, fps, floor=0.0, start=None, standing_speed: float | None = STANDING_SPEED_LEG_S,
@@ -392,10 +391,7 @@ def foot_locking(joints_rel, fps, floor=0.0, start=None, standing_speed: float |
     to :func:`lock_relative`.  Height: the lowest foot joint on the floor, the ankle counted from
     its foot-flat offset: pelvis_y = floor - min_k h_k.
     """
-    if standing_speed is not None and (isinstance(standing_speed, bool) or not isinstance(standing_speed, numbers.Real)
-                                       or not standing_speed > 0):
-        raise ValueError(f"standing_speed must be a speed in leg lengths/s above 0 (or None: no standing lock), "
-                         f"got {standing_speed!r}")
+    check_positive_or_none("standing_speed", standing_speed, "a speed in leg lengths/s", "no standing lock")
     rel = np.asarray(joints_rel, float)
     rel = rel - rel[:, PELVIS:PELVIS + 1]
     if standing_speed is None:

@@ -15,6 +15,7 @@ import os
 from dataclasses import dataclass, field
 
 from stride import skeleton as sk
+from stride.checks import is_real
 from stride.nn.dataset import SUBSETS
 from stride.features import TARGETS, VERTICALS, WINDOW
 
@@ -144,10 +145,6 @@ def _is_int(v) -> bool:
     return isinstance(v, numbers.Integral) and not isinstance(v, bool)
 
 
-def _is_real(v) -> bool:
-    return isinstance(v, numbers.Real) and not isinstance(v, bool)
-
-
 _INT_MIN = {"width": (1, "a positive integer"), "batch_size": (1, "a positive integer"),
             "epochs": (1, "a positive integer"), "val_windows": (1, "a positive integer"),
             "seed": (0, "a non-negative integer"), "workers": (0, "a non-negative integer")}
@@ -192,13 +189,13 @@ def _validate(c: TrainConfig) -> None:
         bad("window", "a positive integer" + (", a multiple of 8 for the u-net" if c.arch == "unet" else ""))
     for name, (lo, closed, expected) in _REAL_RANGE.items():
         v = getattr(c, name)
-        if not _is_real(v) or not (v >= lo if closed else v > lo):
+        if not is_real(v) or not (v >= lo if closed else v > lo):
             bad(name, expected)
-    if not _is_real(c.proportions) or not 0.0 <= c.proportions < 1.0:
+    if not is_real(c.proportions) or not 0.0 <= c.proportions < 1.0:
         bad("proportions", "a fraction in [0, 1)")
     for name, expected in _OPTIONAL_REAL.items():
         v = getattr(c, name)
-        if v is not None and (not _is_real(v) or not v > 0):
+        if v is not None and (not is_real(v) or not v > 0):
             bad(name, expected)
     if c.anneal_s is not None and c.time_limit_s is None:
         bad("anneal_s", "None without a time_limit_s (the annealing ends at the time limit)")

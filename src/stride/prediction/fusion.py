@@ -50,11 +50,11 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
-import numbers
 
 import numpy as np
 
-from stride.feet.contacts import bool_runs, clean_contacts, long_runs
+from stride.checks import check_positive_or_none, is_real
+from stride.feet.contacts import bool_runs, both_feet_down, clean_contacts
 from stride.feet.footlock import (
     CONTACT_HEIGHT_CM,
     HYSTERESIS_CM,
@@ -281,7 +281,7 @@ def still_standing_frames(traj, pose_lock, max_speed_cm_s: float, standing_frame
     clip = traj.clip
     net = pelvis_steps(traj)
     slow = np.linalg.norm(net, axis=1) * clip.fps < max_speed_cm_s
-    still = long_runs(contacts.all(axis=1) & (support >= 0) & slow, max(1, round(standing_frames * clip.fps / 100)))
+    still = both_feet_down(support, contacts, max(1, round(standing_frames * clip.fps / 100)), where=slow)
     if traj.contact_prob is None:
         return still
     return still & (traj.contact_prob <= 0.5).all(axis=1)  # only where the network calls it a flight
@@ -580,9 +580,7 @@ def _check_settings(standing_lock, still_standing, direction_check) -> None:
     """ValueError for the settings of :func:`fuse` that its steps do not check themselves."""
     if standing_lock not in STANDING_LOCKS:
         raise ValueError(f"standing_lock must be one of {STANDING_LOCKS}, got {standing_lock!r}")
-    if still_standing is not None and (isinstance(still_standing, bool) or not isinstance(still_standing, numbers.Real)
-                                       or not still_standing > 0):
-        raise ValueError(f"still_standing must be a speed in cm/s above 0 (or None: off), got {still_standing!r}")
+    check_positive_or_none("still_standing", still_standing, "a speed in cm/s", "off")
     if direction_check is not None:
         _check_direction(direction_check)
 
@@ -591,7 +589,7 @@ def _check_direction(direction_check) -> None:
     """ValueError unless ``direction_check`` is ``(window_s, deg0, deg1, straight0, straight1)`` with
     window_s > 0, deg0 < deg1 and straight0 < straight1 (:func:`direction_confidence`)."""
     if (np.isscalar(direction_check) or len(direction_check) != 5
-            or not all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in direction_check)):
+            or not all(is_real(v) for v in direction_check)):
         raise ValueError(f"direction_check must be (window_s, deg0, deg1, straight0, straight1), got {direction_check!r}")
     window_s, deg0, deg1, straight0, straight1 = direction_check
     if not (window_s > 0 and deg0 < deg1 and straight0 < straight1):
@@ -643,7 +641,7 @@ def _fuse_once(traj, stance_weight, flight_weight, smooth_frames, standing_frame
     clip = traj.clip
     rel = clip.joints - clip.joints[:, :1]
     support, lock_step, lowest, contacts = foot_support(traj, learned, lock) if support is None else support
-    standing = long_runs(contacts.all(axis=1) & (support >= 0), max(1, round(standing_frames * clip.fps / 100)))
+    standing = both_feet_down(support, contacts, max(1, round(standing_frames * clip.fps / 100)))
     if also_standing is not None:
         standing = standing | also_standing
     net_step = pelvis_steps(traj)
