@@ -27,7 +27,11 @@ NOTES = {  # what a reader of a card must know about how a shipped model came to
                     "the suit's own root, slides the planted feet, and a network trained with it generalises worse to "
                     "every source it never saw (docs/results.md, \"What makes a held-out network weak\"; the "
                     "previous `unet-sources`, trained with it, ended 8.9 cm after 5 m on the Bandai test split in "
-                    "the fusion of the time, this one 6.7 cm).",
+                    "the fusion of the time, this one 6.7 cm). A third stage of 80 minutes from these weights "
+                    "(session 15) gained on the Bandai test split (6.92 → 6.61 cm after 5 m in the default fusion) "
+                    "but not on the sources it never saw (the other rigs 3.33 → 3.44 %, the Xsens take 10.43 → "
+                    "10.51 %; the same stage on the network held out from LAFAN1: 1.78 → 2.04 %), so it was not "
+                    "shipped (docs/results.md, \"What makes a held-out network weak\", \"A third stage\").",
 }
 
 
