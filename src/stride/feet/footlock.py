@@ -355,7 +355,7 @@ def _support_loop(step: list, near: list, v_land: float, hist: int, max_flight: 
     return support, root_step
 
 
-STANDING_S = 0.3  # both feet down this long: standing (the fusion's STANDING_FRAMES at 100 Hz)
+STANDING_S = 0.3  # both feet down this long: standing (the fusion's STANDING_FRAMES is this at 100 Hz)
 STANDING_SMOOTH_S = 0.05  # the ankles' speed against each other is a running mean over this long
 STANDING_SPEED_LEG_S = 1.5
 """Leg lengths per second: the ankles move against each other slower than this while a body stands

@@ -60,6 +60,7 @@ from stride.feet.footlock import (
     HYSTERESIS_CM,
     LANDING_SPEED_CM_S,
     SPEED_THRESHOLD_CM_S,
+    STANDING_S,
     lock_relative,
     lock_state_machine,
     lowest_joint_steps,
@@ -95,7 +96,7 @@ held out 4.3 → 3.2 %, the mean of the source means 5.54 → 5.28 %, the Bandai
 6.91 cm after 5 m (τ = 0: 7.78 cm, past issue 13's 7 cm)."""
 BRIDGE_FLIGHTS = True
 SMOOTH_FRAMES = 5  # at 100 Hz
-STANDING_FRAMES = 30  # both feet down this long (at 100 Hz): standing, the feet alone decide
+STANDING_FRAMES = round(STANDING_S * 100)  # 30: both feet down this long (at 100 Hz): standing, the feet alone decide
 CONFIDENT = (0.5, 0.9)  # contact probability giving confidence 0 and 1
 LOCK = "relative"
 """Which foot lock gives the support joint, the lock step and the standing detection:
