@@ -107,7 +107,7 @@ import numpy as np
 from stride import geometry
 from stride.geometry import unit
 from stride import skeleton as sk
-from stride.feet.contacts import foot_rest_heights, foot_contacts
+from stride.feet.contacts import foot_rest_heights, foot_contacts, frames_at
 from stride.skeleton import FEET
 
 BLEND_FRAMES = 10  # Hermite blend in/out of a contact, frames at 100 Hz
@@ -127,10 +127,6 @@ def hermite(s) -> np.ndarray:
     """Cubic Hermite blend weight 3s^2 - 2s^3 of s clipped to [0, 1] (0 -> 0, 1 -> 1, flat ends)."""
     s = np.clip(np.asarray(s, dtype=float), 0.0, 1.0)
     return s * s * (3.0 - 2.0 * s)
-
-
-def _frames(n_at_100hz: float, fps: float) -> int:
-    return max(1, int(round(n_at_100hz * fps / 100.0)))
 
 
 # ----------------------------------------------------------------------------------------
@@ -290,7 +286,7 @@ def ankle_corrections(ankle, toe, contacts, fps, floor=0.0, rest_heights=(0.0, 0
     toe_anchor = h[:, 1] < h[:, 0]
     anchor = np.where(toe_anchor[:, None], toe, ankle)
     anchor_prev = np.where(toe_anchor[1:, None], toe[:-1], ankle[:-1])  # same joint, frame before
-    B = _frames(blend_frames, fps)
+    B = frames_at(blend_frames, fps)
     intervals = contact_intervals(c)
     for s, e in intervals:
         step = np.zeros((e - s, 3))
@@ -478,7 +474,7 @@ def flight_intervals(contacts, fps: float, min_flight: float = MIN_FLIGHT,
     inside the clip."""
     c = np.asarray(contacts, bool)
     air = ~c.any(axis=1)
-    lo, hi = _frames(min_flight, fps), max_flight_s * fps
+    lo, hi = frames_at(min_flight, fps), max_flight_s * fps
     return [(s - 1, e) for s, e in contact_intervals(air) if s > 0 and e < len(air) and lo <= e - s <= hi]
 
 
@@ -498,7 +494,7 @@ def flight_phase(cm, contacts, fps: float, gravity: float = GRAVITY_CM_S2, min_f
     y_in = np.asarray(cm, dtype=float)
     out = y_in.copy()
     flights = flight_intervals(contacts, fps, min_flight, max_flight_s)
-    K, B = _frames(takeoff_frames, fps), _frames(landing_blend, fps)
+    K, B = frames_at(takeoff_frames, fps), frames_at(landing_blend, fps)
     for i, (t0, t1) in enumerate(flights):
         T = (t1 - t0) / fps
         tau = np.arange(t1 - t0 + 1) / fps
@@ -509,7 +505,7 @@ def flight_phase(cm, contacts, fps: float, gravity: float = GRAVITY_CM_S2, min_f
         elif fit == "lsq":
             A = np.stack([np.ones_like(tau), tau], axis=1)
             c0, c1 = np.linalg.lstsq(A, y + 0.5 * gravity * tau ** 2, rcond=None)[0]
-            k, E = np.arange(len(tau)), _frames(EDGE_FRAMES, fps)
+            k, E = np.arange(len(tau)), frames_at(EDGE_FRAMES, fps)
             w = np.minimum(hermite(k / E), hermite((len(tau) - 1 - k) / E))
             out[t0:t1 + 1, 1] = y + w * (c0 + c1 * tau - 0.5 * gravity * tau ** 2 - y)
         else:

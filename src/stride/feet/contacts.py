@@ -98,6 +98,11 @@ def _flip_short_runs(x: np.ndarray, value: bool, max_len: int) -> np.ndarray:
     return np.repeat(np.where(flip, ~vals, vals), lens)
 
 
+def frames_at(n_at_100hz: float, fps: float) -> int:
+    """A duration given in frames at 100 Hz as frames at ``fps``, rounded, at least 1."""
+    return max(1, int(round(n_at_100hz * fps / 100)))
+
+
 def clean_contacts(contacts, min_contact=MIN_CONTACT, max_gap=MAX_GAP, fps=100) -> np.ndarray:
     """Clean contact labels (F,) or (F, K) bool, each column separately.
 

@@ -64,7 +64,7 @@ from collections import deque
 import numpy as np
 
 from stride.checks import check_positive_or_none
-from stride.feet.contacts import SPEED_THRESHOLD_CM_S, both_feet_down, clean_contacts
+from stride.feet.contacts import SPEED_THRESHOLD_CM_S, both_feet_down, clean_contacts, frames_at
 from stride.skeleton import LEFT_ANKLE, LEFT_TOE, PELVIS, RIGHT_ANKLE, RIGHT_TOE
 from stride.skeleton.body import leg_length, pose_jumps
 
@@ -116,7 +116,7 @@ def lock_state_machine(joints_rel, fps, rest_heights, contact_height_cm, hystere
     ready = near & np.repeat(contacts, 2, axis=1)  # joints that may take the support
     step = foot_steps(rel)
     v_switch, v_land = speed_threshold_cm_s / fps, landing_speed_cm_s / fps
-    hist = max(1, round(FLIGHT_HISTORY * fps / 100))
+    hist = frames_at(FLIGHT_HISTORY, fps)
 
     F = len(rel)
     support, root_step = np.full(F, -1), np.zeros((F, 2))

@@ -54,7 +54,7 @@ import inspect
 import numpy as np
 
 from stride.checks import check_positive_or_none, is_real
-from stride.feet.contacts import bool_runs, both_feet_down, clean_contacts
+from stride.feet.contacts import bool_runs, both_feet_down, clean_contacts, frames_at
 from stride.feet.footlock import (
     CONTACT_HEIGHT_CM,
     HYSTERESIS_CM,
@@ -282,7 +282,7 @@ def still_standing_frames(traj, pose_lock, max_speed_cm_s: float, standing_frame
     clip = traj.clip
     net = pelvis_steps(traj)
     slow = np.linalg.norm(net, axis=1) * clip.fps < max_speed_cm_s
-    still = both_feet_down(support, contacts, max(1, round(standing_frames * clip.fps / 100)), where=slow)
+    still = both_feet_down(support, contacts, frames_at(standing_frames, clip.fps), where=slow)
     if traj.contact_prob is None:
         return still
     return still & (traj.contact_prob <= 0.5).all(axis=1)  # only where the network calls it a flight
@@ -409,7 +409,7 @@ def bridge_flight_steps(step: np.ndarray, flight: np.ndarray, com_offset: np.nda
     d_off = np.diff(com_offset, axis=0, prepend=com_offset[:1])
     cm_step = step + d_off
     starts, lens, vals = bool_runs(flight)
-    e = max(1, round(edge_frames * fps / 100))
+    e = frames_at(edge_frames, fps)
     for a, n, v in zip(starts, lens, vals):
         b = a + n
         if not v or a < e or b + e > len(step) or n > max_flight_s * fps:
@@ -642,7 +642,7 @@ def _fuse_once(traj, stance_weight, flight_weight, smooth_frames, standing_frame
     clip = traj.clip
     rel = clip.joints - clip.joints[:, :1]
     support, lock_step, lowest, contacts = foot_support(traj, learned, lock) if support is None else support
-    standing = both_feet_down(support, contacts, max(1, round(standing_frames * clip.fps / 100)))
+    standing = both_feet_down(support, contacts, frames_at(standing_frames, clip.fps))
     if also_standing is not None:
         standing = standing | also_standing
     net_step = pelvis_steps(traj)
@@ -699,7 +699,7 @@ def _blend_weights(standing, support, confidence, stance_weight, flight_weight, 
     w_stance, w_flight = float(np.clip(stance_weight, 0.0, 1.0)), float(np.clip(flight_weight, 0.0, 1.0))
     w_stance += handover * (1.0 - w_stance)
     w = np.where(standing, 1.0, np.where(support >= 0, w_stance * confidence, w_flight))
-    k = max(1, round(smooth_frames * fps / 100))
+    k = frames_at(smooth_frames, fps)
     if k > 1:
         w = np.convolve(np.pad(w, (k // 2, k - 1 - k // 2), mode="edge"), np.ones(k) / k, mode="valid")
     return w
