@@ -330,13 +330,14 @@ def test_pose_jumps_need_a_third_of_the_body_at_once(walk):
 
 def test_standing_frames_of_the_wave_and_the_walk(walk, wave):
     """A standing body is both feet down with a support for 0.3 s and the ankles still against each
-    other: the bundled wave (the actor stands in place) stands on all its frames, the walk on none
-    (its double supports last less than 0.3 s); every standing frame has both feet down, and each run
-    lasts 0.3 s or more."""
+    other: the bundled wave (the actor stands in place) stands on at least 95 % of its frames (all of
+    them today), the walk on none (its double supports last less than 0.3 s); every standing frame
+    has both feet down, and each run lasts 0.3 s or more."""
     from stride.feet.contacts import bool_runs, both_feet_down
     from stride.feet.footlock import STANDING_S, lock_relative, standing_frames
     from stride.skeleton.body import leg_length
 
+    min_len = round(STANDING_S * FPS)
     for clip, least, most in ((wave, 0.95, 1.0), (walk, 0.0, 0.0)):
         rel = clip - clip[:, :1]
         support, _, _, contacts = lock_relative(rel, FPS)
@@ -344,8 +345,8 @@ def test_standing_frames_of_the_wave_and_the_walk(walk, wave):
         assert least <= standing.mean() <= most
         assert (contacts[standing].all(axis=1) & (support[standing] >= 0)).all()
         _, lens, vals = bool_runs(standing)
-        assert (lens[vals] >= round(STANDING_S * FPS)).all()
-        assert not (standing & ~both_feet_down(support, contacts, round(STANDING_S * FPS))).any()
+        assert (lens[vals] >= min_len).all()
+        assert not (standing & ~both_feet_down(support, contacts, min_len)).any()
         assert not both_feet_down(support, contacts, 1, where=np.zeros(len(rel), bool)).any()
 
 
