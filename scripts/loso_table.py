@@ -49,7 +49,7 @@ METHODS = (("default (fusion)", DEFAULT), ("without the direction check", NO_DIR
            ("without the stance handover", NO_HANDOVER),
            ("fusion without the switch", NO_SWITCH),
            ("fusion before issue 13", "fusion, before issue 13"), ("unet", "unet"),
-           ("foot-locking", "foot-locking"), ("lowest-joint", "lowest-joint"))
+           ("foot-locking", "foot-locking"), ("foot-locking-v2", "foot-locking-v2"), ("lowest-joint", "lowest-joint"))
 LONG_CM = 100.0
 PCT_MARGIN = 1.0
 SHORT_CM = 5.0

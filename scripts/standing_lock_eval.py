@@ -1,10 +1,10 @@
-"""The standing lock of the foot-locking baseline, chosen by leave one source out (docs/results.md,
-"A standing lock for foot locking").
+"""The standing lock of the rig-relative lock (``foot-locking-v2``, the foot-locking baseline of
+sessions 14–16), chosen by leave one source out (docs/results.md, "A standing lock for foot locking").
 
     python scripts/standing_lock_eval.py RUN.pkl... [--json OUT]
 
 RUN.pkl: runs stored by ``scripts/fusion_replay.py build`` (their clips and lowest-joint metrics; the
-network's output is not used). For each ``standing_speed`` of :func:`stride.feet.footlock.foot_locking`
+network's output is not used). For each ``standing_speed`` of :func:`stride.feet.footlock.foot_locking_v2`
 (``None``: no standing lock; ``math.inf``: no speed test, both feet down is enough) it prints per run
 the mean end drift of foot locking over the clips >= 1 m (% of path), the mean end offset of the
 shorter clips (cm) and how many of those end more than 0.5 cm further off than lowest-joint locking;
@@ -23,15 +23,15 @@ import numpy as np
 
 import loso_table as L
 from stride.evaluation import metrics as M
-from stride.feet.footlock import foot_locking
+from stride.feet.footlock import foot_locking_v2
 
 SPEEDS = (None, 0.3, 0.5, 1.0, 1.5, 2.0, math.inf)
 
 
 def end_offsets(clip, standing_speed) -> tuple[float, float]:
-    """(cm, % of path) at the end of ``clip`` under foot locking with ``standing_speed``."""
+    """(cm, % of path) at the end of ``clip`` under the rig-relative lock with ``standing_speed``."""
     rel = clip.joints - clip.joints[:, :1]
-    pelvis = foot_locking(rel, clip.fps, clip.floor, clip.joints[0, 0], standing_speed=standing_speed)
+    pelvis = foot_locking_v2(rel, clip.fps, clip.floor, clip.joints[0, 0], standing_speed=standing_speed)
     return M.end_drift(pelvis + clip.com_offset, clip.com)
 
 

@@ -7,7 +7,9 @@ import pytest
 from stride.evaluation import metrics
 from stride.io import read_bvh
 from stride.feet.contacts import clean_contacts, detect_contacts, foot_contacts
-from stride.feet.footlock import foot_locking, foot_locking_v1, lowest_joint_locking, resting_heights, support_joints
+from stride.feet.footlock import (foot_locking, foot_locking_v1, foot_locking_v2, lowest_joint_locking, resting_heights,
+                                  support_joints)
+from stride.feet.footlock import MAX_FLIGHT_S, MIN_STANCE_S
 from stride.skeleton import LEFT_ANKLE, LEFT_TOE, PELVIS, RIGHT_ANKLE, RIGHT_TOE
 
 FPS = 100
@@ -117,8 +119,8 @@ def test_foot_locking_walk_drift_and_height(walk):
     assert root.shape == ref.shape
     assert np.allclose(root[0, [0, 2]], ref[0, [0, 2]])
     cm, pct = metrics.end_drift(root, ref)
-    assert metrics.path_length(ref)[-1] > 500 and pct < 15.0      # measured: 5.2 %
-    assert np.abs(root[:, 1] - ref[:, 1]).mean() < 5.0              # measured: 0.4 cm
+    assert metrics.path_length(ref)[-1] > 500 and pct < 5.0       # measured: 2.8 % (foot-locking-v2 9.2 %)
+    assert np.abs(root[:, 1] - ref[:, 1]).mean() < 5.0              # measured: 4.4 cm (the toe joint on the floor)
     # it really walked: the path is close in length and direction
     d_pred, d_ref = root[-1] - root[0], ref[-1] - ref[0]
     assert np.dot(d_pred[[0, 2]], d_ref[[0, 2]]) / np.linalg.norm(d_ref[[0, 2]]) ** 2 > 0.85
@@ -127,6 +129,30 @@ def test_foot_locking_walk_drift_and_height(walk):
     np.testing.assert_allclose(foot_locking(rel, FPS, floor=7.0, start=ref[0])[:, 1], root[:, 1] + 7.0)
     np.testing.assert_allclose(foot_locking(rel, FPS)[:, [0, 2]], root[:, [0, 2]] - ref[0, [0, 2]],
                                atol=1e-9)
+
+
+def test_foot_locking_is_lowest_joint_locking_whose_flights_end(walk):
+    """Foot locking plants the lowest foot joint, as lowest-joint locking does (the same root on the
+    walk, which never leaves the floor); on the run, where even that joint moves faster than 1.2
+    leg lengths/s, the root keeps the mean of its last 5 supported steps, for at most 0.1 s and only
+    after 0.2 s of support (measured: a quarter of the run's frames)."""
+    from stride.feet.contacts import bool_runs
+    from stride.feet.footlock import lowest_joint_support
+
+    ref = walk[:, PELVIS]
+    np.testing.assert_allclose(foot_locking(walk, FPS, start=ref[0]), lowest_joint_locking(walk, FPS, start=ref[0]),
+                               atol=1e-9)
+    run = bandai_canonical("bandai_run.bvh")
+    support, step, lowest = lowest_joint_support(run, FPS)
+    feet = (run - run[:, :1])[:, [LEFT_ANKLE, LEFT_TOE, RIGHT_ANKLE, RIGHT_TOE], 1]
+    np.testing.assert_allclose(lowest, feet.min(axis=1))
+    assert 0.15 < (support < 0).mean() < 0.35
+    starts, lens, vals = bool_runs(support < 0)
+    assert (lens[vals] <= round(MAX_FLIGHT_S * FPS)).all()
+    before = [lens[i - 1] for i in np.flatnonzero(vals) if i > 1]  # the stances before each flight but the first
+    assert len(before) >= 5 and min(before) >= round(MIN_STANCE_S * FPS)
+    for a, n in zip(starts[vals][1:], lens[vals][1:]):
+        np.testing.assert_allclose(step[a:a + n], np.broadcast_to(step[a - 5:a].mean(axis=0), (n, 2)), atol=1e-9)
 
 
 def test_lock_relative_steps_on_walk_are_the_recorded_ones(walk):
@@ -183,7 +209,7 @@ def walk_motion():
     return read_bvh(sample_path("bandai_walk"))
 
 
-@pytest.mark.parametrize("method,limit", [("lowest-joint", 5.0), ("foot-locking", 12.0)])
+@pytest.mark.parametrize("method,limit", [("lowest-joint", 5.0), ("foot-locking", 5.0), ("foot-locking-v2", 12.0)])
 def test_pose_only_walk_end_drift(walk_motion, method, limit):
     """stride.predict on the bundled walk with its root stripped, against the real root."""
     import stride
@@ -193,7 +219,7 @@ def test_pose_only_walk_end_drift(walk_motion, method, limit):
     traj = stride.predict(_stripped(walk_motion), method=method)
     cm, pct = metrics.end_drift(traj.com, ref.com)
     assert metrics.path_length(ref.com)[-1] > 700
-    assert pct < limit  # measured: lowest-joint 2.7 %, foot-locking 9.0 % (v1: 5.1 %)
+    assert pct < limit  # measured: lowest-joint and foot-locking 2.7 %, foot-locking-v2 9.0 % (v1: 5.1 %)
     assert np.abs(traj.pelvis[:, 1] - ref.joints[:, PELVIS, 1]).mean() < 6.0  # the toe joint put on the floor: 4.4 cm low
 
 
@@ -209,7 +235,7 @@ def test_lowest_joint_locking_is_the_lowest_joint(walk):
     np.testing.assert_allclose(root[0, [0, 2]], walk[0, PELVIS, [0, 2]])
 
 
-@pytest.mark.parametrize("lock", [foot_locking, lowest_joint_locking])
+@pytest.mark.parametrize("lock", [foot_locking, foot_locking_v2, lowest_joint_locking])
 def test_rig_relative_locks_scale_with_the_body(walk, lock):
     """No threshold in cm: a body 0.8x the size walks the same path 0.8x as long, exactly."""
     rel = walk - walk[:, PELVIS:PELVIS + 1]
@@ -223,7 +249,7 @@ def test_v1_lock_kept_unchanged(walk):
     assert metrics.end_drift(root, ref)[1] == pytest.approx(5.2, abs=0.3)
 
 
-@pytest.mark.parametrize("method", ["lowest-joint", "foot-locking"])
+@pytest.mark.parametrize("method", ["lowest-joint", "foot-locking", "foot-locking-v2"])
 def test_locks_on_synthetic_rigs(walk_motion, method):
     """The same walk replayed on other rigs (stride.skeleton.rigs): the end point, in leg lengths, moves by
     under 3 % of the path (measured at most 1.4 %)."""
@@ -243,20 +269,21 @@ def test_locks_on_synthetic_rigs(walk_motion, method):
         assert 100 * np.linalg.norm(d) * ref.leg / path < 3.0
 
 
-def test_rig_relative_lock_bridges_run_flights_and_stands_still():
-    """On the bundled run the flights are bridged (22 % end drift; lowest-joint locking, which
-    locks a swinging foot in flight, 53 %); on the wave clip the body stays within 1.5 cm."""
+def test_foot_locks_bridge_run_flights_and_stand_still():
+    """On the bundled run the flights are bridged (foot-locking 21.4 %, foot-locking-v2 22.4 % end
+    drift; lowest-joint locking, which locks a swinging foot in flight, 53.3 %); on the wave clip
+    the body stays within 1.5 cm."""
     import stride
     from stride.features import load_clip
     from stride.io import read_bvh, sample_path
 
     run = read_bvh(sample_path("bandai_run"))
     ref = load_clip(run)
-    new = metrics.end_drift(stride.predict(_stripped(run), method="foot-locking").com, ref.com)[1]
-    low = metrics.end_drift(stride.predict(_stripped(run), method="lowest-joint").com, ref.com)[1]
-    assert new < 30.0 and low > 40.0
+    drift = {m: metrics.end_drift(stride.predict(_stripped(run), method=m).com, ref.com)[1]
+             for m in ("foot-locking", "foot-locking-v2", "lowest-joint")}
+    assert drift["foot-locking"] < 30.0 and drift["foot-locking-v2"] < 30.0 and drift["lowest-joint"] > 40.0
     wave = read_bvh(sample_path("bandai_wave"))
-    for method in ("foot-locking", "lowest-joint"):
+    for method in ("foot-locking", "foot-locking-v2", "lowest-joint"):
         p = stride.predict(_stripped(wave), method=method).pelvis
         assert np.linalg.norm((p - p[0])[:, [0, 2]], axis=1).max() < 3.0  # measured 1.4 cm
 
@@ -264,8 +291,8 @@ def test_rig_relative_lock_bridges_run_flights_and_stands_still():
 def test_evaluate_knows_the_foot_methods():
     from stride.evaluation.report import parse_methods
 
-    labels, table = parse_methods("fusion,lowest-joint,foot-locking,foot-locking-v1")
-    assert labels == ["fusion", "lowest-joint", "foot-locking", "foot-locking-v1"]
+    labels, table = parse_methods("fusion,lowest-joint,foot-locking,foot-locking-v2,foot-locking-v1")
+    assert labels == ["fusion", "lowest-joint", "foot-locking", "foot-locking-v2", "foot-locking-v1"]
     assert table["lowest-joint"] == ("lowest-joint", None)
 
 
@@ -350,9 +377,9 @@ def test_standing_frames_of_the_wave_and_the_walk(walk, wave):
         assert not both_feet_down(support, contacts, 1, where=np.zeros(len(rel), bool)).any()
 
 
-def test_foot_locking_standing_lock_on_other_rigs(other_rigs):
-    """While the body stands (both feet down 0.3 s, the ankles still against each other) foot locking
-    takes the lowest joint's steps: the Perception Neuron clip (0.9 m of path, mostly standing) ends
+def test_foot_locking_v2_standing_lock_on_other_rigs(other_rigs):
+    """While the body stands (both feet down 0.3 s, the ankles still against each other) the
+    rig-relative lock (``foot-locking-v2``, the fusion's lock) takes the lowest joint's steps: the Perception Neuron clip (0.9 m of path, mostly standing) ends
     as near as lowest-joint locking or nearer (measured 2.8 cm; without the standing lock 7.5,
     lowest-joint 4.6); a walk whose swinging foot stays low by height is no standing body (the same
     end either way, 5.1 cm, lowest-joint 36.3)."""
@@ -362,8 +389,8 @@ def test_foot_locking_standing_lock_on_other_rigs(other_rigs):
     def ends(name):
         ref = load_clip(other_rigs / name)
         rel, start = ref.joints - ref.joints[:, :1], ref.joints[0, PELVIS]
-        roots = (foot_locking(rel, ref.fps, ref.floor, start),
-                 foot_locking(rel, ref.fps, ref.floor, start, standing_speed=None),
+        roots = (foot_locking_v2(rel, ref.fps, ref.floor, start),
+                 foot_locking_v2(rel, ref.fps, ref.floor, start, standing_speed=None),
                  lowest_joint_locking(rel, ref.fps, ref.floor, start))
         return [metrics.end_drift(r + ref.com_offset, ref.com)[0] for r in roots]
 
@@ -373,4 +400,4 @@ def test_foot_locking_standing_lock_on_other_rigs(other_rigs):
     assert standing == pytest.approx(off, abs=1e-6) and standing < 6.0 and lowest > 30.0
     for bad in (-1.0, 0, True, "1.5"):
         with pytest.raises(ValueError, match=r"standing_speed must be a speed in leg lengths/s above 0 \(or None"):
-            foot_locking(np.zeros((10, 20, 3)), FPS, standing_speed=bad)
+            foot_locking_v2(np.zeros((10, 20, 3)), FPS, standing_speed=bad)

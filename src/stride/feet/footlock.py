@@ -1,14 +1,19 @@
 """Foot-locking baselines: dead-reckoning of the root from planted feet (what IMU suits do live).
 
-Three locks, all from the pose alone (``--method`` names):
+Four locks, all from the pose alone (``--method`` names):
 
-* ``foot-locking`` (:func:`foot_locking`, :func:`lock_relative`): the rig-relative lock, also the
-  fusion's lock (:func:`stride.prediction.fusion.foot_support`) — per frame the foot
-  joint near the floor (within 3 % of the leg length of the lowest, the ankle counted from the
-  clip's own foot-flat offset) that moves least in the world, flights bridged for at most 0.1 s
-  and only after 0.2 s of support; while the body stands (:func:`standing_frames`), the lowest
-  foot joint's steps, as the fusion's standing lock;
+* ``foot-locking`` (:func:`foot_locking`, :func:`lowest_joint_support`): lowest-joint locking whose
+  flights end — per frame the lowest foot joint by height relative to the pelvis is planted, and
+  where even it moves faster than 1.2 leg lengths per second in the world (after 0.2 s of support)
+  the root keeps its recent velocity for at most 0.1 s.  The strongest simple lock measured on every
+  source (docs/results.md, "A stronger foot-locking baseline");
 * ``lowest-joint`` (:func:`lowest_joint_locking`): the lowest foot joint is planted, nothing else;
+* ``foot-locking-v2`` (:func:`foot_locking_v2`, :func:`lock_relative`): the rig-relative lock, the
+  fusion's lock (:func:`stride.prediction.fusion.foot_support`) and the ``foot-locking`` baseline of
+  sessions 9–16 — per frame the foot joint near the floor (within 3 % of the leg length of the
+  lowest, the ankle counted from the clip's own foot-flat offset) that moves least in the world,
+  flights bridged as above; while the body stands (:func:`standing_frames`), the lowest foot
+  joint's steps, as the fusion's standing lock;
 * ``foot-locking-v1`` (:func:`foot_locking_v1`, :func:`lock_state_machine`): the state machine described
   below (cm thresholds, an assumed 4 cm toe height, hysteresis), the earlier baseline
   and the fusion's earlier lock (``fuse(..., lock="v1")``).  Its flights can run away
@@ -165,7 +170,7 @@ def foot_locking_v1(joints_rel, fps, floor=0.0, start=None, rest_heights=None,
     (``--method foot-locking-v1``; the earlier ``foot-locking`` baseline, and the fusion's
     earlier lock, ``stride.prediction.fusion.fuse(..., lock="v1")``).  It breaks on several rigs
     (runaway flights: docs/results.md, "Baselines on every source"); :func:`foot_locking` is the
-    rig-relative baseline.
+    baseline now.
 
     joints_rel: (F, 20, 3) cm, Y up, pelvis-relative in world orientation, at ``fps``
     (global joints work too: the pelvis is subtracted).  floor: floor height, cm.
@@ -378,10 +383,71 @@ def standing_frames(rel: np.ndarray, support: np.ndarray, contacts: np.ndarray, 
     return both_feet_down(support, contacts, max(1, round(min_s * fps)), where=speed < max_speed)
 
 
-def foot_locking(joints_rel, fps, floor=0.0, start=None, standing_speed: float | None = STANDING_SPEED_LEG_S,
-                 **kw) -> np.ndarray:
-    """Root (pelvis) trajectory (F, 3) cm from a pose-only clip by foot locking: the
-    rig-relative lock (:func:`lock_relative`, ``--method foot-locking``); while the body stands
+def lowest_joint_support(joints_rel, fps, landing_speed=LANDING_SPEED_LEG_S, max_flight_s=MAX_FLIGHT_S,
+                         min_stance_s=MIN_STANCE_S, history_s=ROOT_HISTORY_S, leg=None, jumps=None):
+    """Lowest-joint locking whose flights end: the support of :func:`foot_locking`.
+
+    1. Support: each frame, the lowest of the four foot joints by height relative to the pelvis
+       (as :func:`lowest_joint_locking`: no resting heights, so on a flat foot the toe joint);
+       the root moves opposite to its horizontal relative motion.
+    2. Flight: when that joint moves faster than ``landing_speed`` leg lengths per second in the
+       world (its relative step plus the mean root step of the last ``history_s`` of support),
+       after at least ``min_stance_s`` of support, the root keeps its recent velocity, for at
+       most ``max_flight_s``: a running or jumping body's lowest foot swings in the air, and
+       planting it would carry the root back.  The constants are :func:`lock_relative`'s.
+    3. Pose jumps (:func:`stride.skeleton.body.pose_jumps`; ``jumps``: its result if already known):
+       the lock starts again after each (:func:`by_segments`).
+
+    joints_rel: (F, 20, 3) cm, Y up, pelvis-relative in world orientation (global joints work too:
+    the pelvis is subtracted), at ``fps``; ``leg``: cm, default the clip's own.  Returns
+    ``(support, root_step, lowest)``: support (F,) canonical joint index, -1 in flight; root_step
+    (F, 2) cm/frame (row 0 zero); lowest (F,) cm, the lowest foot joint's height relative to the pelvis.
+    """
+    rel = np.asarray(joints_rel, float)
+    rel = rel - rel[:, PELVIS:PELVIS + 1]
+    leg = float(leg_length(rel)) if leg is None else float(leg)
+    parts = by_segments(rel, fps, leg, None, lambda r, _: lowest_joint_support(
+        r, fps, landing_speed, max_flight_s, min_stance_s, history_s, leg, jumps=np.zeros(len(r), bool)), jumps)
+    if parts is not None:
+        return parts
+    idx = _JOINTS.ravel()  # left ankle, left toe, right ankle, right toe
+    h = rel[:, idx, 1]
+    low = np.argmin(h, axis=1)
+    only = np.zeros(h.shape, dtype=bool)
+    only[np.arange(len(h)), low] = True
+    support, root_step = _support_loop(foot_steps(rel).tolist(), only.tolist(), landing_speed * leg / fps,
+                                       max(1, round(history_s * fps)), round(max_flight_s * fps),
+                                       round(min_stance_s * fps))
+    support = np.where(support >= 0, idx[np.maximum(support, 0)], -1)
+    support[0] = idx[low[0]]
+    return support, root_step, h.min(axis=1)
+
+
+def foot_locking(joints_rel, fps, floor=0.0, start=None, **kw) -> np.ndarray:
+    """Root (pelvis) trajectory (F, 3) cm from a pose-only clip by foot locking (``--method
+    foot-locking``): lowest-joint locking whose flights end (:func:`lowest_joint_support`).
+
+    Chosen by leave one source out over the rig-relative lock (:func:`foot_locking_v2`, the baseline
+    until session 16) and the lowest joint by raw height with and without flights bridged:
+    docs/results.md, "A stronger foot-locking baseline".  A standing body needs no lock of its own
+    here: its lowest joint is what the fusion's standing lock plants too.
+
+    joints_rel: (F, 20, 3) cm, Y up, pelvis-relative in world orientation, at ``fps`` (global
+    joints work too: the pelvis is subtracted).  floor: floor height, cm.  start: (3,) cm,
+    horizontal start position (its Y is ignored); default the origin.  Keyword arguments go to
+    :func:`lowest_joint_support`.  Height: the lowest foot joint on the floor, pelvis_y = floor -
+    min_k rel_k,y (low by that joint's resting height, as :func:`lowest_joint_locking`).
+    """
+    _, step, lowest = lowest_joint_support(joints_rel, fps, **kw)
+    return root_from_steps(step, lowest, floor, start)
+
+
+def foot_locking_v2(joints_rel, fps, floor=0.0, start=None, standing_speed: float | None = STANDING_SPEED_LEG_S,
+                    **kw) -> np.ndarray:
+    """Root (pelvis) trajectory (F, 3) cm from a pose-only clip by the rig-relative lock
+    (:func:`lock_relative`, the fusion's lock; ``--method foot-locking-v2``, the ``foot-locking``
+    baseline of sessions 9–16, which :func:`foot_locking` beats on every source but the Xsens take:
+    docs/results.md, "A stronger foot-locking baseline"); while the body stands
     (:func:`standing_frames` at ``standing_speed`` leg lengths/s; ``None``: off), the steps of the
     lowest foot joint (:func:`lowest_joint_steps`), as the fusion's standing lock takes them.
 

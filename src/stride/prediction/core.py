@@ -263,12 +263,14 @@ def predict_clip(clip: Clip, model="unet", step: int = DEFAULT_STEP, start: np.n
                       method=Path(str(runner.path)).stem, contact_prob=None if contact is None else contact[keep])
 
 
-METHODS = ("fusion", "unet", "cnn", "unet-rwi", "foot-locking", "lowest-joint", "foot-locking-v1")
-FOOT_METHODS = ("foot-locking", "lowest-joint", "foot-locking-v1")
-"""Methods without a network: the rig-relative foot lock (:func:`stride.feet.footlock.foot_locking`),
-lowest-joint locking (:func:`stride.feet.footlock.lowest_joint_locking`, the simplest dead reckoning)
-and the cm-threshold state machine (:func:`stride.feet.footlock.foot_locking_v1`, the earlier baseline;
-the fusion's lock with ``fuse(..., lock="v1")``)."""
+METHODS = ("fusion", "unet", "cnn", "unet-rwi", "foot-locking", "lowest-joint", "foot-locking-v2", "foot-locking-v1")
+FOOT_METHODS = ("foot-locking", "lowest-joint", "foot-locking-v2", "foot-locking-v1")
+"""Methods without a network: foot locking (:func:`stride.feet.footlock.foot_locking`: lowest-joint
+locking whose flights end), lowest-joint locking (:func:`stride.feet.footlock.lowest_joint_locking`,
+the simplest dead reckoning), the rig-relative lock (:func:`stride.feet.footlock.foot_locking_v2`, the
+fusion's lock and the baseline of sessions 9–16) and the cm-threshold state machine
+(:func:`stride.feet.footlock.foot_locking_v1`, the earlier baseline; the fusion's lock with
+``fuse(..., lock="v1")``)."""
 DEFAULT_METHOD = "fusion"
 """The default: the velocity of a u-net (:data:`~stride.nn.files.DEFAULT_MODEL`) calibrated by and
 blended with the planted feet (stride.prediction.fusion)."""
@@ -306,7 +308,7 @@ def predict_method(clip: Clip, method: str = DEFAULT_METHOD, model=None, step: i
         from stride.feet import footlock
 
         lock = {"foot-locking": footlock.foot_locking, "lowest-joint": footlock.lowest_joint_locking,
-                "foot-locking-v1": footlock.foot_locking_v1}[method]
+                "foot-locking-v2": footlock.foot_locking_v2, "foot-locking-v1": footlock.foot_locking_v1}[method]
         origin = clip.joints[0, sk.PELVIS] if start is None else np.asarray(start, dtype=np.float64)
         pelvis = lock(clip.joints - clip.joints[:, :1], clip.fps, floor=clip.floor, start=origin)
         return Trajectory(com=pelvis + clip.com_offset, pelvis=pelvis, uncertainty=np.zeros((clip.n_frames, 3)),

@@ -9,7 +9,7 @@ planted foot is reliable on every rig (stance is rig-independent by nature).  Pe
    every contact label), with confidence c_t = clip((p − 0.5) / 0.4, 0, 1) (TransPose reaches
    full weight at p ≥ 0.9).  A network without one falls back to the pose-based support
    detection of foot locking (height above the lowest foot), c_t = 1.  The rig-relative lock of
-   the ``foot-locking`` baseline (:func:`stride.feet.footlock.lock_relative`: the foot joint near
+   the ``foot-locking-v2`` baseline (:func:`stride.feet.footlock.lock_relative`: the foot joint near
    the floor, in leg lengths, that moves least in the world) picks the supporting foot and joint
    (``lock="v1"``: the earlier cm-threshold state machine,
    :func:`stride.feet.footlock.lock_state_machine`, kept for comparison; docs/results.md,
@@ -100,7 +100,7 @@ STANDING_FRAMES = round(STANDING_S * 100)  # 30: both feet down this long (at 10
 CONFIDENT = (0.5, 0.9)  # contact probability giving confidence 0 and 1
 LOCK = "relative"
 """Which foot lock gives the support joint, the lock step and the standing detection:
-``"relative"`` (:func:`stride.feet.footlock.lock_relative`, the ``foot-locking`` baseline) or
+``"relative"`` (:func:`stride.feet.footlock.lock_relative`, the ``foot-locking-v2`` baseline) or
 ``"v1"`` (:func:`stride.feet.footlock.lock_state_machine`, the ``foot-locking-v1`` baseline and the
 fusion's lock before the comparison on every source, docs/results.md "Baselines on
 every source")."""
@@ -478,7 +478,7 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
             after landing (:func:`bridge_flight_steps`).
         lock: the foot lock giving the supporting joint, the lock step and (with the contacts)
             the standing detection (:func:`foot_support`): ``"relative"`` (default, the
-            rig-relative lock of ``foot-locking``) or ``"v1"`` (the cm-threshold state machine of
+            rig-relative lock of ``foot-locking-v2``) or ``"v1"`` (the cm-threshold state machine of
             ``foot-locking-v1``, the earlier default, for comparison).
         standing_lock: while standing, the root steps of the lock's support joint (``"lock"``)
             or of the lowest foot joint (``"lowest"``, :data:`STANDING_LOCK`).

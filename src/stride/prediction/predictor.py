@@ -22,7 +22,7 @@ class Predictor:
 
     Args:
         method: ``"fusion"`` (default), ``"unet"``, ``"cnn"``, ``"unet-rwi"``, or a network-free
-            baseline (``"foot-locking"``, ``"lowest-joint"``, ``"foot-locking-v1"``; offline only).
+            baseline (``"foot-locking"``, ``"lowest-joint"``, ``"foot-locking-v2"``, ``"foot-locking-v1"``; offline only).
         model: shipped model name, checkpoint or ``.onnx`` path, or a :class:`Runner`; default:
             the method's own network (:data:`~stride.nn.files.DEFAULT_MODEL` for the fusion).
         step: offline window step (frames at 100 Hz).
