@@ -312,15 +312,24 @@ def lock_relative(joints_rel, fps, contacts=None, contact_height=CONTACT_HEIGHT_
         on = np.repeat(np.asarray(contacts, dtype=bool), 2, axis=1) & near
         near = np.where(on.any(axis=1, keepdims=True), on, near)
     contacts = np.asarray(contacts, dtype=bool)
-    step = foot_steps(rel)  # (F, 4, 2) relative motion, cm/frame
-    v_land = landing_speed * leg / fps
-    hist = max(1, round(history_s * fps))
-    max_flight, min_stance = round(max_flight_s * fps), round(min_stance_s * fps)
+    support, root_step = _supported(rel, h, near, fps, leg, landing_speed, max_flight_s, min_stance_s, history_s)
+    return support, root_step, lowest, contacts
 
-    support, root_step = _support_loop(step.tolist(), near.tolist(), v_land, hist, max_flight, min_stance)
+
+def _supported(rel: np.ndarray, h: np.ndarray, near: np.ndarray, fps: float, leg: float, landing_speed: float,
+               max_flight_s: float, min_stance_s: float, history_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The support and root steps of :func:`lock_relative` and :func:`lowest_joint_support`:
+    :func:`_support_loop` over ``rel`` (F, 20, 3) cm, pelvis-relative, with the candidate joints
+    ``near`` (F, 4) bool and the constants in leg lengths and seconds turned into cm and frames.
+    Returns the support as a canonical joint index (-1 in flight; at frame 0 the joint of ``h``
+    (F, 4), the four foot joints' heights, that is lowest) and the root steps (F, 2) cm/frame."""
+    idx = _JOINTS.ravel()  # left ankle, left toe, right ankle, right toe
+    support, root_step = _support_loop(foot_steps(rel).tolist(), near.tolist(), landing_speed * leg / fps,
+                                       max(1, round(history_s * fps)), round(max_flight_s * fps),
+                                       round(min_stance_s * fps))
     support = np.where(support >= 0, idx[np.maximum(support, 0)], -1)
     support[0] = idx[int(np.argmin(h[0]))]
-    return support, root_step, lowest, contacts
+    return support, root_step
 
 
 def _support_loop(step: list, near: list, v_land: float, hist: int, max_flight: int,
@@ -410,16 +419,10 @@ def lowest_joint_support(joints_rel, fps, landing_speed=LANDING_SPEED_LEG_S, max
         r, fps, landing_speed, max_flight_s, min_stance_s, history_s, leg, jumps=np.zeros(len(r), bool)), jumps)
     if parts is not None:
         return parts
-    idx = _JOINTS.ravel()  # left ankle, left toe, right ankle, right toe
-    h = rel[:, idx, 1]
-    low = np.argmin(h, axis=1)
+    h = rel[:, _JOINTS.ravel(), 1]  # left ankle, left toe, right ankle, right toe
     only = np.zeros(h.shape, dtype=bool)
-    only[np.arange(len(h)), low] = True
-    support, root_step = _support_loop(foot_steps(rel).tolist(), only.tolist(), landing_speed * leg / fps,
-                                       max(1, round(history_s * fps)), round(max_flight_s * fps),
-                                       round(min_stance_s * fps))
-    support = np.where(support >= 0, idx[np.maximum(support, 0)], -1)
-    support[0] = idx[low[0]]
+    only[np.arange(len(h)), np.argmin(h, axis=1)] = True
+    support, root_step = _supported(rel, h, only, fps, leg, landing_speed, max_flight_s, min_stance_s, history_s)
     return support, root_step, h.min(axis=1)
 
 
