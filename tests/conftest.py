@@ -36,6 +36,42 @@ def fbx_dir() -> Path:
     return folder
 
 
+def _need_shared(path: Path, message: str) -> Path:
+    """``path``; skips the test when it is missing, fails it on CI."""
+    if not path.exists():
+        if os.environ.get("CI", "").lower() not in ("", "0", "false"):
+            pytest.fail(message)
+        pytest.skip(message)
+    return path
+
+
+LAFAN1_GROUND = ("ground1_subject4.bvh", "ground1_subject5.bvh")
+"""Two full LAFAN1 takes of crawling, rolling and lying on the floor (Y up, 30 fps, ~3 min each)."""
+
+
+@pytest.fixture(scope="session")
+def lafan1_ground(tmp_path_factory) -> dict[str, Path]:
+    """:data:`LAFAN1_GROUND`, taken out of ``../shared/data/more-rigs.tar.xz`` (about 7 s); skips the
+    test when the archive is missing, fails it on CI."""
+    import tarfile
+
+    archive = _need_shared(SHARED / "data" / "more-rigs.tar.xz",
+                           "../shared/data/more-rigs.tar.xz not found: these tests need the shared data beside the repo")
+    out = tmp_path_factory.mktemp("lafan1")
+    wanted = {f"more-rigs/lafan1/{name}" for name in LAFAN1_GROUND}
+    with tarfile.open(archive) as tar:
+        for member in tar:  # read the stream only as far as the two takes
+            if member.name in wanted:
+                wanted.discard(member.name)
+                member.name = Path(member.name).name
+                tar.extract(member, out, filter="data")
+                if not wanted:
+                    break
+    if wanted:
+        pytest.fail(f"{archive}: {sorted(wanted)} not in the archive")
+    return {name: out / name for name in LAFAN1_GROUND}
+
+
 @pytest.fixture(scope="session")
 def samples() -> dict[str, Path]:
     """Bundled sample clips: name (e.g. ``"bandai_walk"``) -> path."""

@@ -249,3 +249,51 @@ def test_inspect_shows_rules_and_warnings(samples):
 
     info = inspect_clip(samples["bandai_walk"])
     assert info["mapping_rules"]["left_hip"] == "name: Bandai" and info["warnings"] == []
+
+
+def _pieces(joints: np.ndarray, frames: int) -> list[np.ndarray]:
+    return [joints[a:a + frames] for a in range(0, len(joints) - frames + 1, frames)]
+
+
+def _detected(joints: np.ndarray, leg: float) -> str | None:
+    try:
+        return sk.detect_up_axis(joints, leg)
+    except ValueError as e:
+        assert "pass the up axis explicitly (--up y or --up z)" in str(e) and "along y" in str(e)
+        return None
+
+
+def test_up_axis_of_bodies_on_the_ground(lafan1_ground):
+    """LAFAN1's two takes of crawling, rolling and lying on the floor are Y up.  The spine's mean
+    direction alone (the rule before session 18) read one as Z up and refused the other; the floor
+    (the lowest joint stays at one height along the up axis) tells.  In 10-s pieces the body often
+    lies along a horizontal axis for the whole piece: the answer is right or a refusal, never wrong,
+    for the file as it is and turned to Z up."""
+    from stride.skeleton.body import leg_length
+
+    for name, path in lafan1_ground.items():
+        clip = load_clip(path, fps=None)
+        assert clip.up == "y", name
+        m = read_bvh(path)
+        raw, _ = sk.canonical_joints(m, sk.map_rig(m))
+        leg = leg_length(raw)
+        zup = sk.from_canonical(raw, 1.0, "z")
+        assert sk.detect_up_axis(zup, leg) == "z", name
+        spine = np.nanmean(raw[:, sk.NECK] - raw[:, sk.PELVIS], axis=0)
+        assert abs(spine[1]) < max(abs(spine[0]), abs(spine[2])), name  # the spine alone cannot tell
+        found = [(_detected(p, leg), _detected(sk.from_canonical(p, 1.0, "z"), leg)) for p in _pieces(raw, 300)]
+        assert all(y in ("y", None) and z in ("z", None) for y, z in found), (name, found)
+        assert sum(y == "y" for y, _ in found) >= 0.8 * len(found), (name, found)
+        assert sum(z == "z" for _, z in found) >= 0.8 * len(found), (name, found)
+
+
+def test_up_axis_of_bundled_clips_both_ways(samples):
+    """Standing, walking, running and waving in place: Y up as they are, Z up when turned."""
+    from stride.skeleton.body import leg_length
+
+    for name, path in samples.items():
+        m = read_bvh(path)
+        raw, _ = sk.canonical_joints(m, sk.map_rig(m))
+        leg = leg_length(raw)
+        assert sk.detect_up_axis(raw, leg) == "y", name
+        assert sk.detect_up_axis(sk.from_canonical(raw, 1.0, "z"), leg) == "z", name

@@ -118,7 +118,8 @@ def load_clip(source, fps: float | None = DEFAULT_FPS, mapping=None, units: str 
         mapping: user joint mapping (dict or TOML/JSON path) for rigs stride does not know.
         units: the file's length unit (``cm``, ``m``, ``mm``, ``inch``, ``cmu``); detected
             from the leg length when omitted.
-        up: ``"y"`` or ``"z"``; detected from the spine direction when omitted.
+        up: ``"y"`` or ``"z"``; detected from the floor and the spine when
+            omitted (:func:`stride.skeleton.mapping.detect_up_axis`).
         floor: the floor's height in the file's units (along its up axis).
     Raises:
         stride.io.BVHError, stride.skeleton.MappingError, ValueError: with the file named.
@@ -135,7 +136,7 @@ def load_clip(source, fps: float | None = DEFAULT_FPS, mapping=None, units: str 
     raw, lumbar = sk.canonical_joints(motion, rig)
     try:
         # FBX states its up axis and unit (stride.io.fbx.FBXMotion); a stated unit is used when plausible
-        up = up or getattr(motion, "up_axis", None) or sk.detect_up_axis(raw)
+        up = up or getattr(motion, "up_axis", None) or sk.detect_up_axis(raw, leg_length(raw))
         units = units or (motion.units_for(leg_length(raw)) if hasattr(motion, "units_for") else None) \
             or sk.detect_units(leg_length(raw))
     except ValueError as e:

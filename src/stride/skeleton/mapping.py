@@ -711,20 +711,73 @@ def detect_units(leg_file_units: float) -> str:
     return min(UNITS_CM, key=lambda u: abs(np.log(leg_file_units * UNITS_CM[u] / TYPICAL_LEG_CM)))
 
 
-def detect_up_axis(joints: np.ndarray) -> str:
-    """``"y"`` or ``"z"``: the axis along which the pelvis→neck vector points on average.
+UP_FLOOR_RATIO = 0.25
+"""The floor cue decides when the lowest joint's height range along one axis is at most this
+fraction of its range along the other ..."""
+UP_FLOOR_TRAVEL_LEG = 0.3
+"""... and the lowest joint moves at least this far (leg lengths) along the other."""
+UP_FLOOR_OVERRULES_LEG = 1.0
+"""Where the two cues disagree, the floor cue wins if the lowest joint travels this far along the
+other axis (a body lying along it and moving); otherwise the clip is refused."""
+UP_UPRIGHT = (0.5, 0.4)
+"""The spine cue decides when the pelvis→neck direction's mean component along one axis is at least
+0.5 and exceeds the other's by 0.4."""
+
+
+def detect_up_axis(joints: np.ndarray, leg: float) -> str:
+    """``"y"`` or ``"z"``: the file's up axis, from two cues in the pose and its motion.
+
+    * **The floor**: along the up axis the lowest joint of each frame rests on the floor, so its
+      height barely changes (5th to 95th percentile), whether the body stands, kneels, crawls or
+      lies; along a horizontal axis it moves with the body.  Not decisive for a body that stays in
+      place, nor on stairs and obstacles.
+    * **The spine**: the pelvis→neck direction points up on average.  Not decisive, or wrong, for
+      a body that lies or crawls for much of the clip.
+
+    The floor cue decides where it is decisive (:data:`UP_FLOOR_RATIO`, :data:`UP_FLOOR_TRAVEL_LEG`),
+    else the spine cue (:data:`UP_UPRIGHT`).  Where both are decisive and disagree, the floor
+    wins only if the lowest joint travels at least :data:`UP_FLOOR_OVERRULES_LEG` along the other
+    axis.  On 710 clips of every source (416 ten-second pieces of LAFAN1's full takes, falls, ground
+    work and crawls among them) this rule is right on 699 and refuses 11, lying or crawling in
+    place; the spine cue alone was wrong on 25 and refused 53 (docs/results.md, "Clips on the ground").
 
     Args:
-        joints: ``(frames, 20, 3)`` canonical joints in the file's axes.
+        joints: ``(frames, 20, 3)`` canonical joints in the file's axes and units.
+        leg: the leg length in the same units (:func:`stride.skeleton.body.leg_length`).
     Raises:
-        ValueError: when the body is upside down or lying along X for the whole clip.
+        ValueError: when neither cue decides, or they disagree: the message says what each found
+            and asks for the up axis.
     """
-    v = np.nanmean(joints[:, NECK] - joints[:, PELVIS], axis=0)
-    axis = int(np.argmax(np.abs(v)))
-    if axis == 0 or v[axis] < 0:
-        raise ValueError(f"cannot detect the up axis (mean pelvis→neck vector {np.round(v, 2).tolist()}); "
-                         "pass the up axis explicitly (--up y or --up z)")
-    return "yz"[axis - 1]
+    j = np.asarray(joints, dtype=np.float64)
+    lowest = np.nanmin(j[:, :, 1:], axis=1)  # (frames, 2): the lowest joint along y and along z
+    spread = (np.nanpercentile(lowest, 95, axis=0) - np.nanpercentile(lowest, 5, axis=0)) / leg
+    spine = j[:, NECK] - j[:, PELVIS]
+    upright = np.nanmean(spine[:, 1:] / np.linalg.norm(spine, axis=1, keepdims=True), axis=0)
+    by_floor, by_spine = _floor_cue(spread), _spine_cue(upright)
+    if by_floor is not None and (by_spine in (None, by_floor) or spread[1 - by_floor] >= UP_FLOOR_OVERRULES_LEG):
+        return "yz"[by_floor]
+    if by_spine is not None and by_floor is None:
+        return "yz"[by_spine]
+    raise ValueError(
+        "cannot detect the up axis: the lowest joint's height range is "
+        f"{spread[0]:.2f} leg lengths along y and {spread[1]:.2f} along z (the floor: small along the up axis), "
+        f"the spine's mean direction {upright[0]:+.2f} along y and {upright[1]:+.2f} along z (upright: near +1); "
+        + ("they disagree" if by_floor is not None and by_spine is not None else "neither decides")
+        + " (a body lying or crawling in place?); pass the up axis explicitly (--up y or --up z)")
+
+
+def _floor_cue(spread: np.ndarray) -> int | None:
+    """0 (y) or 1 (z): the axis along which the lowest joint stays at one height, or ``None``."""
+    b = int(np.argmin(spread))
+    ok = spread[b] <= UP_FLOOR_RATIO * spread[1 - b] and spread[1 - b] >= UP_FLOOR_TRAVEL_LEG
+    return b if ok else None
+
+
+def _spine_cue(upright: np.ndarray) -> int | None:
+    """0 (y) or 1 (z): the axis the spine points up along on average, or ``None``."""
+    b = int(np.argmax(upright))
+    ok = upright[b] >= UP_UPRIGHT[0] and upright[b] - upright[1 - b] >= UP_UPRIGHT[1]
+    return b if ok else None
 
 
 def to_canonical(points: np.ndarray, scale_cm: float, up: str) -> np.ndarray:
