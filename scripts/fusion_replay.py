@@ -3,6 +3,7 @@ without running the networks again (``scripts/loso_eval.py`` runs them and 96 se
 
     python scripts/fusion_replay.py build SOURCE MODEL INPUTS... --out RUN.pkl [--manifest M --split test]
     python scripts/fusion_replay.py run RUN.pkl... [--set KEY=VALUE ...]
+    python scripts/fusion_replay.py refresh RUN.pkl... --metrics METRICS.json...
 
 ``build`` predicts every clip once (window step 1, as ``loso_eval``: the same clips, the same
 network output) and pickles the clips, the network trajectories and the baselines' metrics (a
@@ -14,10 +15,16 @@ drift (% of path) over the clips ≥ 1 m, the clips more than 1 point beyond low
 the short clips ending more than 5 cm off, and the mean cumulative error at 5 m (a run of the Bandai
 test split); first, the network's own mean end drift and clips beyond lowest-joint + 1 point. The
 default's figures are those of ``scripts/loso_table.py`` on the same runs.
+
+``refresh`` brings ``scripts/loso_eval.py``'s per-clip metrics up to date with today's code after a
+change to the fusion or a lock, without running the networks again: a clip whose default fusion or
+``foot-locking`` no longer gives its stored end drift (to 1e-3 cm) gets every method recomputed from
+the stored run of its source (matched by file name); the others are left as they are.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import pickle
 import sys
@@ -25,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from loso_eval import eval_clip, kept_metrics, select_files
+from loso_eval import eval_clip, kept_metrics, method_tracks, select_files
 import loso_table as L
 from stride.evaluation import metrics as M
 from stride.prediction.core import Runner, predict_clip, predict_method
@@ -115,6 +122,37 @@ def report(runs: list[dict], settings: dict) -> None:
         print(f"{label}:\n  " + "\n  ".join(cells))
 
 
+def refresh(path: Path, runs: dict[str, dict]) -> None:
+    """Recompute, in one ``metrics.json`` of ``scripts/loso_eval.py``, every method of the clips whose
+    default fusion or ``foot-locking`` changed (see the module's docstring); prints what changed."""
+    d = json.loads(path.read_text())
+    if d["source"] not in runs:
+        raise SystemExit(f"{path}: no stored run of source {d['source']!r} among the runs given")
+    trajs = {r["file"]: r["traj"] for r in runs[d["source"]]["clips"]}
+    for row in d["clips"]:
+        methods = row.get("methods")
+        if not methods:
+            continue
+        if row["file"] not in trajs:
+            raise SystemExit(f"{path}: {row['file']} is not in the stored run of {d['source']}")
+        traj = trajs[row["file"]]
+        now = {"fusion": fuse(traj), "foot-locking": predict_method(traj.clip, "foot-locking", step=1)}
+        if all(abs(kept_metrics(t, traj.clip)["end_drift_cm"] - methods[m]["end_drift_cm"]) <= 1e-3
+               for m, t in now.items()):
+            continue
+        baselines = [m for m in ("foot-locking", "foot-locking-v2", "lowest-joint") if m in methods]
+        new = {m: kept_metrics(t, traj.clip) for m, t in method_tracks(traj, baselines).items() if m in methods}
+        if abs(new["unet"]["end_drift_cm"] - methods["unet"]["end_drift_cm"]) > 1e-3:
+            raise SystemExit(f"{path}: {row['file']}: the stored run's network ends {new['unet']['end_drift_cm']} cm off, "
+                             f"the metrics say {methods['unet']['end_drift_cm']} cm: not the same network run")
+        changed = [m for m in new if abs(new[m]["end_drift_cm"] - methods[m]["end_drift_cm"]) > 1e-3]
+        print(f"{path}: {row['file']}: {len(changed)} of {len(methods)} methods changed; the default "
+              f"{methods['fusion']['end_drift_pct']:.2f} -> {new['fusion']['end_drift_pct']:.2f} %, foot-locking "
+              f"{methods['foot-locking']['end_drift_pct']:.2f} -> {new['foot-locking']['end_drift_pct']:.2f} %")
+        methods.update(new)
+    path.write_text(json.dumps(d, default=float))  # as loso_eval.py writes it
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -128,7 +166,15 @@ def main(argv: list[str] | None = None) -> int:
     r = sub.add_parser("run", help="fuse the stored runs with the defaults and with --set")
     r.add_argument("runs", nargs="+", type=Path)
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a fuse() setting")
+    f = sub.add_parser("refresh", help="bring loso_eval.py's metrics up to date from the stored runs")
+    f.add_argument("runs", nargs="+", type=Path)
+    f.add_argument("--metrics", nargs="+", type=Path, required=True)
     args = ap.parse_args(argv)
+    if args.command == "refresh":
+        runs = {(run := pickle.loads(p.read_bytes()))["source"]: run for p in args.runs}
+        for path in args.metrics:
+            refresh(path, runs)
+        return 0
     if args.command == "build":
         build(args.source, args.model, args.inputs, args.out, args.manifest, args.split)
         return 0

@@ -32,8 +32,11 @@ from stride.prediction.fusion import FUSE_DEFAULTS, foot_support, fuse
 METHODS = ("unet", "fusion", "foot-locking", "lowest-joint")
 BASE = {"standing_lock": "lowest", "stance_weight": 0.9, "lock_bias": 1.0, "learned": True, "calibrate_s": 1.0,
         "switch": None, "stance_handover": None, "still_point": "network", "guide_tolerance": 0.0,
-        "feet_handover": None, "still_standing": None, "feet_confidence": None, "direction_check": None}
-"""Every variant states all of these (not the defaults of the day, which change)."""
+        "feet_handover": None, "still_standing": None, "feet_confidence": None, "direction_check": None,
+        "limb_support": True}
+"""Every variant states all of these (not the defaults of the day, which change).  ``limb_support``
+is on in every variant, the earlier ones too: on the five sources' clips it moves only CMU-on-CC's
+``001_14``, whose stored metrics were remade with it (``scripts/fusion_replay.py refresh``)."""
 
 
 def _variant(**kw) -> dict:
@@ -118,7 +121,12 @@ def settings_key(kw: dict) -> tuple:
 
 def tracks(clip, runner) -> dict:
     """``{method: Trajectory}`` of one canonical clip."""
-    traj = predict_clip(clip, runner, step=1)
+    return method_tracks(predict_clip(clip, runner, step=1))
+
+
+def method_tracks(traj, baselines=("foot-locking", "lowest-joint")) -> dict:
+    """``{method: Trajectory}`` of one network trajectory (window step 1): the network alone, the
+    default fusion and each of :data:`VARIANTS`, and the ``baselines`` on its clip."""
     pose_lock = foot_support(traj, learned=False)  # the same for every variant: computed once
     fused: dict[tuple, object] = {}
     out = {"unet": traj}
@@ -127,8 +135,8 @@ def tracks(clip, runner) -> dict:
         if key not in fused:
             fused[key] = fuse(traj, pose_lock=pose_lock, **kw)
         out[name] = fused[key]
-    for m in ("foot-locking", "lowest-joint"):
-        out[m] = predict_method(clip, m, step=1)
+    for m in baselines:
+        out[m] = predict_method(traj.clip, m, step=1)
     return out
 
 

@@ -1,9 +1,10 @@
 """The leave-one-source-out tables of docs/results.md from ``scripts/loso_eval.py`` folders.
 
-    python scripts/loso_table.py DIR [--clips] [--kinds]
+    python scripts/loso_table.py DIR [--clips] [--kinds] [--slim DST]
 
 DIR holds one folder per source (``bandai60``, ``lafan1``, ``cmu-iclone``, ``xsens``,
-``other-rigs``), each written by ``scripts/loso_eval.py`` with the model trained without that
+``other-rigs``; ``lafan1-takes``, the 10-s pieces of LAFAN1's full takes, is kept in a folder of its
+own, docs/results/ground), each written by ``scripts/loso_eval.py`` with the model trained without that
 source (other-rigs: never trained on; the model trained on every source).
 
 1. Per source and method: mean / median end drift (% of the reference path) over the clips that
@@ -13,6 +14,10 @@ source (other-rigs: never trained on; the model trained on every source).
    locking; clips < 1 m ending more than 5 cm off, and further off than lowest-joint locking.
 3. With ``--kinds``, per kind of motion where the clips' names say it (LAFAN1 takes, Bandai
    contents): the default against its rivals.
+
+The tables have the methods that every source's clips hold.  ``--slim DST`` copies each source's
+``metrics.json`` into ``DST/SOURCE/`` with only the methods of the per-kind table and ``fusion``
+(a run kept for its own table, not for choosing settings).
 """
 from __future__ import annotations
 
@@ -23,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-SOURCES = ("bandai60", "lafan1", "cmu-iclone", "xsens", "other-rigs")
+SOURCES = ("bandai60", "lafan1", "cmu-iclone", "xsens", "other-rigs", "lafan1-takes")
 NO_FEET_HANDOVER = "fusion, standing lowest, lock_bias 1.05, switch 0.8-1.2, handover 0.25-0.65, calibrated still point 0.02"
 """The default without the feet handover (chosen in session 7 of issue 13)."""
 DEFAULT_FEET = f"{NO_FEET_HANDOVER}, feet handover 0.15-0.35 at log k -0.05-0"
@@ -88,6 +93,26 @@ def sources(d: Path):
                    [r for r in rows if r["path_cm"] >= LONG_CM], [r for r in rows if r["path_cm"] < LONG_CM])
 
 
+def available(d: Path, methods=METHODS) -> tuple:
+    """The entries of ``methods`` (``(label, name)``) that every clip of every source in ``d`` holds."""
+    held = [set(r["methods"]) for _, _, long, short in sources(d) for r in long + short]
+    return tuple(m for m in methods if all(m[1] in h for h in held))
+
+
+def slim(d: Path, dst: Path) -> None:
+    """Copy every ``SOURCE/metrics.json`` of ``d`` into ``dst/SOURCE/``, each clip with only the methods
+    of :data:`KIND_METHODS` and ``fusion``."""
+    keep = {m for _, m in KIND_METHODS} | {"fusion"}
+    for s in SOURCES:
+        if (d / s / "metrics.json").exists():
+            meta = json.loads((d / s / "metrics.json").read_text())
+            for r in meta["clips"]:
+                if "methods" in r:
+                    r["methods"] = {m: v for m, v in r["methods"].items() if m in keep}
+            (dst / s).mkdir(parents=True, exist_ok=True)
+            (dst / s / "metrics.json").write_text(json.dumps(meta, default=float))
+
+
 def drift_rows(d: Path, methods=METHODS) -> list[str]:
     out = ["| source (clips ≥ 1 m / < 1 m), model | " + " | ".join(m[0] for m in methods) + " |",
            "|---|" + "---|" * len(methods)]
@@ -138,7 +163,7 @@ def kind_of(source: str, file: str) -> str | None:
     → ``fightAndSports``), a Bandai content label (``dataset-2_walk-turn-left_…`` → ``walk-turn-left``);
     ``None`` for the sources whose names say nothing."""
     stem = Path(file).stem
-    if source == "lafan1":
+    if source.startswith("lafan1"):  # the segments and the 10-s pieces of the full takes
         return re.sub(r"\d+$", "", stem.split("_")[0])
     if source.startswith("bandai"):
         parts = stem.split("_")
@@ -194,8 +219,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("dir", type=Path)
     ap.add_argument("--clips", action="store_true", help="list the clips that miss a bar")
     ap.add_argument("--kinds", action="store_true", help="also the table per kind of motion (LAFAN1, Bandai)")
+    ap.add_argument("--slim", type=Path, metavar="DST", help="copy the runs with only the per-kind table's methods")
     args = ap.parse_args(argv)
-    print("\n".join(drift_rows(args.dir)))
+    if args.slim:
+        slim(args.dir, args.slim)
+        return 0
+    print("\n".join(drift_rows(args.dir, available(args.dir))))
     print()
     table, missed = bars(args.dir, listing=args.clips)
     print("\n".join(table))

@@ -330,6 +330,11 @@ def render(save: bool = True) -> dict[str, str]:
     if (RESULTS / "unseen-sources").is_dir():
         out["unseen"] = "\n".join(loso_table.drift_rows(RESULTS / "unseen-sources"))
         out["unseen_bars"] = "\n".join(loso_table.bars(RESULTS / "unseen-sources")[0])
+    if (RESULTS / "ground").is_dir():  # LAFAN1's full takes in 10-s pieces ("Clips on the ground")
+        ground = RESULTS / "ground"
+        out["ground"] = "\n".join(loso_table.drift_rows(ground, loso_table.available(ground)))
+        out["ground_bars"] = "\n".join(loso_table.bars(ground)[0])
+        out["ground_kinds"] = "\n".join(loso_table.kind_rows(ground))
     if load("suit_feet.json"):
         out["suit_feet"] = suit_feet(load("suit_feet.json"))
     if load("reference_slip.json") and (RESULTS / "loso").is_dir():

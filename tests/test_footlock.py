@@ -7,9 +7,9 @@ import pytest
 from stride.evaluation import metrics
 from stride.io import read_bvh
 from stride.feet.contacts import clean_contacts, detect_contacts, foot_contacts
-from stride.feet.footlock import (foot_locking, foot_locking_v1, foot_locking_v2, lowest_joint_locking, resting_heights,
+from stride.feet.footlock import (MAX_FLIGHT_S, MIN_STANCE_S, SUPPORT_LIMBS, foot_locking, foot_locking_v1,
+                                  foot_locking_v2, lowest_joint_locking, lowest_joint_support, on_limbs, resting_heights,
                                   support_joints)
-from stride.feet.footlock import MAX_FLIGHT_S, MIN_STANCE_S
 from stride.skeleton import LEFT_ANKLE, LEFT_TOE, PELVIS, RIGHT_ANKLE, RIGHT_TOE
 
 FPS = 100
@@ -401,3 +401,34 @@ def test_foot_locking_v2_standing_lock_on_other_rigs(other_rigs):
     for bad in (-1.0, 0, True, "1.5"):
         with pytest.raises(ValueError, match=r"standing_speed must be a speed in leg lengths/s above 0 \(or None"):
             foot_locking_v2(np.zeros((10, 20, 3)), FPS, standing_speed=bad)
+
+
+def test_a_body_on_its_hands_and_knees_is_carried_by_them(fbx_dir, walk, wave):
+    """CMU 49_08 (FBX) spends a quarter of its frames on the floor with a knee, hand or elbow lower than
+    either foot.  Planting only feet there drags the root: foot locking ended 41 % of the path off
+    (lowest-joint locking 22 %); with the limbs as candidates, 11 %.  The fusion takes the same
+    steps there: the default went 32.5 → 9.5 % with the Bandai network (docs/results.md, "Clips on
+    the ground").  An upright body never rests on a limb: its locks are unchanged to the bit."""
+    from stride.features import load_clip
+    from stride.prediction.core import Runner, predict_clip
+    from stride.prediction.fusion import fuse
+
+    clip = load_clip(fbx_dir / "cmu_49_08.fbx")
+    rel = clip.joints - clip.joints[:, :1]
+    limbs = on_limbs(rel, clip.leg)
+    assert 0.15 < limbs.mean() < 0.35
+    support, _, _ = lowest_joint_support(rel, clip.fps, leg=clip.leg, jumps=clip.jumps)
+    assert np.isin(support[limbs], SUPPORT_LIMBS + (-1,)).all() and np.isin(support[limbs], SUPPORT_LIMBS).mean() > 0.8
+
+    def drift(pelvis):
+        return metrics.end_drift(pelvis - pelvis[0] + clip.joints[0, PELVIS] + clip.com_offset, clip.com)[1]
+
+    with_limbs = drift(foot_locking(clip.joints, clip.fps, leg=clip.leg, jumps=clip.jumps))
+    feet_only = drift(foot_locking(clip.joints, clip.fps, leg=clip.leg, jumps=clip.jumps, limbs=False))
+    assert with_limbs < 13.0 < 35.0 < feet_only, (with_limbs, feet_only)
+    traj = predict_clip(clip, Runner("unet", threads=1), step=1)
+    default, off = (metrics.end_drift(fuse(traj, limb_support=on).com, clip.com)[1] for on in (True, False))
+    assert default < 12.0 < 25.0 < off, (default, off)
+    for joints in (walk, wave):
+        assert not on_limbs(joints - joints[:, :1], 80.0).any()
+        np.testing.assert_array_equal(foot_locking(joints, FPS), foot_locking(joints, FPS, limbs=False))

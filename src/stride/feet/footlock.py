@@ -3,10 +3,12 @@
 Four locks, all from the pose alone (``--method`` names):
 
 * ``foot-locking`` (:func:`foot_locking`, :func:`lowest_joint_support`): lowest-joint locking whose
-  flights end — per frame the lowest foot joint by height relative to the pelvis is planted, and
-  where even it moves faster than 1.2 leg lengths per second in the world (after 0.2 s of support)
-  the root keeps its recent velocity for at most 0.1 s.  The strongest simple lock measured on every
-  source (docs/results.md, "A stronger foot-locking baseline");
+  flights end — per frame the lowest foot joint by height relative to the pelvis is planted (or a
+  knee, wrist or elbow where one is lower than every foot joint: a body kneeling, crawling or on its
+  hands), and where even it moves faster than 1.2 leg lengths per second in the world (after 0.2 s
+  of support) the root keeps its recent velocity for at most 0.1 s.  The strongest simple lock
+  measured on every source (docs/results.md, "A stronger foot-locking baseline" and "Clips on the
+  ground");
 * ``lowest-joint`` (:func:`lowest_joint_locking`): the lowest foot joint is planted, nothing else;
 * ``foot-locking-v2`` (:func:`foot_locking_v2`, :func:`lock_relative`): the rig-relative lock, the
   fusion's lock (:func:`stride.prediction.fusion.foot_support`) and the ``foot-locking`` baseline of
@@ -70,7 +72,8 @@ import numpy as np
 
 from stride.checks import check_positive_or_none
 from stride.feet.contacts import SPEED_THRESHOLD_CM_S, both_feet_down, clean_contacts, frames_at
-from stride.skeleton import LEFT_ANKLE, LEFT_TOE, PELVIS, RIGHT_ANKLE, RIGHT_TOE
+from stride.skeleton import (LEFT_ANKLE, LEFT_ELBOW, LEFT_KNEE, LEFT_TOE, LEFT_WRIST, PELVIS, RIGHT_ANKLE, RIGHT_ELBOW,
+                             RIGHT_KNEE, RIGHT_TOE, RIGHT_WRIST)
 from stride.skeleton.body import leg_length, pose_jumps
 
 _JOINTS = np.array([[LEFT_ANKLE, LEFT_TOE], [RIGHT_ANKLE, RIGHT_TOE]])  # (foot, heel/toe)
@@ -317,26 +320,30 @@ def lock_relative(joints_rel, fps, contacts=None, contact_height=CONTACT_HEIGHT_
 
 
 def _supported(rel: np.ndarray, h: np.ndarray, near: np.ndarray, fps: float, leg: float, landing_speed: float,
-               max_flight_s: float, min_stance_s: float, history_s: float) -> tuple[np.ndarray, np.ndarray]:
+               max_flight_s: float, min_stance_s: float, history_s: float,
+               joints: np.ndarray = _JOINTS.ravel()) -> tuple[np.ndarray, np.ndarray]:
     """The support and root steps of :func:`lock_relative` and :func:`lowest_joint_support`:
     :func:`_support_loop` over ``rel`` (F, 20, 3) cm, pelvis-relative, with the candidate joints
-    ``near`` (F, 4) bool and the constants in leg lengths and seconds turned into cm and frames.
-    Returns the support as a canonical joint index (-1 in flight; at frame 0 the joint of ``h``
-    (F, 4), the four foot joints' heights, that is lowest) and the root steps (F, 2) cm/frame."""
-    idx = _JOINTS.ravel()  # left ankle, left toe, right ankle, right toe
-    support, root_step = _support_loop(foot_steps(rel).tolist(), near.tolist(), landing_speed * leg / fps,
+    ``joints`` (K,) canonical indices (default the four foot joints: left ankle, left toe, right
+    ankle, right toe), of which ``near`` (F, K) bool may take the support, and the constants in leg
+    lengths and seconds turned into cm and frames.  Returns the support as a canonical joint index
+    (-1 in flight; at frame 0 the candidate whose height ``h`` (F, K) is lowest) and the root steps
+    (F, 2) cm/frame."""
+    xz = rel[:, joints][..., [0, 2]]
+    step = np.diff(xz, axis=0, prepend=xz[:1])  # (F, K, 2), as foot_steps for the four foot joints
+    support, root_step = _support_loop(step.tolist(), near.tolist(), landing_speed * leg / fps,
                                        max(1, round(history_s * fps)), round(max_flight_s * fps),
                                        round(min_stance_s * fps))
-    support = np.where(support >= 0, idx[np.maximum(support, 0)], -1)
-    support[0] = idx[int(np.argmin(h[0]))]
+    support = np.where(support >= 0, joints[np.maximum(support, 0)], -1)
+    support[0] = joints[int(np.argmin(h[0]))]
     return support, root_step
 
 
 def _support_loop(step: list, near: list, v_land: float, hist: int, max_flight: int,
                   min_stance: int) -> tuple[np.ndarray, np.ndarray]:
     """The frame-by-frame part of :func:`lock_relative` (a hot path: the live fusion runs it on every
-    window), in plain Python floats: ``step`` (F, 4, 2) and ``near`` (F, 4) as nested lists.
-    Returns the support as an index 0–3 into the four foot joints (-1 in flight; frame 0 is left
+    window), in plain Python floats: ``step`` (F, K, 2) and ``near`` (F, K) as nested lists, for K
+    candidate joints.  Returns the support as an index 0–(K-1) into them (-1 in flight; frame 0 is left
     to the caller) and the root steps (F, 2) cm/frame.  The arithmetic is numpy's for the same
     values (sums in order, √(x² + y²)), so the result is the same to the bit."""
     F = len(step)
@@ -392,13 +399,42 @@ def standing_frames(rel: np.ndarray, support: np.ndarray, contacts: np.ndarray, 
     return both_feet_down(support, contacts, max(1, round(min_s * fps)), where=speed < max_speed)
 
 
+SUPPORT_LIMBS = (LEFT_KNEE, RIGHT_KNEE, LEFT_WRIST, RIGHT_WRIST, LEFT_ELBOW, RIGHT_ELBOW)
+"""The joints besides the feet that can carry a body: kneeling, crawling, a hand or a forearm on the
+floor, a fall, a cartwheel."""
+LIMB_MARGIN_LEG = CONTACT_HEIGHT_LEG
+"""A knee, wrist or elbow takes the support only where it is lower than every foot joint by more
+than this (leg lengths; the lock's contact height, 2.5 cm on an 85 cm leg): a hand that brushes the
+floor beside a planted foot leaves the support to the foot.  docs/results.md, "Clips on the ground"."""
+
+
+def limb_candidates(rel: np.ndarray, leg: float, limbs: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """The joints that may carry the body and their heights, for the lowest-joint locks: the four foot
+    joints and, with ``limbs``, :data:`SUPPORT_LIMBS`, counted :data:`LIMB_MARGIN_LEG` higher than
+    they are.  ``rel``: (F, 20, 3) cm, pelvis-relative; ``leg``: cm.  Returns the candidates (K,)
+    canonical indices and their heights (F, K) cm relative to the pelvis, margin included."""
+    joints = np.array([*_JOINTS.ravel(), *(SUPPORT_LIMBS if limbs else ())])
+    h = rel[:, joints, 1].copy()
+    h[:, 4:] += LIMB_MARGIN_LEG * leg
+    return joints, h
+
+
+def on_limbs(rel: np.ndarray, leg: float) -> np.ndarray:
+    """(F,) bool: the frames where a knee, wrist or elbow, not a foot, is the lowest joint of
+    :func:`limb_candidates` (a body kneeling, crawling or on its hands).  ``rel``: (F, 20, 3) cm,
+    pelvis-relative; ``leg``: cm."""
+    return np.argmin(limb_candidates(rel, leg)[1], axis=1) >= 4
+
+
 def lowest_joint_support(joints_rel, fps, landing_speed=LANDING_SPEED_LEG_S, max_flight_s=MAX_FLIGHT_S,
-                         min_stance_s=MIN_STANCE_S, history_s=ROOT_HISTORY_S, leg=None, jumps=None):
+                         min_stance_s=MIN_STANCE_S, history_s=ROOT_HISTORY_S, leg=None, jumps=None, limbs=True):
     """Lowest-joint locking whose flights end: the support of :func:`foot_locking`.
 
     1. Support: each frame, the lowest of the four foot joints by height relative to the pelvis
-       (as :func:`lowest_joint_locking`: no resting heights, so on a flat foot the toe joint);
-       the root moves opposite to its horizontal relative motion.
+       (as :func:`lowest_joint_locking`: no resting heights, so on a flat foot the toe joint) and,
+       with ``limbs``, of the knees, wrists and elbows where one is lower than every foot joint by
+       :data:`LIMB_MARGIN_LEG` (:func:`limb_candidates`); the root moves opposite to its horizontal
+       relative motion.
     2. Flight: when that joint moves faster than ``landing_speed`` leg lengths per second in the
        world (its relative step plus the mean root step of the last ``history_s`` of support),
        after at least ``min_stance_s`` of support, the root keeps its recent velocity, for at
@@ -410,25 +446,30 @@ def lowest_joint_support(joints_rel, fps, landing_speed=LANDING_SPEED_LEG_S, max
     joints_rel: (F, 20, 3) cm, Y up, pelvis-relative in world orientation (global joints work too:
     the pelvis is subtracted), at ``fps``; ``leg``: cm, default the clip's own.  Returns
     ``(support, root_step, lowest)``: support (F,) canonical joint index, -1 in flight; root_step
-    (F, 2) cm/frame (row 0 zero); lowest (F,) cm, the lowest foot joint's height relative to the pelvis.
+    (F, 2) cm/frame (row 0 zero); lowest (F,) cm, the height relative to the pelvis of the lowest
+    candidate (a foot joint, or a limb joint where it is lower by the margin).
     """
     rel = np.asarray(joints_rel, float)
     rel = rel - rel[:, PELVIS:PELVIS + 1]
     leg = float(leg_length(rel)) if leg is None else float(leg)
     parts = by_segments(rel, fps, leg, None, lambda r, _: lowest_joint_support(
-        r, fps, landing_speed, max_flight_s, min_stance_s, history_s, leg, jumps=np.zeros(len(r), bool)), jumps)
+        r, fps, landing_speed, max_flight_s, min_stance_s, history_s, leg, np.zeros(len(r), bool), limbs), jumps)
     if parts is not None:
         return parts
-    h = rel[:, _JOINTS.ravel(), 1]  # left ankle, left toe, right ankle, right toe
+    joints, h = limb_candidates(rel, leg, limbs)
+    low = np.argmin(h, axis=1)
+    rows = np.arange(len(h))
     only = np.zeros(h.shape, dtype=bool)
-    only[np.arange(len(h)), np.argmin(h, axis=1)] = True
-    support, root_step = _supported(rel, h, only, fps, leg, landing_speed, max_flight_s, min_stance_s, history_s)
-    return support, root_step, h.min(axis=1)
+    only[rows, low] = True
+    support, root_step = _supported(rel, h, only, fps, leg, landing_speed, max_flight_s, min_stance_s, history_s,
+                                    joints)
+    return support, root_step, rel[rows, joints[low], 1]
 
 
 def foot_locking(joints_rel, fps, floor=0.0, start=None, **kw) -> np.ndarray:
     """Root (pelvis) trajectory (F, 3) cm from a pose-only clip by foot locking (``--method
-    foot-locking``): lowest-joint locking whose flights end (:func:`lowest_joint_support`).
+    foot-locking``): lowest-joint locking whose flights end, over the feet and, where they carry the
+    body, the knees, wrists and elbows (:func:`lowest_joint_support`).
 
     Chosen by leave one source out over the rig-relative lock (:func:`foot_locking_v2`, the baseline
     until session 16) and the lowest joint by raw height with and without flights bridged:
@@ -438,8 +479,9 @@ def foot_locking(joints_rel, fps, floor=0.0, start=None, **kw) -> np.ndarray:
     joints_rel: (F, 20, 3) cm, Y up, pelvis-relative in world orientation, at ``fps`` (global
     joints work too: the pelvis is subtracted).  floor: floor height, cm.  start: (3,) cm,
     horizontal start position (its Y is ignored); default the origin.  Keyword arguments go to
-    :func:`lowest_joint_support`.  Height: the lowest foot joint on the floor, pelvis_y = floor -
-    min_k rel_k,y (low by that joint's resting height, as :func:`lowest_joint_locking`).
+    :func:`lowest_joint_support`.  Height: the supporting candidate (the lowest foot joint, or the
+    limb joint that carries the body) on the floor, pelvis_y = floor - its rel_y (low by that joint's
+    resting height, as :func:`lowest_joint_locking`).
     """
     _, step, lowest = lowest_joint_support(joints_rel, fps, **kw)
     return root_from_steps(step, lowest, floor, start)

@@ -45,6 +45,11 @@ planted foot is reliable on every rig (stance is rig-independent by nature).  Pe
 8. **Per-clip switch**: where R exceeds r0 of :data:`SWITCH`, the network has not seen this source
    and its contacts mislead too; the result hands over, up to R = r1, to the same fusion with the
    pose-based contacts at full stance weight (:func:`switch_weight`).  Live, R is the stream's so far.
+9. **On the limbs** (:data:`LIMB_SUPPORT`): where a knee, wrist or elbow is lower than every foot
+   joint (:func:`stride.feet.footlock.on_limbs`: kneeling, crawling, a fall, hands on the floor),
+   the root steps are those of the lowest-joint lock over the feet and limbs
+   (:func:`stride.feet.footlock.lowest_joint_support`), whatever the network says: it learned its
+   contacts on feet, and has seen little of bodies on the ground.
 """
 from __future__ import annotations
 
@@ -64,6 +69,8 @@ from stride.feet.footlock import (
     lock_relative,
     lock_state_machine,
     lowest_joint_steps,
+    lowest_joint_support,
+    on_limbs,
 )
 from stride.skeleton import LEFT_ANKLE, LEFT_TOE, RIGHT_ANKLE, RIGHT_TOE
 
@@ -165,6 +172,14 @@ eighteen settings (docs/results.md, "The direction check"): the clips ending mor
 lowest-joint locking 21 → 19 of 240 (LAFAN1's sharp turns: `fight1_subject3_walk` 7.95 → 4.32 %),
 LAFAN1 1.95 → 1.90 %, the mean of the source means 5.23 → 5.22 %, no source worse, the Bandai test
 split 6.92 cm after 5 m either way."""
+LIMB_SUPPORT = True
+"""Where a knee, wrist or elbow carries the body (:func:`stride.feet.footlock.on_limbs`), the root
+steps of the lowest-joint lock over the feet and limbs replace the fusion's (:func:`rest_on_limbs`);
+``False``: off.  No frame of the five sources' clips of the leave-one-source-out table rests on a limb
+but a few of one CMU-on-CC clip (`001_14`, 15.71 → 15.85 % of the path; no source mean moves by
+0.01); on 399 ten-second pieces of LAFAN1's full takes (falls, ground work, dance; the network held
+out from LAFAN1) the mean end drift goes 9.02 → 5.98 % of the path, and the clips more than 1 point
+beyond lowest-joint locking 75 → 55 (docs/results.md, "Clips on the ground")."""
 SHORT_PATH_CM = 100.0  # a clip travelling less has too little path for R to judge the network by (describe_decisions)
 DIRECTION_MIN_CM = 5.0  # the feet must move this far within the window for their direction to count
 
@@ -453,7 +468,8 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
          feet_handover: tuple[float, float, float, float] | None = FEET_HANDOVER, feet_speed: float | None = None,
          still_standing: float | None = STILL_STANDING,
          feet_confidence: tuple[float, float, float, float] | None = FEET_CONFIDENCE,
-         direction_check: tuple[float, float, float, float, float] | None = DIRECTION_CHECK):
+         direction_check: tuple[float, float, float, float, float] | None = DIRECTION_CHECK,
+         limb_support: bool = LIMB_SUPPORT):
     """Blend a network :class:`~stride.prediction.core.Trajectory` with foot locking.
 
     Args:
@@ -514,6 +530,8 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
         direction_check: ``(window_s, deg0, deg1, straight0, straight1)`` (:data:`DIRECTION_CHECK`):
             with the learned contacts, c_t is also at least :func:`direction_confidence` of the
             pose-based lock and the network's steps; ``None``: off.
+        limb_support: where a knee, wrist or elbow carries the body, the root steps of the
+            lowest-joint lock over the feet and limbs (:func:`rest_on_limbs`, :data:`LIMB_SUPPORT`).
     Returns a new Trajectory (pelvis and CM replaced; uncertainty and contacts kept), whose
     ``fusion`` holds what was decided on this clip: ``disagreement`` (R), ``feet_speed`` (log k),
     ``switch`` (λ), ``handover`` (μ) and ``feet_confidence`` (ν); ``None`` for what was not needed
@@ -545,9 +563,29 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
     if lam < 1.0:  # the pose-contact fusion, all there is at λ = 1, has no floor
         settings["confidence_floor"] = _confidence_floor(traj, pose_lock, nu, direction_check if checking else None)
     fused = _switched(traj, settings, lam, pose_lock if lock == "relative" else None)
+    if limb_support:
+        fused = rest_on_limbs(fused)
     decisions = {"disagreement": disagreement, "feet_speed": feet_speed, "switch": lam,
                  "handover": settings["handover"], "feet_confidence": nu}
     return dataclasses.replace(fused, fusion={k: None if v is None else float(v) for k, v in decisions.items()})
+
+
+def rest_on_limbs(traj):
+    """The trajectory with its horizontal pelvis steps replaced, where a knee, wrist or elbow is the
+    lowest joint (:func:`stride.feet.footlock.on_limbs`), by those of the lowest-joint lock over the
+    feet and limbs (:func:`stride.feet.footlock.lowest_joint_support`); unchanged (the same object)
+    where no frame rests on a limb.  Heights are kept."""
+    clip = traj.clip
+    rel = clip.joints - clip.joints[:, :1]
+    limbs = on_limbs(rel, clip.leg)
+    if not limbs.any():
+        return traj
+    _, limb_step, _ = lowest_joint_support(rel, clip.fps, leg=clip.leg, jumps=clip.jumps)
+    xz = traj.pelvis[:, [0, 2]]
+    step = np.where(limbs[:, None], limb_step, np.diff(xz, axis=0, prepend=xz[:1]))
+    pelvis = traj.pelvis.copy()
+    pelvis[:, [0, 2]] = xz[0] + np.cumsum(step, axis=0)
+    return dataclasses.replace(traj, pelvis=pelvis, com=pelvis + clip.com_offset)
 
 
 def describe_decisions(decisions: dict | None, path_cm: float | None = None) -> str:
