@@ -738,8 +738,10 @@ def detect_up_axis(joints: np.ndarray, leg: float) -> str:
     else the spine cue (:data:`UP_UPRIGHT`).  Where both are decisive and disagree, the floor
     wins only if the lowest joint travels at least :data:`UP_FLOOR_OVERRULES_LEG` along the other
     axis.  On 710 clips of every source (416 ten-second pieces of LAFAN1's full takes, falls, ground
-    work and crawls among them) this rule is right on 699 and refuses 11, lying or crawling in
-    place; the spine cue alone was wrong on 25 and refused 53 (docs/results.md, "Clips on the ground").
+    work and crawls among them) and their twins turned Z up, 1,420 in all, this rule is wrong on 1
+    (a body lying still along a horizontal axis: a standing body in a file with that axis up) and
+    refuses 19, lying or crawling in place; the spine cue alone was wrong on 48 and refused 108
+    (docs/results.md, "Clips on the ground").
 
     Args:
         joints: ``(frames, 20, 3)`` canonical joints in the file's axes and units.
