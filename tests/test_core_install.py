@@ -86,3 +86,14 @@ def test_bench_without_torch_measures_onnx_and_names_the_extra():
     assert r.returncode == 0, r.stderr
     assert "streaming (1 core):" in r.stdout and "offline (" in r.stdout
     assert "eager PyTorch baseline skipped" in r.stdout and "stride[train]" in r.stdout
+
+
+def test_output_into_a_closed_pipe_stops_without_a_traceback():
+    """``stride inspect clip.bvh | head -3``: the reader goes away before stride has written; the
+    command stops quietly with the shell's code for SIGPIPE, not a BrokenPipeError traceback."""
+    code = f"import sys\nfrom stride.cli import main\nsys.exit(main(['inspect', {str(sample_path('bandai_walk'))!r}]))"
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p.stdout.close()  # before the child has imported stride, let alone printed
+    err = p.stderr.read()
+    assert p.wait(timeout=600) == 141, err
+    assert "Traceback" not in err and "BrokenPipeError" not in err, err
