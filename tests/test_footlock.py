@@ -415,7 +415,7 @@ def test_a_body_on_its_hands_and_knees_is_carried_by_them(fbx_dir, walk, wave):
 
     clip = load_clip(fbx_dir / "cmu_49_08.fbx")
     rel = clip.joints - clip.joints[:, :1]
-    limbs = on_limbs(rel, clip.leg)
+    limbs = on_limbs(rel, clip.leg, clip.fps)
     assert 0.15 < limbs.mean() < 0.35
     support, _, _ = lowest_joint_support(rel, clip.fps, leg=clip.leg, jumps=clip.jumps)
     assert np.isin(support[limbs], SUPPORT_LIMBS + (-1,)).all() and np.isin(support[limbs], SUPPORT_LIMBS).mean() > 0.8
@@ -430,5 +430,5 @@ def test_a_body_on_its_hands_and_knees_is_carried_by_them(fbx_dir, walk, wave):
     default, off = (metrics.end_drift(fuse(traj, limb_support=on).com, clip.com)[1] for on in (True, False))
     assert default < 12.0 < 25.0 < off, (default, off)
     for joints in (walk, wave):
-        assert not on_limbs(joints - joints[:, :1], 80.0).any()
+        assert not on_limbs(joints - joints[:, :1], 80.0, FPS).any()
         np.testing.assert_array_equal(foot_locking(joints, FPS), foot_locking(joints, FPS, limbs=False))

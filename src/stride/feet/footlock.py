@@ -406,24 +406,34 @@ LIMB_MARGIN_LEG = CONTACT_HEIGHT_LEG
 """A knee, wrist or elbow takes the support only where it is lower than every foot joint by more
 than this (leg lengths; the lock's contact height, 2.5 cm on an 85 cm leg): a hand that brushes the
 floor beside a planted foot leaves the support to the foot.  docs/results.md, "Clips on the ground"."""
+LIMB_SPEED_LEG_S = 3.0
+"""... and moves horizontally slower than this relative to the pelvis (leg lengths per second, about
+2.5 m/s): a limb that carries the body moves against the pelvis at the body's speed over the floor
+(under 2 leg lengths/s on 99.3 % of such frames of LAFAN1's full takes), a limb that whips round in
+a flip or a kick much faster."""
 
 
-def limb_candidates(rel: np.ndarray, leg: float, limbs: bool = True) -> tuple[np.ndarray, np.ndarray]:
+def limb_candidates(rel: np.ndarray, leg: float, fps: float, limbs: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """The joints that may carry the body and their heights, for the lowest-joint locks: the four foot
     joints and, with ``limbs``, :data:`SUPPORT_LIMBS`, counted :data:`LIMB_MARGIN_LEG` higher than
-    they are.  ``rel``: (F, 20, 3) cm, pelvis-relative; ``leg``: cm.  Returns the candidates (K,)
-    canonical indices and their heights (F, K) cm relative to the pelvis, margin included."""
+    they are, and not at all (infinitely high) where they move faster than :data:`LIMB_SPEED_LEG_S`
+    relative to the pelvis.  ``rel``: (F, 20, 3) cm, pelvis-relative, at ``fps``; ``leg``: cm.
+    Returns the candidates (K,) canonical indices and their heights (F, K) cm relative to the pelvis,
+    margin included."""
     joints = np.array([*_JOINTS.ravel(), *(SUPPORT_LIMBS if limbs else ())])
     h = rel[:, joints, 1].copy()
-    h[:, 4:] += LIMB_MARGIN_LEG * leg
+    if limbs:
+        xz = rel[:, SUPPORT_LIMBS][..., [0, 2]]
+        speed = np.linalg.norm(np.diff(xz, axis=0, prepend=xz[:1]), axis=2) * fps / leg
+        h[:, 4:] = np.where(speed < LIMB_SPEED_LEG_S, h[:, 4:] + LIMB_MARGIN_LEG * leg, np.inf)
     return joints, h
 
 
-def on_limbs(rel: np.ndarray, leg: float) -> np.ndarray:
+def on_limbs(rel: np.ndarray, leg: float, fps: float) -> np.ndarray:
     """(F,) bool: the frames where a knee, wrist or elbow, not a foot, is the lowest joint of
     :func:`limb_candidates` (a body kneeling, crawling or on its hands).  ``rel``: (F, 20, 3) cm,
-    pelvis-relative; ``leg``: cm."""
-    return np.argmin(limb_candidates(rel, leg)[1], axis=1) >= 4
+    pelvis-relative, at ``fps``; ``leg``: cm."""
+    return np.argmin(limb_candidates(rel, leg, fps)[1], axis=1) >= 4
 
 
 def lowest_joint_support(joints_rel, fps, landing_speed=LANDING_SPEED_LEG_S, max_flight_s=MAX_FLIGHT_S,
@@ -433,8 +443,8 @@ def lowest_joint_support(joints_rel, fps, landing_speed=LANDING_SPEED_LEG_S, max
     1. Support: each frame, the lowest of the four foot joints by height relative to the pelvis
        (as :func:`lowest_joint_locking`: no resting heights, so on a flat foot the toe joint) and,
        with ``limbs``, of the knees, wrists and elbows where one is lower than every foot joint by
-       :data:`LIMB_MARGIN_LEG` (:func:`limb_candidates`); the root moves opposite to its horizontal
-       relative motion.
+       :data:`LIMB_MARGIN_LEG` and does not swing (:func:`limb_candidates`); the root moves opposite
+       to its horizontal relative motion.
     2. Flight: when that joint moves faster than ``landing_speed`` leg lengths per second in the
        world (its relative step plus the mean root step of the last ``history_s`` of support),
        after at least ``min_stance_s`` of support, the root keeps its recent velocity, for at
@@ -456,7 +466,7 @@ def lowest_joint_support(joints_rel, fps, landing_speed=LANDING_SPEED_LEG_S, max
         r, fps, landing_speed, max_flight_s, min_stance_s, history_s, leg, np.zeros(len(r), bool), limbs), jumps)
     if parts is not None:
         return parts
-    joints, h = limb_candidates(rel, leg, limbs)
+    joints, h = limb_candidates(rel, leg, fps, limbs)
     low = np.argmin(h, axis=1)
     rows = np.arange(len(h))
     only = np.zeros(h.shape, dtype=bool)

@@ -46,7 +46,8 @@ planted foot is reliable on every rig (stance is rig-independent by nature).  Pe
    and its contacts mislead too; the result hands over, up to R = r1, to the same fusion with the
    pose-based contacts at full stance weight (:func:`switch_weight`).  Live, R is the stream's so far.
 9. **On the limbs** (:data:`LIMB_SUPPORT`): where a knee, wrist or elbow is lower than every foot
-   joint (:func:`stride.feet.footlock.on_limbs`: kneeling, crawling, a fall, hands on the floor),
+   joint and does not swing (:func:`stride.feet.footlock.on_limbs`: kneeling, crawling, a fall,
+   hands on the floor),
    the root steps are those of the lowest-joint lock over the feet and limbs
    (:func:`stride.feet.footlock.lowest_joint_support`), whatever the network says: it learned its
    contacts on feet, and has seen little of bodies on the ground.
@@ -178,8 +179,8 @@ steps of the lowest-joint lock over the feet and limbs replace the fusion's (:fu
 ``False``: off.  No frame of the five sources' clips of the leave-one-source-out table rests on a limb
 but a few of one CMU-on-CC clip (`001_14`, 15.71 → 15.85 % of the path; no source mean moves by
 0.01); on 399 ten-second pieces of LAFAN1's full takes (falls, ground work, dance; the network held
-out from LAFAN1) the mean end drift goes 9.02 → 5.98 % of the path, and the clips more than 1 point
-beyond lowest-joint locking 75 → 55 (docs/results.md, "Clips on the ground")."""
+out from LAFAN1) the mean end drift goes 9.02 → 5.89 % of the path, and the clips more than 1 point
+beyond lowest-joint locking 75 → 54 (docs/results.md, "Clips on the ground")."""
 SHORT_PATH_CM = 100.0  # a clip travelling less has too little path for R to judge the network by (describe_decisions)
 DIRECTION_MIN_CM = 5.0  # the feet must move this far within the window for their direction to count
 
@@ -577,7 +578,7 @@ def rest_on_limbs(traj):
     where no frame rests on a limb.  Heights are kept."""
     clip = traj.clip
     rel = clip.joints - clip.joints[:, :1]
-    limbs = on_limbs(rel, clip.leg)
+    limbs = on_limbs(rel, clip.leg, clip.fps)
     if not limbs.any():
         return traj
     _, limb_step, _ = lowest_joint_support(rel, clip.fps, leg=clip.leg, jumps=clip.jumps)
