@@ -432,3 +432,23 @@ def test_a_body_on_its_hands_and_knees_is_carried_by_them(fbx_dir, walk, wave):
     for joints in (walk, wave):
         assert not on_limbs(joints - joints[:, :1], 80.0, FPS).any()
         np.testing.assert_array_equal(foot_locking(joints, FPS), foot_locking(joints, FPS, limbs=False))
+
+
+def test_crawling_and_rolling_on_the_floor_are_locked_on_the_limbs(lafan1_ground):
+    """LAFAN1's two ground takes in 10-s pieces of the take at 100 Hz (the 15 of each that travel
+    ≥ 1 m): planting only feet, foot locking ends 22.9 and 10.3 % of the path off on average; with
+    knees, wrists and elbows as candidates, 13.9 and 5.2 %."""
+    from stride.features import load_clip
+
+    for name, path in lafan1_ground.items():
+        clip = load_clip(path)
+        with_limbs, feet_only = [], []
+        for a in range(0, clip.n_frames - 999, 1000):  # 10-s pieces at 100 Hz
+            j, com, off = clip.joints[a:a + 1000], clip.com[a:a + 1000], clip.com_offset[a:a + 1000]
+            if metrics.path_length(com)[-1] < 100.0:
+                continue
+            for out, limbs in ((with_limbs, True), (feet_only, False)):
+                pelvis = foot_locking(j, clip.fps, limbs=limbs)
+                out.append(metrics.end_drift(pelvis - pelvis[0] + j[0, PELVIS] + off, com)[1])
+        assert len(with_limbs) >= 10, name
+        assert np.mean(with_limbs) < 0.7 * np.mean(feet_only), (name, np.mean(with_limbs), np.mean(feet_only))
