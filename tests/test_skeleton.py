@@ -297,3 +297,15 @@ def test_up_axis_of_bundled_clips_both_ways(samples):
         leg = leg_length(raw)
         assert sk.detect_up_axis(raw, leg) == "y", name
         assert sk.detect_up_axis(sk.from_canonical(raw, 1.0, "z"), leg) == "z", name
+
+
+def test_inspect_says_which_cue_gave_the_up_axis(samples):
+    """A walk's lowest joint stays at the floor's height while it travels (the floor decides); a body
+    waving in place moves too little for that, and its spine decides; ``--up`` is reported as given."""
+    from stride.inspect_clip import inspect_clip
+
+    walk, wave = inspect_clip(samples["bandai_walk"]), inspect_clip(samples["bandai_wave"])
+    assert walk["up_axis"] == wave["up_axis"] == "y"
+    assert walk["up_axis_from"].startswith("the floor: ") and "along z" in walk["up_axis_from"]
+    assert wave["up_axis_from"].startswith("the spine: ")
+    assert inspect_clip(samples["bandai_wave"], up="y")["up_axis_from"] == "given (--up)"

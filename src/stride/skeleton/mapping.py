@@ -750,22 +750,29 @@ def detect_up_axis(joints: np.ndarray, leg: float) -> str:
         ValueError: when neither cue decides, or they disagree: the message says what each found
             and asks for the up axis.
     """
+    return up_axis_and_cue(joints, leg)[0]
+
+
+def up_axis_and_cue(joints: np.ndarray, leg: float) -> tuple[str, str]:
+    """:func:`detect_up_axis` and, in words, the cue that decided it and what it measured (for
+    ``stride inspect``).  Same arguments and errors."""
     j = np.asarray(joints, dtype=np.float64)
     lowest = np.nanmin(j[:, :, 1:], axis=1)  # (frames, 2): the lowest joint along y and along z
     spread = (np.nanpercentile(lowest, 95, axis=0) - np.nanpercentile(lowest, 5, axis=0)) / leg
     spine = j[:, NECK] - j[:, PELVIS]
     upright = np.nanmean(spine[:, 1:] / np.linalg.norm(spine, axis=1, keepdims=True), axis=0)
+    floor = (f"the lowest joint's height range is {spread[0]:.2f} leg lengths along y and {spread[1]:.2f} along z "
+             "(the floor: small along the up axis)")
+    spine_text = (f"the spine's mean direction {upright[0]:+.2f} along y and {upright[1]:+.2f} along z "
+                  "(upright: near +1)")
     by_floor, by_spine = _floor_cue(spread), _spine_cue(upright)
     if by_floor is not None and (by_spine in (None, by_floor) or spread[1 - by_floor] >= UP_FLOOR_OVERRULES_LEG):
-        return "yz"[by_floor]
+        return "yz"[by_floor], f"the floor: {floor}"
     if by_spine is not None and by_floor is None:
-        return "yz"[by_spine]
-    raise ValueError(
-        "cannot detect the up axis: the lowest joint's height range is "
-        f"{spread[0]:.2f} leg lengths along y and {spread[1]:.2f} along z (the floor: small along the up axis), "
-        f"the spine's mean direction {upright[0]:+.2f} along y and {upright[1]:+.2f} along z (upright: near +1); "
-        + ("they disagree" if by_floor is not None and by_spine is not None else "neither decides")
-        + " (a body lying or crawling in place?); pass the up axis explicitly (--up y or --up z)")
+        return "yz"[by_spine], f"the spine: {spine_text}"
+    raise ValueError(f"cannot detect the up axis: {floor}, {spine_text}; "
+                     + ("they disagree" if by_floor is not None and by_spine is not None else "neither decides")
+                     + " (a body lying or crawling in place?); pass the up axis explicitly (--up y or --up z)")
 
 
 def _floor_cue(spread: np.ndarray) -> int | None:
