@@ -309,3 +309,14 @@ def test_inspect_says_which_cue_gave_the_up_axis(samples):
     assert walk["up_axis_from"].startswith("the floor: ") and "along z" in walk["up_axis_from"]
     assert wave["up_axis_from"].startswith("the spine: ")
     assert inspect_clip(samples["bandai_wave"], up="y")["up_axis_from"] == "given (--up)"
+
+
+def test_a_rig_without_leg_length_is_refused_by_name(samples):
+    """A skeleton scaled to nothing has no leg length to read units or the up axis from: one error
+    that names the file and the legs, not a warning about dividing by zero."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ValueError, match=r"bandai_wave\.bvh: the legs have no length"):
+            load_clip(scaled_motion(read_bvh(samples["bandai_wave"]), 0.0))

@@ -134,11 +134,14 @@ def load_clip(source, fps: float | None = DEFAULT_FPS, mapping=None, units: str 
     if fps is not None and abs(motion.fps - fps) > 1e-6:
         motion = motion.resampled(fps)
     raw, lumbar = sk.canonical_joints(motion, rig)
+    leg = leg_length(raw)
     try:
+        if not np.isfinite(leg) or leg <= 0:
+            raise ValueError("the legs have no length (the joints mapped to hip, knee and ankle coincide): check "
+                             "the file's OFFSETs, or map the legs with a mapping file (docs/design.md)")
         # FBX states its up axis and unit (stride.io.fbx.FBXMotion); a stated unit is used when plausible
-        up = up or getattr(motion, "up_axis", None) or sk.detect_up_axis(raw, leg_length(raw))
-        units = units or (motion.units_for(leg_length(raw)) if hasattr(motion, "units_for") else None) \
-            or sk.detect_units(leg_length(raw))
+        up = up or getattr(motion, "up_axis", None) or sk.detect_up_axis(raw, leg)
+        units = units or (motion.units_for(leg) if hasattr(motion, "units_for") else None) or sk.detect_units(leg)
     except ValueError as e:
         raise ValueError(f"{motion.path or name}: {e}") from None
     if up not in ("y", "z") or units not in sk.UNITS_CM:
