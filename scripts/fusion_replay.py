@@ -143,8 +143,9 @@ def refresh(path: Path, runs: dict[str, dict]) -> None:
         baselines = [m for m in ("foot-locking", "foot-locking-v2", "lowest-joint") if m in methods]
         new = {m: kept_metrics(t, traj.clip) for m, t in method_tracks(traj, baselines).items() if m in methods}
         if abs(new["unet"]["end_drift_cm"] - methods["unet"]["end_drift_cm"]) > 1e-3:
-            raise SystemExit(f"{path}: {row['file']}: the stored run's network ends {new['unet']['end_drift_cm']} cm off, "
-                             f"the metrics say {methods['unet']['end_drift_cm']} cm: not the same network run")
+            raise SystemExit(f"{path}: {row['file']}: the stored run's network ends "
+                             f"{new['unet']['end_drift_cm']} cm off, the metrics say "
+                             f"{methods['unet']['end_drift_cm']} cm: not the same network run")
         changed = [m for m in new if abs(new[m]["end_drift_cm"] - methods[m]["end_drift_cm"]) > 1e-3]
         print(f"{path}: {row['file']}: {len(changed)} of {len(methods)} methods changed; the default "
               f"{methods['fusion']['end_drift_pct']:.2f} -> {new['fusion']['end_drift_pct']:.2f} %, foot-locking "

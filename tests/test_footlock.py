@@ -8,8 +8,8 @@ from stride.evaluation import metrics
 from stride.io import read_bvh
 from stride.feet.contacts import clean_contacts, detect_contacts, foot_contacts
 from stride.feet.footlock import (MAX_FLIGHT_S, MIN_STANCE_S, SUPPORT_LIMBS, foot_locking, foot_locking_v1,
-                                  foot_locking_v2, lowest_joint_locking, lowest_joint_support, on_limbs, resting_heights,
-                                  support_joints)
+                                  foot_locking_v2, lowest_joint_locking, lowest_joint_support, on_limbs,
+                                  resting_heights, support_joints)
 from stride.skeleton import LEFT_ANKLE, LEFT_TOE, PELVIS, RIGHT_ANKLE, RIGHT_TOE
 
 FPS = 100

@@ -24,7 +24,8 @@ def inspect_clip(path, mapping=None, units: str | None = None, up: str | None = 
     path_cm = float(np.linalg.norm(np.diff(pelvis[:, [0, 2]], axis=0), axis=1).sum())
     feet = clip.joints[:, list(sk.FEET), 1]
     info.update({
-        "units": clip.units, "cm_per_unit": clip.scale_cm, "up_axis": clip.up, "up_axis_from": _up_axis_from(motion, clip, up),
+        "units": clip.units, "cm_per_unit": clip.scale_cm, "up_axis": clip.up,
+        "up_axis_from": _up_axis_from(motion, clip, up),
         "rig": clip.mapping.rig,
         "leg_length_cm": round(clip.leg, 2),
         "root_path_length_cm": round(path_cm, 2),

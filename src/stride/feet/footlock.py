@@ -229,11 +229,11 @@ def by_segments(rel: np.ndarray, fps: float, leg: float | None, contacts, lock, 
     return tuple(np.concatenate(x) for x in zip(*parts))
 
 
-def foot_steps(rel: np.ndarray) -> np.ndarray:
-    """``(F, 4, 2)`` cm/frame: the horizontal motion of the four foot joints (left ankle, left toe,
-    right ankle, right toe) relative to the pelvis since the previous frame (row 0 zero).  ``rel``:
-    ``(F, 20, 3)`` cm, pelvis-relative."""
-    xz = rel[:, _JOINTS.ravel()][..., [0, 2]]
+def foot_steps(rel: np.ndarray, joints=_JOINTS.ravel()) -> np.ndarray:
+    """``(F, K, 2)`` cm/frame: the horizontal motion of ``joints`` (K canonical indices; default the
+    four foot joints: left ankle, left toe, right ankle, right toe) relative to the pelvis since the
+    previous frame (row 0 zero).  ``rel``: ``(F, 20, 3)`` cm, pelvis-relative."""
+    xz = rel[:, joints][..., [0, 2]]
     return np.diff(xz, axis=0, prepend=xz[:1])
 
 
@@ -329,9 +329,7 @@ def _supported(rel: np.ndarray, h: np.ndarray, near: np.ndarray, fps: float, leg
     lengths and seconds turned into cm and frames.  Returns the support as a canonical joint index
     (-1 in flight; at frame 0 the candidate whose height ``h`` (F, K) is lowest) and the root steps
     (F, 2) cm/frame."""
-    xz = rel[:, joints][..., [0, 2]]
-    step = np.diff(xz, axis=0, prepend=xz[:1])  # (F, K, 2), as foot_steps for the four foot joints
-    support, root_step = _support_loop(step.tolist(), near.tolist(), landing_speed * leg / fps,
+    support, root_step = _support_loop(foot_steps(rel, joints).tolist(), near.tolist(), landing_speed * leg / fps,
                                        max(1, round(history_s * fps)), round(max_flight_s * fps),
                                        round(min_stance_s * fps))
     support = np.where(support >= 0, joints[np.maximum(support, 0)], -1)
@@ -423,8 +421,7 @@ def limb_candidates(rel: np.ndarray, leg: float, fps: float, limbs: bool = True)
     joints = np.array([*_JOINTS.ravel(), *(SUPPORT_LIMBS if limbs else ())])
     h = rel[:, joints, 1].copy()
     if limbs:
-        xz = rel[:, SUPPORT_LIMBS][..., [0, 2]]
-        speed = np.linalg.norm(np.diff(xz, axis=0, prepend=xz[:1]), axis=2) * fps / leg
+        speed = np.linalg.norm(foot_steps(rel, list(SUPPORT_LIMBS)), axis=2) * fps / leg
         h[:, 4:] = np.where(speed < LIMB_SPEED_LEG_S, h[:, 4:] + LIMB_MARGIN_LEG * leg, np.inf)
     return joints, h
 
