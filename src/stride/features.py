@@ -47,7 +47,9 @@ class Clip:
         fps: frame rate of ``joints`` (100 Hz unless asked otherwise).
         name: file name or label.
         scale_cm: centimetres per file unit of the source; ``units``: its name.
-        up: the source's up axis (``"y"`` or ``"z"``).
+        up: the source's up axis (``"y"`` or ``"z"``); ``up_from``: where it came from (``"given"``,
+            ``"stated by the file"`` or, in words, the cue of
+            :func:`stride.skeleton.mapping.up_axis_and_cue` that decided it).
         floor: height of the floor in the canonical frame, cm (0 unless given).
         mapping: how the rig was mapped (``None`` for clips rebuilt from a cache).
     """
@@ -59,6 +61,7 @@ class Clip:
     scale_cm: float = 1.0
     units: str = "cm"
     up: str = "y"
+    up_from: str = "given"
     floor: float = 0.0
     mapping: sk.RigMapping | None = field(default=None, repr=False)
 
@@ -140,7 +143,12 @@ def load_clip(source, fps: float | None = DEFAULT_FPS, mapping=None, units: str 
             raise ValueError("the legs have no length (the joints mapped to hip, knee and ankle coincide): check "
                              "the file's OFFSETs, or map the legs with a mapping file (docs/design.md)")
         # FBX states its up axis and unit (stride.io.fbx.FBXMotion); a stated unit is used when plausible
-        up = up or getattr(motion, "up_axis", None) or sk.detect_up_axis(raw, leg)
+        if up:
+            up_from = "given"
+        elif getattr(motion, "up_axis", None):
+            up, up_from = motion.up_axis, "stated by the file"
+        else:
+            up, up_from = sk.up_axis_and_cue(raw, leg)
         units = units or (motion.units_for(leg) if hasattr(motion, "units_for") else None) or sk.detect_units(leg)
     except ValueError as e:
         raise ValueError(f"{motion.path or name}: {e}") from None
@@ -151,7 +159,7 @@ def load_clip(source, fps: float | None = DEFAULT_FPS, mapping=None, units: str 
     if not np.all(np.isfinite(raw)):
         raise ValueError(f"{motion.path or name}: non-finite joint positions after forward kinematics")
     return Clip(joints=sk.to_canonical(raw, scale, up), lumbar=sk.to_canonical(lumbar, scale, up),
-                fps=motion.fps, name=name, scale_cm=scale, units=units, up=up,
+                fps=motion.fps, name=name, scale_cm=scale, units=units, up=up, up_from=up_from,
                 floor=floor * scale, mapping=rig)
 
 

@@ -25,7 +25,7 @@ def inspect_clip(path, mapping=None, units: str | None = None, up: str | None = 
     feet = clip.joints[:, list(sk.FEET), 1]
     info.update({
         "units": clip.units, "cm_per_unit": clip.scale_cm, "up_axis": clip.up,
-        "up_axis_from": _up_axis_from(motion, clip, up),
+        "up_axis_from": "given (--up)" if clip.up_from == "given" else clip.up_from,
         "rig": clip.mapping.rig,
         "leg_length_cm": round(clip.leg, 2),
         "root_path_length_cm": round(path_cm, 2),
@@ -50,18 +50,6 @@ def inspect_clip(path, mapping=None, units: str | None = None, up: str | None = 
         info["fbx"], warning = settings_report(motion, clip, units)
         info["warnings"] += [warning] if warning else []
     return info
-
-
-def _up_axis_from(motion, clip, up: str | None) -> str:
-    """Where the clip's up axis came from: the user, the file (FBX states it) or the cue that decided."""
-    if up:
-        return "given (--up)"
-    if getattr(motion, "up_axis", None):
-        return "stated by the file"
-    from stride.skeleton.body import leg_length
-
-    raw, _ = sk.canonical_joints(motion, clip.mapping)
-    return sk.up_axis_and_cue(raw, leg_length(raw))[1]
 
 
 def register_cli(sub) -> None:
