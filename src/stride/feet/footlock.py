@@ -422,7 +422,7 @@ def limb_candidates(rel: np.ndarray, leg: float, fps: float, limbs: bool = True)
     h = rel[:, joints, 1].copy()
     if limbs:
         speed = np.linalg.norm(foot_steps(rel, list(SUPPORT_LIMBS)), axis=2) * fps / leg
-        h[:, 4:] = np.where(speed < LIMB_SPEED_LEG_S, h[:, 4:] + LIMB_MARGIN_LEG * leg, np.inf)
+        h[:, _JOINTS.size:] = np.where(speed < LIMB_SPEED_LEG_S, h[:, _JOINTS.size:] + LIMB_MARGIN_LEG * leg, np.inf)
     return joints, h
 
 
@@ -430,7 +430,7 @@ def on_limbs(rel: np.ndarray, leg: float, fps: float) -> np.ndarray:
     """(F,) bool: the frames where a knee, wrist or elbow, not a foot, is the lowest joint of
     :func:`limb_candidates` (a body kneeling, crawling or on its hands).  ``rel``: (F, 20, 3) cm,
     pelvis-relative, at ``fps``; ``leg``: cm."""
-    return np.argmin(limb_candidates(rel, leg, fps)[1], axis=1) >= 4
+    return np.argmin(limb_candidates(rel, leg, fps)[1], axis=1) >= _JOINTS.size  # past the four foot joints
 
 
 def lowest_joint_support(joints_rel, fps, landing_speed=LANDING_SPEED_LEG_S, max_flight_s=MAX_FLIGHT_S,

@@ -47,8 +47,7 @@ planted foot is reliable on every rig (stance is rig-independent by nature).  Pe
    pose-based contacts at full stance weight (:func:`switch_weight`).  Live, R is the stream's so far.
 9. **On the limbs** (:data:`LIMB_SUPPORT`): where a knee, wrist or elbow is lower than every foot
    joint and does not swing (:func:`stride.feet.footlock.on_limbs`: kneeling, crawling, a fall,
-   hands on the floor),
-   the root steps are those of the lowest-joint lock over the feet and limbs
+   hands on the floor), the root steps are those of the lowest-joint lock over the feet and limbs
    (:func:`stride.feet.footlock.lowest_joint_support`), whatever the network says: it learned its
    contacts on feet, and has seen little of bodies on the ground.
 """
