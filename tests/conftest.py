@@ -13,36 +13,28 @@ SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 OTHER_RIGS = SHARED / "data" / "other-rigs"
 
 
-@pytest.fixture(scope="session")
-def other_rigs() -> Path:
-    """``../shared/data/other-rigs``; skips the test when it is missing, fails it on CI."""
-    if not OTHER_RIGS.is_dir():
-        message = "../shared/data/other-rigs not found: these tests need the shared data beside the repo"
+def _need_shared(path: Path, present: bool, message: str) -> Path:
+    """``path`` when ``present``; otherwise skips the test, or fails it on CI (which has ../shared)."""
+    if not present:
         if os.environ.get("CI", "").lower() not in ("", "0", "false"):
             pytest.fail(message)
         pytest.skip(message)
-    return OTHER_RIGS
+    return path
+
+
+@pytest.fixture(scope="session")
+def other_rigs() -> Path:
+    """``../shared/data/other-rigs``; skips the test when it is missing, fails it on CI."""
+    return _need_shared(OTHER_RIGS, OTHER_RIGS.is_dir(),
+                        "../shared/data/other-rigs not found: these tests need the shared data beside the repo")
 
 
 @pytest.fixture(scope="session")
 def fbx_dir() -> Path:
     """``../shared/data/fbx`` (6 binary FBX CMU clips); skips the test when it is missing, fails it on CI."""
     folder = SHARED / "data" / "fbx"
-    if not folder.is_dir() or not any(folder.glob("*.fbx")):
-        message = "../shared/data/fbx not found: these tests need the shared FBX clips beside the repo"
-        if os.environ.get("CI", "").lower() not in ("", "0", "false"):
-            pytest.fail(message)
-        pytest.skip(message)
-    return folder
-
-
-def _need_shared(path: Path, message: str) -> Path:
-    """``path``; skips the test when it is missing, fails it on CI."""
-    if not path.exists():
-        if os.environ.get("CI", "").lower() not in ("", "0", "false"):
-            pytest.fail(message)
-        pytest.skip(message)
-    return path
+    return _need_shared(folder, folder.is_dir() and any(folder.glob("*.fbx")),
+                        "../shared/data/fbx not found: these tests need the shared FBX clips beside the repo")
 
 
 LAFAN1_GROUND = ("ground1_subject4.bvh", "ground1_subject5.bvh")
@@ -55,8 +47,9 @@ def lafan1_ground(tmp_path_factory) -> dict[str, Path]:
     test when the archive is missing, fails it on CI."""
     import tarfile
 
-    archive = _need_shared(SHARED / "data" / "more-rigs.tar.xz",
-                           "../shared/data/more-rigs.tar.xz not found: these tests need the shared data beside the repo")
+    archive = SHARED / "data" / "more-rigs.tar.xz"
+    _need_shared(archive, archive.is_file(),
+                 "../shared/data/more-rigs.tar.xz not found: these tests need the shared data beside the repo")
     out = tmp_path_factory.mktemp("lafan1")
     wanted = {f"more-rigs/lafan1/{name}" for name in LAFAN1_GROUND}
     with tarfile.open(archive) as tar:
