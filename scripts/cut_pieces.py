@@ -1,11 +1,12 @@
 """Cut BVH takes into pieces of a few seconds, for evaluating clips of the length users bring
 (docs/results.md, "Clips on the ground": LAFAN1's 27 full takes in 10-s pieces).
 
-    python scripts/cut_pieces.py TAKES_DIR OUT_DIR [--seconds 10]
+    python scripts/cut_pieces.py TAKES_DIR OUT_DIR [--seconds 10] [--takes NAME,NAME...]
 
 Each take's MOTION section is cut at whole frames, its hierarchy kept as it is: ``{take}_{k:03d}.bvh``
 holds frames ``k·n … (k+1)·n − 1`` (n = the frames in ``--seconds``).  A last piece shorter than half
-of that is dropped.  The pieces are working files (the data's licence travels with them), not for the
+of that is dropped.  ``--takes`` cuts only the takes named (file stems, e.g. the takes a network never
+trained on: "A network that has seen ground work" there).  The pieces are working files (the data's licence travels with them), not for the
 repository.
 """
 from __future__ import annotations
@@ -40,8 +41,15 @@ def main() -> None:
     ap.add_argument("takes", type=Path)
     ap.add_argument("out", type=Path)
     ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--takes", dest="only", metavar="NAME,NAME...", help="cut only these takes (file stems)")
     args = ap.parse_args()
     takes = sorted(args.takes.glob("*.bvh"))
+    if args.only:
+        names = set(args.only.split(","))
+        missing = sorted(names - {f.stem for f in takes})
+        if missing:
+            raise SystemExit(f"{args.takes}: no take named {', '.join(missing)} (--takes takes file stems)")
+        takes = [f for f in takes if f.stem in names]
     if not takes:
         raise SystemExit(f"{args.takes}: no .bvh files")
     args.out.mkdir(parents=True, exist_ok=True)

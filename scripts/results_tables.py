@@ -335,6 +335,8 @@ def render(save: bool = True) -> dict[str, str]:
         out["ground"] = "\n".join(loso_table.drift_rows(ground, loso_table.available(ground)))
         out["ground_bars"] = "\n".join(loso_table.bars(ground)[0])
         out["ground_kinds"] = "\n".join(loso_table.kind_rows(ground))
+        if (RESULTS / "ground-shipped").is_dir():  # the takes the shipped network never trained on
+            out["ground_network"] = ground_network(ground, RESULTS / "ground-shipped")
     if load("suit_feet.json"):
         out["suit_feet"] = suit_feet(load("suit_feet.json"))
     if load("reference_slip.json") and (RESULTS / "loso").is_dir():
@@ -430,6 +432,35 @@ def compare_table(before: Path, after: Path, was: str, now: str, fusion: str | N
                      f"{worse(ra)} → {worse(rb)}"])
     return table([f"source: network {was} → {now}", f"fusion, {was}", f"fusion, {now}", f"u-net alone, {was}",
                   f"u-net alone, {now}", "clips > lowest-joint + 1 pt"], rows)
+
+
+def ground_network(unseen: Path, seen: Path) -> str:
+    """The same pieces of LAFAN1's full takes (``lafan1-takes``) predicted by a network that never saw
+    ground work (``unseen``, held out from LAFAN1) and by one trained on LAFAN1's other takes
+    (``seen``, on takes it never trained on): per take, the mean end drift (% of path, pieces ≥ 1 m)
+    of the default and the network alone under each, of foot locking and lowest-joint locking, and
+    the pieces where the default ends beyond lowest-joint + 1 point."""
+    import loso_table as L
+
+    def by_file(d: Path) -> tuple[str, dict]:
+        meta = json.loads((d / "lafan1-takes" / "metrics.json").read_text())
+        return meta["model"], {r["file"]: r for r in meta["clips"] if "methods" in r and r["path_cm"] >= L.LONG_CM}
+
+    (name_a, a), (name_b, b) = by_file(unseen), by_file(seen)
+    takes: dict[str, list[str]] = {}
+    for file in sorted(set(a) & set(b)):
+        takes.setdefault(re.sub(r"_\d+\.bvh$", "", file), []).append(file)
+    takes["all"] = [file for files in list(takes.values()) for file in files]
+    rows = []
+    for take, files in takes.items():
+        ra, rb = [a[x] for x in files], [b[x] for x in files]
+        label = f"**all {len(files)} pieces**" if take == "all" else f"{take} ({len(files)})"
+        rows.append([label, f(L.mean_pct(ra, L.DEFAULT)), f(L.mean_pct(rb, L.DEFAULT)), f(L.mean_pct(ra, "unet")),
+                     f(L.mean_pct(rb, "unet")), f(L.mean_pct(rb, "foot-locking")), f(L.mean_pct(rb, "lowest-joint")),
+                     f"{len(L.beyond_lowest_joint(ra))} → {len(L.beyond_lowest_joint(rb))}"])
+    na, nb = (Path(n).stem for n in (name_a, name_b))
+    return table(["take (pieces ≥ 1 m)", f"default, `{na}`", f"default, `{nb}`", f"network alone, `{na}`",
+                  f"network alone, `{nb}`", "foot-locking", "lowest-joint", "> lowest-joint + 1 pt"], rows)
 
 
 def switch(d: dict) -> str:
