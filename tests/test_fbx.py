@@ -115,6 +115,24 @@ def test_predict_writes_bvh_glb_and_csv_for_an_fbx_input(fbx_files, tmp_path):
     np.testing.assert_allclose(glb["translation"][:, hips], local, atol=1e-5)
 
 
+def test_an_output_file_name_chooses_its_format_and_fbx_is_refused(fbx_files, tmp_path, capsys):
+    """``-o take_global.glb`` for one input writes that file (and the default formats beside it), not a
+    folder named ``take_global.glb``; ``-o take_global.fbx`` is refused before anything runs: stride
+    reads FBX, it does not write it."""
+    from stride.cli import main
+
+    f = fbx_files[3]
+    assert main(["predict", str(f), "-o", str(tmp_path / "take_global.glb"), "--method", "unet"]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f"take_global.{x}" for x in ("bvh", "csv", "glb", "png")]
+    capsys.readouterr()
+    assert main(["predict", str(f), "-o", str(tmp_path / "take_global.fbx")]) == 2
+    err = capsys.readouterr().err
+    assert "stride reads FBX but does not write it" in err and "take_global.glb" in err
+    assert main(["predict", str(f), str(fbx_files[1]), "-o", str(tmp_path / "both.glb")]) == 2
+    assert "several inputs need an output folder, not a .glb file" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f"take_global.{x}" for x in ("bvh", "csv", "glb", "png")]
+
+
 def test_evaluate_scores_each_fbx_against_its_own_root(fbx_files, tmp_path):
     from stride.evaluation import metrics as M
     from stride.evaluation.report import evaluate_files, write_report

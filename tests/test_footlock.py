@@ -411,7 +411,7 @@ def test_a_body_on_its_hands_and_knees_is_carried_by_them(fbx_dir, walk, wave):
     the ground").  An upright body never rests on a limb: its locks are unchanged to the bit."""
     from stride.features import load_clip
     from stride.prediction.core import Runner, predict_clip
-    from stride.prediction.fusion import fuse
+    from stride.prediction.fusion import describe_decisions, fuse
 
     clip = load_clip(fbx_dir / "cmu_49_08.fbx")
     rel = clip.joints - clip.joints[:, :1]
@@ -427,8 +427,13 @@ def test_a_body_on_its_hands_and_knees_is_carried_by_them(fbx_dir, walk, wave):
     feet_only = drift(foot_locking(clip.joints, clip.fps, leg=clip.leg, jumps=clip.jumps, limbs=False))
     assert with_limbs < 13.0 < 35.0 < feet_only, (with_limbs, feet_only)
     traj = predict_clip(clip, Runner("unet", threads=1), step=1)
-    default, off = (metrics.end_drift(fuse(traj, limb_support=on).com, clip.com)[1] for on in (True, False))
+    fused, unfused = fuse(traj), fuse(traj, limb_support=False)
+    default, off = (metrics.end_drift(t.com, clip.com)[1] for t in (fused, unfused))
     assert default < 12.0 < 25.0 < off, (default, off)
+    assert fused.fusion["on_limbs"] == limbs.mean() and unfused.fusion["on_limbs"] is None
+    assert describe_decisions(fused.fusion).endswith(
+        f"; a knee, hand or elbow carried the body on {limbs.mean():.0%} of the frames, where the feet and limbs decide")
+    assert "knee" not in describe_decisions(unfused.fusion)
     for joints in (walk, wave):
         assert not on_limbs(joints - joints[:, :1], 80.0, FPS).any()
         np.testing.assert_array_equal(foot_locking(joints, FPS), foot_locking(joints, FPS, limbs=False))

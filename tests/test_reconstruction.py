@@ -494,7 +494,7 @@ def test_fuse_reports_what_it_decided_and_predict_says_it(samples, tmp_path, cap
     fused = fuse(raw)
     r, k = clip_disagreement(raw), clip_speed_ratio(raw)
     assert fused.fusion == pytest.approx({"disagreement": r, "feet_speed": k, "switch": 0.0, "handover": 0.0,
-                                          "feet_confidence": feet_weight(r, k, FEET_CONFIDENCE)})
+                                          "feet_confidence": feet_weight(r, k, FEET_CONFIDENCE), "on_limbs": 0.0})
     assert 0.05 < r < SWITCH[0]
     assert describe_decisions(fused.fusion).startswith(f"the network agrees with the planted feet (R {r:.2f})")
     far = fuse(raw, disagreement=SWITCH[1] + 0.1).fusion

@@ -457,6 +457,18 @@ def save_trajectory(traj: Trajectory, path: str | os.PathLike) -> Path:
 # Many files: `stride predict`.
 
 FORMATS = ("bvh", "csv", "npz", "json", "png", "glb")
+
+
+def output_file_format(out: Path) -> str | None:
+    """The format ``-o`` names when it is a file (``take_global.glb`` → ``"glb"``: one input, its
+    outputs ``take_global.<format>``), ``None`` for a folder.  A ValueError for ``.fbx``, which
+    stride reads but does not write."""
+    suffix = out.suffix.lower().lstrip(".")
+    if suffix == "fbx":
+        raise ValueError(f"-o {out}: stride reads FBX but does not write it; write glTF (-o {out.with_suffix('.glb')}, "
+                         "which Blender, Unity and Unreal import, with the whole skeleton and animation) or BVH "
+                         f"(-o {out.with_suffix('.bvh')}), or give an output folder")
+    return suffix if suffix in FORMATS else None
 _WORKER: dict = {}
 
 
@@ -482,8 +494,8 @@ def expand_inputs(inputs: list[str]) -> list[Path]:
 def predict_file(path: Path, out: Path, formats: tuple[str, ...], model=None, step: int = DEFAULT_STEP,
                  clean_feet: bool = False, method: str = DEFAULT_METHOD, flight: bool = False,
                  notes: dict | None = None, **load) -> list[Path]:
-    """Predict one file and write the requested outputs ``out/<stem>.<format>`` (or ``out`` itself
-    when it ends in ``.bvh`` and only one input is given).  ``clean_feet``: plant the feet of the
+    """Predict one file and write the requested outputs ``out/<stem>.<format>`` (or
+    ``out.<format>`` when ``out`` names a file, :func:`output_file_format`).  ``clean_feet``: plant the feet of the
     output BVH with :func:`stride.feet.cleanup.clean_feet` (leg rotations only); ``flight``: ballistic
     flight phases (:func:`stride.feet.cleanup.apply_flight`); ``notes``: a dict that gets, by the
     file's path, what the default method decided, in words
@@ -502,7 +514,7 @@ def predict_file(path: Path, out: Path, formats: tuple[str, ...], model=None, st
         from stride.feet.cleanup import apply_flight
 
         traj = apply_flight(traj)
-    stem_path = out if out.suffix.lower() == ".bvh" else out / path.stem
+    stem_path = out if output_file_format(out) else out / path.stem
     stem_path.parent.mkdir(parents=True, exist_ok=True)
     written = []
     for fmt in formats:
@@ -552,7 +564,9 @@ def predict_files(inputs: list[str], out: str | os.PathLike, formats=("bvh", "cs
                   **load) -> tuple[dict[str, list[str]], dict[str, str]]:
     """Predict many files in parallel; returns ``(written, failed)`` keyed by input path.  ``notes``:
     a dict that gets, by input path, what the default method decided on each file, in words
-    (:func:`stride.prediction.fusion.describe_decisions`; the other methods leave it empty)."""
+    (:func:`stride.prediction.fusion.describe_decisions`; the other methods leave it empty).  An
+    ``out`` that names a file (``take_global.glb``, :func:`output_file_format`) takes one input, and
+    its format is written whether or not ``formats`` has it."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
@@ -560,8 +574,11 @@ def predict_files(inputs: list[str], out: str | os.PathLike, formats=("bvh", "cs
 
     files = expand_inputs(list(inputs))
     out = Path(out)
-    if out.suffix.lower() == ".bvh" and len(files) > 1:
-        raise ValueError(f"-o {out}: several inputs need an output folder, not a .bvh file")
+    named = output_file_format(out)
+    if named and len(files) > 1:
+        raise ValueError(f"-o {out}: several inputs need an output folder, not a .{named} file")
+    if named and named not in formats:
+        formats = (named, *formats)
     bad = [f for f in formats if f not in FORMATS]
     if bad:
         raise ValueError(f"unknown output format(s) {bad}; choose from {list(FORMATS)}")
@@ -592,7 +609,7 @@ def predict_files(inputs: list[str], out: str | os.PathLike, formats=("bvh", "cs
 def register_cli(sub) -> None:
     p = sub.add_parser("predict", help="predict the global trajectory of clips and write it into them")
     p.add_argument("inputs", nargs="+", help="BVH or FBX files, folders or globs")
-    p.add_argument("-o", "--out", required=True, help="output folder (or a .bvh file for one input)")
+    p.add_argument("-o", "--out", required=True, help="output folder, or for one input a file (take_global.bvh, .glb, ...) naming the outputs")
     p.add_argument("--method", default=DEFAULT_METHOD, choices=METHODS,
                    help="fusion (default: u-net + feet), unet, cnn, unet-rwi, foot-locking, lowest-joint, "
                         "foot-locking-v1 (the pre-issue-13 state machine)")

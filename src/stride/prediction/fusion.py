@@ -534,7 +534,8 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
             lowest-joint lock over the feet and limbs (:func:`rest_on_limbs`, :data:`LIMB_SUPPORT`).
     Returns a new Trajectory (pelvis and CM replaced; uncertainty and contacts kept), whose
     ``fusion`` holds what was decided on this clip: ``disagreement`` (R), ``feet_speed`` (log k),
-    ``switch`` (λ), ``handover`` (μ) and ``feet_confidence`` (ν); ``None`` for what was not needed
+    ``switch`` (λ), ``handover`` (μ), ``feet_confidence`` (ν) and ``on_limbs`` (the share of frames
+    a knee, wrist or elbow carried, with ``limb_support``); ``None`` for what was not needed
     (:func:`describe_decisions` says it in words).
     """
     _check_settings(standing_lock, still_standing, direction_check)
@@ -563,21 +564,26 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
     if lam < 1.0:  # the pose-contact fusion, all there is at λ = 1, has no floor
         settings["confidence_floor"] = _confidence_floor(traj, pose_lock, nu, direction_check if checking else None)
     fused = _switched(traj, settings, lam, pose_lock if lock == "relative" else None)
+    limbs = None
     if limb_support:
-        fused = rest_on_limbs(fused)
+        clip = traj.clip
+        limbs = on_limbs(clip.joints - clip.joints[:, :1], clip.leg, clip.fps)
+        fused = rest_on_limbs(fused, limbs)
     decisions = {"disagreement": disagreement, "feet_speed": feet_speed, "switch": lam,
-                 "handover": settings["handover"], "feet_confidence": nu}
+                 "handover": settings["handover"], "feet_confidence": nu,
+                 "on_limbs": None if limbs is None else limbs.mean()}
     return dataclasses.replace(fused, fusion={k: None if v is None else float(v) for k, v in decisions.items()})
 
 
-def rest_on_limbs(traj):
+def rest_on_limbs(traj, limbs: np.ndarray | None = None):
     """The trajectory with its horizontal pelvis steps replaced, where a knee, wrist or elbow is the
-    lowest joint (:func:`stride.feet.footlock.on_limbs`), by those of the lowest-joint lock over the
-    feet and limbs (:func:`stride.feet.footlock.lowest_joint_support`); unchanged (the same object)
-    where no frame rests on a limb.  Heights are kept."""
+    lowest joint (``limbs`` ``(F,)`` bool, default :func:`stride.feet.footlock.on_limbs` of its clip),
+    by those of the lowest-joint lock over the feet and limbs
+    (:func:`stride.feet.footlock.lowest_joint_support`); unchanged (the same object) where no frame
+    rests on a limb.  Heights are kept."""
     clip = traj.clip
     rel = clip.joints - clip.joints[:, :1]
-    limbs = on_limbs(rel, clip.leg, clip.fps)
+    limbs = on_limbs(rel, clip.leg, clip.fps) if limbs is None else limbs
     if not limbs.any():
         return traj
     _, limb_step, _ = lowest_joint_support(rel, clip.fps, leg=clip.leg, jumps=clip.jumps)
@@ -595,7 +601,8 @@ def describe_decisions(decisions: dict | None, path_cm: float | None = None) -> 
     trusted; further off, single stance goes to the feet (μ) and then the contacts to the pose (λ,
     the switch).  On a path shorter than :data:`SHORT_PATH_CM` (``path_cm``, the result's horizontal
     path, if given) R says little, and the line says so.  Log k, the planted feet's speed over the
-    network's, is named where it is 5 % or more."""
+    network's, is named where it is 5 % or more; the share of frames a knee, wrist or elbow carried
+    the body, where it is 1 % or more."""
     if not decisions or decisions.get("disagreement") is None:
         return ""
     r, lam, mu = decisions["disagreement"], decisions["switch"], decisions["handover"]
@@ -612,6 +619,9 @@ def describe_decisions(decisions: dict | None, path_cm: float | None = None) -> 
     k = decisions.get("feet_speed")
     if k is not None and abs(k) >= 0.05:
         text += f"; the planted feet measure {abs(np.expm1(k)):.0%} {'more' if k > 0 else 'less'} speed than the network"
+    limbs = decisions.get("on_limbs")
+    if limbs is not None and limbs >= 0.01:
+        text += f"; a knee, hand or elbow carried the body on {limbs:.0%} of the frames, where the feet and limbs decide"
     return text
 
 
