@@ -131,6 +131,10 @@ def test_an_output_file_name_chooses_its_format_and_fbx_is_refused(fbx_files, tm
     assert main(["predict", str(f), str(fbx_files[1]), "-o", str(tmp_path / "both.glb")]) == 2
     assert "several inputs need an output folder, not a .glb file" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == [f"take_global.{x}" for x in ("bvh", "csv", "glb", "png")]
+    folder = tmp_path / "named.glb"  # an existing folder stays a folder, whatever its name
+    folder.mkdir()
+    assert main(["predict", str(f), "-o", str(folder), "--method", "unet", "--formats", "csv"]) == 0
+    assert [p.name for p in folder.iterdir()] == [f"{f.stem}.csv"]
 
 
 def test_evaluate_scores_each_fbx_against_its_own_root(fbx_files, tmp_path):

@@ -461,8 +461,10 @@ FORMATS = ("bvh", "csv", "npz", "json", "png", "glb")
 
 def output_file_format(out: Path) -> str | None:
     """The format ``-o`` names when it is a file (``take_global.glb`` → ``"glb"``: one input, its
-    outputs ``take_global.<format>``), ``None`` for a folder.  A ValueError for ``.fbx``, which
-    stride reads but does not write."""
+    outputs ``take_global.<format>``), ``None`` for a folder (also an existing one named so).  A
+    ValueError for ``.fbx``, which stride reads but does not write."""
+    if out.is_dir():
+        return None
     suffix = out.suffix.lower().lstrip(".")
     if suffix == "fbx":
         raise ValueError(f"-o {out}: stride reads FBX but does not write it; write glTF (-o {out.with_suffix('.glb')}, "
