@@ -432,7 +432,7 @@ def test_a_body_on_its_hands_and_knees_is_carried_by_them(fbx_dir, walk, wave):
     assert default < 12.0 < 25.0 < off, (default, off)
     assert fused.fusion["on_limbs"] == limbs.mean() and unfused.fusion["on_limbs"] is None
     assert describe_decisions(fused.fusion).endswith(
-        f"; a knee, hand or elbow carried the body on {limbs.mean():.0%} of the frames, where the feet and limbs decide")
+        f"; a knee, hand or elbow carried the body on {limbs.mean():.0%} of the frames (there the feet and limbs decide)")
     assert "knee" not in describe_decisions(unfused.fusion)
     for joints in (walk, wave):
         assert not on_limbs(joints - joints[:, :1], 80.0, FPS).any()

@@ -471,6 +471,8 @@ def output_file_format(out: Path) -> str | None:
                          "which Blender, Unity and Unreal import, with the whole skeleton and animation) or BVH "
                          f"(-o {out.with_suffix('.bvh')}), or give an output folder")
     return suffix if suffix in FORMATS else None
+
+
 _WORKER: dict = {}
 
 
@@ -496,8 +498,8 @@ def expand_inputs(inputs: list[str]) -> list[Path]:
 def predict_file(path: Path, out: Path, formats: tuple[str, ...], model=None, step: int = DEFAULT_STEP,
                  clean_feet: bool = False, method: str = DEFAULT_METHOD, flight: bool = False,
                  notes: dict | None = None, **load) -> list[Path]:
-    """Predict one file and write the requested outputs ``out/<stem>.<format>`` (or
-    ``out.<format>`` when ``out`` names a file, :func:`output_file_format`).  ``clean_feet``: plant the feet of the
+    """Predict one file and write the requested outputs ``out/<stem>.<format>`` (or ``out.<format>``
+    when ``out`` names a file, :func:`output_file_format`).  ``clean_feet``: plant the feet of the
     output BVH with :func:`stride.feet.cleanup.clean_feet` (leg rotations only); ``flight``: ballistic
     flight phases (:func:`stride.feet.cleanup.apply_flight`); ``notes``: a dict that gets, by the
     file's path, what the default method decided, in words
@@ -611,7 +613,8 @@ def predict_files(inputs: list[str], out: str | os.PathLike, formats=("bvh", "cs
 def register_cli(sub) -> None:
     p = sub.add_parser("predict", help="predict the global trajectory of clips and write it into them")
     p.add_argument("inputs", nargs="+", help="BVH or FBX files, folders or globs")
-    p.add_argument("-o", "--out", required=True, help="output folder, or for one input a file (take_global.bvh, .glb, ...) naming the outputs")
+    p.add_argument("-o", "--out", required=True,
+                   help="output folder, or for one input a file (take_global.bvh, .glb, ...) naming the outputs")
     p.add_argument("--method", default=DEFAULT_METHOD, choices=METHODS,
                    help="fusion (default: u-net + feet), unet, cnn, unet-rwi, foot-locking, lowest-joint, "
                         "foot-locking-v1 (the pre-issue-13 state machine)")

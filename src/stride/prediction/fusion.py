@@ -621,7 +621,8 @@ def describe_decisions(decisions: dict | None, path_cm: float | None = None) -> 
         text += f"; the planted feet measure {abs(np.expm1(k)):.0%} {'more' if k > 0 else 'less'} speed than the network"
     limbs = decisions.get("on_limbs")
     if limbs is not None and limbs >= 0.01:
-        text += f"; a knee, hand or elbow carried the body on {limbs:.0%} of the frames, where the feet and limbs decide"
+        text += (f"; a knee, hand or elbow carried the body on {limbs:.0%} of the frames "
+                 "(there the feet and limbs decide)")
     return text
 
 
