@@ -128,6 +128,8 @@ def test_an_output_file_name_chooses_its_format_and_fbx_is_refused(fbx_files, tm
     assert main(["predict", str(f), "-o", str(tmp_path / "take_global.fbx")]) == 2
     err = capsys.readouterr().err
     assert "stride reads FBX but does not write it" in err and "take_global.glb" in err
+    assert main(["predict", str(f), "-o", str(tmp_path / "take_global.gltf")]) == 2
+    assert "stride writes glTF as one binary file (.glb)" in capsys.readouterr().err
     assert main(["predict", str(f), str(fbx_files[1]), "-o", str(tmp_path / "both.glb")]) == 2
     assert "several inputs need an output folder, not a .glb file" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == [f"take_global.{x}" for x in ("bvh", "csv", "glb", "png")]

@@ -462,10 +462,13 @@ FORMATS = ("bvh", "csv", "npz", "json", "png", "glb")
 def output_file_format(out: Path) -> str | None:
     """The format ``-o`` names when it is a file (``take_global.glb`` → ``"glb"``: one input, its
     outputs ``take_global.<format>``), ``None`` for a folder (also an existing one named so).  A
-    ValueError for ``.fbx``, which stride reads but does not write."""
+    ValueError for ``.fbx``, which stride reads but does not write, and for ``.gltf`` (stride writes
+    binary glTF, ``.glb``)."""
     if out.is_dir():
         return None
     suffix = out.suffix.lower().lstrip(".")
+    if suffix == "gltf":
+        raise ValueError(f"-o {out}: stride writes glTF as one binary file (.glb): -o {out.with_suffix('.glb')}")
     if suffix == "fbx":
         raise ValueError(f"-o {out}: stride reads FBX but does not write it; write glTF (-o {out.with_suffix('.glb')}, "
                          "which Blender, Unity and Unreal import, with the whole skeleton and animation) or BVH "
