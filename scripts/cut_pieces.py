@@ -6,8 +6,8 @@
 Each take's MOTION section is cut at whole frames, its hierarchy kept as it is: ``{take}_{k:03d}.bvh``
 holds frames ``k·n … (k+1)·n − 1`` (n = the frames in ``--seconds``).  A last piece shorter than half
 of that is dropped.  ``--takes`` cuts only the takes named (file stems, e.g. the takes a network never
-trained on: "A network that has seen ground work" there).  The pieces are working files (the data's licence travels with them), not for the
-repository.
+trained on: "A network that has seen ground work" there).  The pieces are working files (the data's
+licence travels with them), not for the repository.
 """
 from __future__ import annotations
 
