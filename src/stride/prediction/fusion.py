@@ -566,32 +566,30 @@ def fuse(traj, stance_weight: float = STANCE_WEIGHT, flight_weight: float = FLIG
     fused = _switched(traj, settings, lam, pose_lock if lock == "relative" else None)
     limbs = None
     if limb_support:
-        clip = traj.clip
-        limbs = on_limbs(clip.joints - clip.joints[:, :1], clip.leg, clip.fps)
-        fused = rest_on_limbs(fused, limbs)
+        fused, limbs = rest_on_limbs(fused)
     decisions = {"disagreement": disagreement, "feet_speed": feet_speed, "switch": lam,
                  "handover": settings["handover"], "feet_confidence": nu,
                  "on_limbs": None if limbs is None else limbs.mean()}
     return dataclasses.replace(fused, fusion={k: None if v is None else float(v) for k, v in decisions.items()})
 
 
-def rest_on_limbs(traj, limbs: np.ndarray | None = None):
-    """The trajectory with its horizontal pelvis steps replaced, where a knee, wrist or elbow is the
-    lowest joint (``limbs`` ``(F,)`` bool, default :func:`stride.feet.footlock.on_limbs` of its clip),
-    by those of the lowest-joint lock over the feet and limbs
+def rest_on_limbs(traj) -> tuple:
+    """``(trajectory, limbs)``: the trajectory with its horizontal pelvis steps replaced, where a knee,
+    wrist or elbow is the lowest joint (``limbs``, ``(F,)`` bool: :func:`stride.feet.footlock.on_limbs`
+    of its clip), by those of the lowest-joint lock over the feet and limbs
     (:func:`stride.feet.footlock.lowest_joint_support`); unchanged (the same object) where no frame
     rests on a limb.  Heights are kept."""
     clip = traj.clip
     rel = clip.joints - clip.joints[:, :1]
-    limbs = on_limbs(rel, clip.leg, clip.fps) if limbs is None else limbs
+    limbs = on_limbs(rel, clip.leg, clip.fps)
     if not limbs.any():
-        return traj
+        return traj, limbs
     _, limb_step, _ = lowest_joint_support(rel, clip.fps, leg=clip.leg, jumps=clip.jumps)
     xz = traj.pelvis[:, [0, 2]]
     step = np.where(limbs[:, None], limb_step, np.diff(xz, axis=0, prepend=xz[:1]))
     pelvis = traj.pelvis.copy()
     pelvis[:, [0, 2]] = xz[0] + np.cumsum(step, axis=0)
-    return dataclasses.replace(traj, pelvis=pelvis, com=pelvis + clip.com_offset)
+    return dataclasses.replace(traj, pelvis=pelvis, com=pelvis + clip.com_offset), limbs
 
 
 def describe_decisions(decisions: dict | None, path_cm: float | None = None) -> str:
