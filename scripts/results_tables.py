@@ -443,8 +443,8 @@ def ground_network(unseen: Path, seen: Path) -> str:
     import loso_table as L
 
     def by_file(d: Path) -> tuple[str, dict]:
-        meta = json.loads((d / "lafan1-takes" / "metrics.json").read_text())
-        return meta["model"], {r["file"]: r for r in meta["clips"] if "methods" in r and r["path_cm"] >= L.LONG_CM}
+        model, long = next((model, long) for s, model, long, _ in L.sources(d) if s == "lafan1-takes")
+        return model, {r["file"]: r for r in long}
 
     (name_a, a), (name_b, b) = by_file(unseen), by_file(seen)
     takes: dict[str, list[str]] = {}
