@@ -178,6 +178,20 @@ SCHEMES = {  # Bandai's left-side joints (and Head) in each naming scheme; the r
     "3ds Max Bip01": (["Bip01 L Thigh", "Bip01 L Calf", "Bip01 L Foot", "Bip01 L Toe0", "Bip01 L Clavicle",
                        "Bip01 L UpperArm", "Bip01 L Forearm", "Bip01 L Hand"], "Bip01 Head",
                       lambda n: n.replace(" L ", " R ")),
+    "3ds Max Bip001": (["Bip001 L Thigh", "Bip001 L Calf", "Bip001 L Foot", "Bip001 L Toe0", "Bip001 L Clavicle",
+                        "Bip001 L UpperArm", "Bip001 L Forearm", "Bip001 L Hand"], "Bip001 Head",
+                       lambda n: n.replace(" L ", " R ")),
+    # mocopi's BVH: l_shoulder is the clavicle, above l_up_arm (it must not be taken for the shoulder)
+    "mocopi": (["l_up_leg", "l_low_leg", "l_foot", "l_toes", "l_shoulder", "l_up_arm", "l_low_arm", "l_hand"],
+               "head", lambda n: "r" + n[1:]),
+    "mocopi FBX": (["human_low:_l_up_leg", "human_low:_l_low_leg", "human_low:_l_foot", "human_low:_l_toes",
+                    "human_low:_l_shoulder", "human_low:_l_up_arm", "human_low:_l_low_arm", "human_low:_l_hand"],
+                   "human_low:_head", lambda n: n.replace(":_l_", ":_r_")),
+    "VRoid J_Bip_": (["J_Bip_L_UpperLeg", "J_Bip_L_LowerLeg", "J_Bip_L_Foot", "J_Bip_L_ToeBase", "J_Bip_L_Shoulder",
+                      "J_Bip_L_UpperArm", "J_Bip_L_LowerArm", "J_Bip_L_Hand"], "J_Bip_C_Head",
+                     lambda n: n.replace("_L_", "_R_")),
+    "Daz Genesis": (["lThighBend", "lShin", "lFoot", "lToe", "lCollar", "lShldrBend", "lForearmBend", "lHand"],
+                    "head", lambda n: "r" + n[1:]),
 }
 
 
@@ -242,6 +256,28 @@ def test_mapping_warnings(samples, other_rigs):
     arms_for_legs.update({"left_toe": "Toes_L", "right_toe": "Toes_R"})
     w = sk.mapping_warnings(load_clip(m, fps=None, mapping=arms_for_legs).joints)
     assert any("legs shorter than arms" in x for x in w)
+    clavicles = {**{k: names[k] for k in sk.MAPPED_JOINTS}, "left_shoulder": "Shoulder_L", "right_shoulder": "Shoulder_R"}
+    w = sk.mapping_warnings(load_clip(m, fps=None, mapping=clavicles).joints)
+    assert w == ["the shoulders are 10.0 cm apart, 0.12 of the leg length (0.24 or more on every rig we have): "
+                 "is a clavicle mapped as the shoulder?"]
+
+
+def test_predict_warns_of_a_mapping_that_looks_wrong(samples, tmp_path, capsys):
+    """`stride predict` says, under the file's line, what `stride inspect` would warn of the mapping
+    (the checks that do not read the pose): here a mapping file that takes the clavicles for the
+    shoulders.  The right mapping gets no warning."""
+    from stride.cli import main
+
+    walk = str(samples["bandai_walk"])
+    args = ["predict", walk, "-o", str(tmp_path), "--formats", "json", "--method", "lowest-joint"]
+    assert main(args) == 0
+    assert "warning" not in capsys.readouterr().out
+    wrong = tmp_path / "clavicles.toml"
+    wrong.write_text('left_shoulder = "Shoulder_L"\nright_shoulder = "Shoulder_R"\n')
+    assert main([*args, "--mapping", str(wrong)]) == 0
+    out = capsys.readouterr().out
+    assert (f"  warning: the shoulders are 10.0 cm apart, 0.12 of the leg length (0.24 or more on every rig we "
+            f"have): is a clavicle mapped as the shoulder? (see `stride inspect {walk}`)\n") in out
 
 
 def test_inspect_shows_rules_and_warnings(samples):

@@ -506,7 +506,9 @@ def predict_file(path: Path, out: Path, formats: tuple[str, ...], model=None, st
     output BVH with :func:`stride.feet.cleanup.clean_feet` (leg rotations only); ``flight``: ballistic
     flight phases (:func:`stride.feet.cleanup.apply_flight`); ``notes``: a dict that gets, by the
     file's path, what the default method decided, in words
-    (:func:`stride.prediction.fusion.describe_decisions`; ``""`` for the other methods)."""
+    (:func:`stride.prediction.fusion.describe_decisions`; nothing for the other methods), and a line
+    per sign that the rig's mapping is wrong (:func:`stride.skeleton.mapping_warnings`, the checks that
+    do not read the pose)."""
     from stride.io import read_motion, write_bvh
     from stride.evaluation.plots import trajectory_figure
 
@@ -516,7 +518,9 @@ def predict_file(path: Path, out: Path, formats: tuple[str, ...], model=None, st
         from stride.evaluation.metrics import path_length
         from stride.prediction.fusion import describe_decisions
 
-        notes[str(path)] = describe_decisions(traj.fusion, float(path_length(traj.com)[-1]))
+        lines = [describe_decisions(traj.fusion, float(path_length(traj.com)[-1]))]
+        lines += [f"warning: {w} (see `stride inspect {path}`)" for w in sk.mapping_warnings(traj.clip.joints, pose=False)]
+        notes[str(path)] = "\n".join(line for line in lines if line)
     if flight:
         from stride.feet.cleanup import apply_flight
 
@@ -643,8 +647,8 @@ def register_cli(sub) -> None:
                                         units=args.units, up=args.up, floor=args.floor)
         for path, paths in written.items():
             print(f"{path} -> {', '.join(paths)}")
-            if notes.get(path):
-                print(f"  {notes[path]}")
+            for line in notes.get(path, "").splitlines():
+                print(f"  {line}")
         for path, err in failed.items():
             print(f"FAILED {path}: {err}")
         print(f"{len(written)} done, {len(failed)} failed")

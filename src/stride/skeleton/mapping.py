@@ -160,7 +160,7 @@ _SMPL_ALT = {k: v.replace("left_", "L_").replace("right_", "R_")
              .replace("_knee", "_Knee").replace("_ankle", "_Ankle").replace("_shoulder", "_Shoulder")
              .replace("_elbow", "_Elbow").replace("_wrist", "_Wrist") for k, v in _SMPL.items()}
 
-_PREFIX = re.compile(r"^(.*[:|])|^(mixamorig\d*_?)|^(character\d*_)|^(bip0?\d?[ _])|^(b_)", re.I)
+_PREFIX = re.compile(r"^(.*[:|])|^(mixamorig\d*_?)|^(character\d*_)|^(bip\d*[ _])|^(b_)", re.I)
 
 
 def normalise_name(name: str) -> str:
@@ -243,9 +243,9 @@ def ancestors_of(parents: np.ndarray, joint: int) -> list[int]:
 # ----------------------------------------------------------------------------------------
 # Naming schemes beyond the exact candidates, and the topology fallback.
 
-_SCHEME_PREFIX = re.compile(r"^(?:(?P<mixamo>mixamorig\d*_?)|(?P<cc>CC_Base_)|(?P<biped>bip0?\d?[ _])|"
+_SCHEME_PREFIX = re.compile(r"^(?:(?P<mixamo>mixamorig\d*_?)|(?P<cc>CC_Base_)|(?P<biped>bip\d*[ _])|(?P<vroid>J_Bip_)|"
                             r"(?P<mb>character\d*_)|(?P<rigify>(?:DEF|ORG)[-_.])|(?P<ns>[^:|]*[:|]))", re.I)
-_PREFIX_LABEL = {"ns": "namespace", "mixamo": "mixamorig", "cc": "CC_Base_", "biped": "Bip01",
+_PREFIX_LABEL = {"ns": "namespace", "mixamo": "mixamorig", "cc": "CC_Base_", "biped": "Bip01", "vroid": "J_Bip_",
                  "mb": "Character1_", "rigify": "DEF-"}
 _SIDE_FORMS = (  # (pattern on the prefix-stripped name, regex flags, label)
     (r"^(?P<side>left|right)[\s_.\-]*(?P<part>.+)$", re.I, "Left/Right words"),
@@ -258,13 +258,13 @@ _SIDE_FORMS = (  # (pattern on the prefix-stripped name, regex flags, label)
     (r"^(?P<side>[LR])(?P<part>[A-Z][a-z].+)$", 0, "side prefix L/R"),
 )
 _PART_WORDS: dict[str, tuple[str, ...]] = {  # most specific first; "shoulder" is absent on purpose
-    "hip": ("upleg", "upperleg", "thigh", "legupper", "femur", "hip"),  # (a clavicle in many rigs):
-    "knee": ("lowerleg", "lowleg", "leglower", "shin", "calf", "tibia", "knee", "leg"),  # the shoulder is
-    "ankle": ("foot", "ankle"),                                            # the elbow's parent
+    "hip": ("upleg", "upperleg", "thigh", "thighbend", "legupper", "femur", "hip"),  # (a clavicle in many
+    "knee": ("lowerleg", "lowleg", "leglower", "shin", "calf", "tibia", "knee", "leg"),  # rigs): the shoulder
+    "ankle": ("foot", "ankle"),                                            # is the elbow's parent
     "toe": ("toebase", "toe", "toes", "toe0", "toejoint", "foottoe", "ball"),
-    "elbow": ("forearm", "lowerarm", "lowarm", "armlower", "elbow"),
+    "elbow": ("forearm", "forearmbend", "lowerarm", "lowarm", "armlower", "elbow"),
     "wrist": ("hand", "wrist"),
-    "shoulder": ("upperarm", "uparm", "armupper", "humerus", "shldr", "arm"),
+    "shoulder": ("upperarm", "uparm", "armupper", "humerus", "shldr", "shldrbend", "arm"),
 }
 _HEAD_EXCLUDE = ("top", "end", "nub", "site", "tip", "twist", "jaw", "eye")
 
@@ -278,6 +278,7 @@ def parse_joint_name(name: str) -> tuple[str | None, str, str, str]:
     while (m := _SCHEME_PREFIX.match(raw)) and m.end() < len(raw):
         prefix = prefix or _PREFIX_LABEL[m.lastgroup]
         raw = raw[m.end():]
+    raw = raw.lstrip(" _.-") or raw  # mocopi's FBX: "human_low:_l_up_leg"
     for pattern, flags, label in _SIDE_FORMS:
         m = re.match(pattern, raw, flags)
         if m:
@@ -293,9 +294,11 @@ def _rig_vendor(names: list[str], smpl: bool) -> str:
     have = {normalise_name(n) for n in names}
     if any(n.lower().startswith("mixamorig") for n in names):
         return "Mixamo"
+    if any(re.match(r"bip\d*[ _]", n, re.I) for n in names):
+        return "3ds Max Biped"
     for key, vendor in (("upperlegl", "Bandai"), ("leftupleg", "MotionBuilder/CMU"),
                         ("leftupperleg", "Xsens/Unity humanoid"), ("leftthigh", "Rokoko"),
-                        ("lthigh", "cgspeed/Daz"), ("lefthip", "3ds Max Biped")):
+                        ("lthigh", "cgspeed/Daz"), ("lefthip", "3ds Max Biped"), ("lupleg", "mocopi")):
         if key in have:
             return vendor
     return "known names"
@@ -488,10 +491,12 @@ def map_by_topology(motion: "Motion") -> dict[str, int]:
     return out
 
 
-def mapping_warnings(joints: np.ndarray) -> list[str]:
+def mapping_warnings(joints: np.ndarray, pose: bool = True) -> list[str]:
     """Signs that a rig mapping is wrong, from canonical joints ``(frames, 20, 3)`` (cm, Y up):
-    left/right bone lengths that disagree by more than 10 %, legs shorter than arms, a head
-    below the hips, left and right swapped (the feet point backwards in the hip-line frame)."""
+    left/right bone lengths that disagree by more than 10 %, shoulders closer together than 0.18 leg
+    lengths (clavicles taken for shoulders), legs shorter than arms; with ``pose``, also the checks
+    that read the pose, which a clip spent lying on the ground sets off too: a head below the hips,
+    left and right swapped (the feet point backwards in the hip-line frame)."""
     j = np.asarray(joints, float)
     length = lambda a, b: float(np.median(np.linalg.norm(j[:, a] - j[:, b], axis=-1)))  # noqa: E731
     out = []
@@ -507,8 +512,14 @@ def mapping_warnings(joints: np.ndarray) -> list[str]:
                     length(RIGHT_HIP, RIGHT_KNEE) + length(RIGHT_KNEE, RIGHT_ANKLE)])
     arms = np.mean([length(LEFT_SHOULDER, LEFT_ELBOW) + length(LEFT_ELBOW, LEFT_WRIST),
                     length(RIGHT_SHOULDER, RIGHT_ELBOW) + length(RIGHT_ELBOW, RIGHT_WRIST)])
+    shoulders = length(LEFT_SHOULDER, RIGHT_SHOULDER)
+    if shoulders < 0.18 * legs:
+        out.append(f"the shoulders are {shoulders:.1f} cm apart, {shoulders / legs:.2f} of the leg length (0.24 or "
+                   "more on every rig we have): is a clavicle mapped as the shoulder?")
     if legs < arms:
         out.append(f"legs shorter than arms ({legs:.1f} vs {arms:.1f} cm): are legs and arms swapped?")
+    if not pose:
+        return out
     if np.median(j[:, HEAD, 1] - j[:, PELVIS, 1]) <= 0:
         out.append("the head is below the pelvis: wrong up axis or head joint")
     lat = j[:, LEFT_HIP] - j[:, RIGHT_HIP]
@@ -573,6 +584,7 @@ def _map_by_names(motion: "Motion", user: dict[str, str], where: str) -> tuple[d
     vendor = _rig_vendor(names, smpl is not None)
     rules = {c: ("user mapping" if c in user else f"name: {vendor}") for c in joints}
     _map_by_scheme(names, joints, rules)  # other naming schemes: lHip, L_Thigh, thigh_l, CC_Base_L_Calf, ...
+    _upper_arm_below_clavicle(motion, joints, rules, user)
     for side in ("left", "right"):  # 3ds Max Biped naming: LeftCollar → LeftShoulder (upper arm) → LeftElbow
         shoulder, elbow = f"{side}_shoulder", joints.get(f"{side}_elbow")
         if shoulder not in joints and elbow is not None and motion.parents[elbow] >= 0:
@@ -584,6 +596,26 @@ def _map_by_names(motion: "Motion", user: dict[str, str], where: str) -> tuple[d
             joints[toe] = -1
             rules[toe] = "End Site of the ankle"
     return joints, rules, rig
+
+
+def _upper_arm_below_clavicle(motion: "Motion", joints: dict[str, int], rules: dict[str, str],
+                              user: dict[str, str]) -> None:
+    """A shoulder found by name with a joint named as the same side's upper arm between it and the
+    elbow is a clavicle (mocopi: ``l_shoulder`` → ``l_up_arm`` → ``l_low_arm``): take the upper arm
+    (in place; the user's mapping is kept)."""
+    for side in ("left", "right"):
+        shoulder, elbow = joints.get(f"{side}_shoulder"), joints.get(f"{side}_elbow")
+        if f"{side}_shoulder" in user or shoulder is None or elbow is None:
+            continue
+        up = ancestors_of(np.asarray(motion.parents), elbow)[1:]
+        if shoulder not in up:
+            continue
+        for j in reversed(up[:up.index(shoulder)]):  # from just below the shoulder down to the elbow
+            s, part, form, prefix = parse_joint_name(motion.joint_names[j])
+            if s == side and part in _PART_WORDS["shoulder"]:
+                joints[f"{side}_shoulder"] = j
+                rules[f"{side}_shoulder"] = f"name: {prefix + ' + ' if prefix else ''}{form} (below a clavicle)"
+                break
 
 
 def _complete_by_topology(motion: "Motion", joints: dict[str, int], rules: dict[str, str], rig: str,
