@@ -11,8 +11,8 @@ import importlib
 import os
 import sys
 
-COMMAND_MODULES = ("nn.dataset", "inspect_clip", "nn.commands", "nn.export", "prediction.core", "evaluation.report", "bench",
-                   "live.commands", "viewer")
+COMMAND_MODULES = ("nn.dataset", "inspect_clip", "nn.commands", "nn.export", "prediction.core",
+                   "prediction.calibration", "evaluation.report", "bench", "live.commands", "viewer")
 """Modules contributing sub-commands; none of them needs PyTorch to be imported (``--help`` works
 on the core install), and the commands that need it say which extra to install."""
 

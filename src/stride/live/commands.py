@@ -40,6 +40,8 @@ def _add_relay(sub) -> None:
     p.add_argument("--idle-flush", type=float, default=DEFAULT_IDLE_FLUSH,
                    help=f"seconds of silence that end a stream (default {DEFAULT_IDLE_FLUSH})")
     p.add_argument("--leg", type=float, help="leg length in cm (default: measured on the first frame)")
+    p.add_argument("--speed-scale", type=float, default=1.0,
+                   help="multiply every horizontal root step by this: the factor `stride calibrate` fits for a rig")
     p.add_argument("--allow-remote", action="store_true", help="allow a non-loopback --listen address")
     p.add_argument("-v", "--verbose", action="store_true", help="log every event")
     p.set_defaults(func=run_relay)
@@ -52,7 +54,7 @@ def run_relay(args) -> int:
     relay = VMCRelay(args.listen, args.forward, args.model, args.delay, max_gap=args.max_gap,
                      reorder=args.reorder, idle_flush=args.idle_flush, leg=args.leg,
                      status_every=args.status_every or None, allow_remote=args.allow_remote,
-                     stride=args.stride, method=args.method)
+                     stride=args.stride, method=args.method, speed_scale=args.speed_scale)
     h, port = relay.listen_address
     print(f"stride relay: listening on {h}:{port}, forwarding to {args.forward}, delay {relay.delay} frames "
           f"({relay.delay / relay.fps * 1e3:.0f} ms held back); Ctrl-C to stop", file=sys.stderr)

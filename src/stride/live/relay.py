@@ -116,6 +116,7 @@ class RelayCore:
             the fusion for a network with a contact head, as the shipped u-nets).
         stride: frames between network windows (default and cap: see
             :class:`~stride.prediction.streaming.StreamingPredictor`).
+        speed_scale: the factor on every horizontal root step (``stride calibrate``; 1: as predicted).
 
     Times (``recv``, ``now``) are seconds on the caller's clock (:func:`time.perf_counter` when
     not given); with explicit times the relay runs on an injected clock (tests).  Counters are in
@@ -125,13 +126,14 @@ class RelayCore:
     def __init__(self, model=DEFAULT_MODEL, delay: int = DEFAULT_DELAY, *, max_gap: int = DEFAULT_MAX_GAP,
                  reorder: int = 0, idle_flush: float = DEFAULT_IDLE_FLUSH, leg: float | None = None,
                  status_every: float | None = 1.0, status_stream=None, sink=None, stride: int | None = None,
-                 method: str | None = None):
+                 method: str | None = None, speed_scale: float = 1.0):
         if reorder < 0 or max_gap < 1 or idle_flush <= 0:
             raise ValueError("reorder must be >= 0, max_gap >= 1 and idle_flush > 0")
         from stride.prediction.core import Runner
 
         runner = model if isinstance(model, Runner) else Runner(model, threads=1)
-        self.predictor = StreamingPredictor(runner, delay=delay, leg=leg, stride=stride, method=method)
+        self.predictor = StreamingPredictor(runner, delay=delay, leg=leg, stride=stride, method=method,
+                                            speed_scale=speed_scale)
         from stride.features import N_FEATURES
 
         runner(np.zeros((1, runner.window, N_FEATURES), dtype=np.float32))  # first call is slow: not on a frame
@@ -489,7 +491,7 @@ class VMCRelay(RelayCore):
                  *, max_gap: int = DEFAULT_MAX_GAP, reorder: int = 0, idle_flush: float = DEFAULT_IDLE_FLUSH,
                  leg: float | None = None, status_every: float | None = 1.0, status_stream=None,
                  allow_remote: bool = False, recv_buffer: int = 4 << 20, sink=None, stride: int | None = None,
-                 method: str | None = None):
+                 method: str | None = None, speed_scale: float = 1.0):
         host, port = parse_address(listen)
         if not allow_remote and not is_loopback(host):
             raise ValueError(f"--listen {host}:{port} is not a loopback address; stride relay only listens "
@@ -498,7 +500,7 @@ class VMCRelay(RelayCore):
         self.forward_address = parse_address(forward)
         super().__init__(model, delay, max_gap=max_gap, reorder=reorder, idle_flush=idle_flush, leg=leg,
                          status_every=status_every, status_stream=status_stream, sink=sink, stride=stride,
-                         method=method)
+                         method=method, speed_scale=speed_scale)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, recv_buffer)

@@ -147,6 +147,8 @@ class Trajectory:
             the windows, when the network has a contact head; else ``None``.
         fusion: what the default method decided on this clip (R, log k, λ, μ, ν by name:
             :func:`stride.prediction.fusion.fuse`); ``None`` for every other method.
+        speed_scale: the factor the horizontal travel was scaled by
+            (:func:`stride.prediction.calibration.scale_travel`; 1: as predicted).
     """
 
     com: np.ndarray
@@ -157,6 +159,7 @@ class Trajectory:
     method: str = "unet"
     contact_prob: np.ndarray | None = None
     fusion: dict | None = None
+    speed_scale: float = 1.0
 
     @property
     def n_frames(self) -> int:
@@ -322,7 +325,8 @@ def predict_method(clip: Clip, method: str = DEFAULT_METHOD, model=None, step: i
 
 
 def predict(source, model=None, method: str = DEFAULT_METHOD, step: int = DEFAULT_STEP, start=None,
-            mapping=None, units: str | None = None, up: str | None = None, floor: float = 0.0) -> Trajectory:
+            mapping=None, units: str | None = None, up: str | None = None, floor: float = 0.0,
+            speed_scale: float = 1.0) -> Trajectory:
     """Predict the global trajectory of a clip from its pose alone.
 
     Args:
@@ -336,16 +340,21 @@ def predict(source, model=None, method: str = DEFAULT_METHOD, step: int = DEFAUL
         start: ``(3,)`` start position in cm (canonical frame); default: the input's own CM at
             its first frame.
         mapping, units, up, floor: see :func:`stride.features.load_clip`.
+        speed_scale: multiply every horizontal root step by this, the factor ``stride calibrate``
+            fits for a rig or suit (:mod:`stride.prediction.calibration`; 1: as predicted).
     Returns:
         A :class:`Trajectory` at 100 Hz.
     """
+    from stride.prediction.calibration import check_speed_scale, scale_travel
+
+    check_speed_scale(speed_scale)  # before the work
     model = method_model(method, model)
     if model is not None:
         model = _runner(model)
     fps = model.fps if isinstance(model, Runner) else 100.0
     clip = source if isinstance(source, Clip) else load_clip(source, fps=fps, mapping=mapping,
                                                               units=units, up=up, floor=floor)
-    return predict_method(clip, method, model, step=step, start=start)
+    return scale_travel(predict_method(clip, method, model, step=step, start=start), speed_scale)
 
 
 # ----------------------------------------------------------------------------------------
@@ -446,6 +455,7 @@ def save_trajectory(traj: Trajectory, path: str | os.PathLike) -> Path:
     elif suffix == ".json":
         doc = {"fps": traj.fps, "frame": "canonical: cm, Y up", "method": traj.method,
                **({"fusion": traj.fusion} if traj.fusion else {}),
+               **({"speed_scale": traj.speed_scale} if traj.speed_scale != 1.0 else {}),
                **{k: np.round(v, 6).tolist() for k, v in cols.items()}}
         atomic_write(path, lambda tmp: Path(tmp).write_text(json.dumps(doc)))
     else:
@@ -519,6 +529,8 @@ def predict_file(path: Path, out: Path, formats: tuple[str, ...], model=None, st
         from stride.prediction.fusion import describe_decisions
 
         lines = [describe_decisions(traj.fusion, float(path_length(traj.com)[-1]))]
+        if traj.speed_scale != 1.0:
+            lines.append(f"every horizontal root step × {traj.speed_scale:.3f} (--speed-scale)")
         lines += [f"warning: {w} (see `stride inspect {path}`)" for w in sk.mapping_warnings(traj.clip.joints, pose=False)]
         notes[str(path)] = "\n".join(line for line in lines if line)
     if flight:
@@ -583,6 +595,9 @@ def predict_files(inputs: list[str], out: str | os.PathLike, formats=("bvh", "cs
 
     from tqdm import tqdm
 
+    from stride.prediction.calibration import check_speed_scale
+
+    check_speed_scale(load.get("speed_scale", 1.0))  # before any file
     files = expand_inputs(list(inputs))
     out = Path(out)
     named = output_file_format(out)
@@ -635,6 +650,8 @@ def register_cli(sub) -> None:
     p.add_argument("--up", choices=["y", "z"], help="override the detected up axis")
     p.add_argument("--floor", type=float, default=0.0, help="floor height in file units (default 0)")
     p.add_argument("--clean-feet", action="store_true", help="plant the feet in the output BVH (leg IK)")
+    p.add_argument("--speed-scale", type=float, default=1.0,
+                   help="multiply every horizontal root step by this: the factor `stride calibrate` fits for a rig")
     p.add_argument("--flight", action="store_true",
                    help="ballistic flight phases (off by default: 1.56 -> 1.50 cm airborne height error on runs)")
 
@@ -644,7 +661,8 @@ def register_cli(sub) -> None:
                                         args.step, args.workers, args.backend, clean_feet=args.clean_feet,
                                         method=args.method, flight=args.flight, notes=notes,
                                         mapping=args.mapping,
-                                        units=args.units, up=args.up, floor=args.floor)
+                                        units=args.units, up=args.up, floor=args.floor,
+                                        speed_scale=args.speed_scale)
         for path, paths in written.items():
             print(f"{path} -> {', '.join(paths)}")
             for line in notes.get(path, "").splitlines():

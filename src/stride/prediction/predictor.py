@@ -27,13 +27,17 @@ class Predictor:
             the method's own network (:data:`~stride.nn.files.DEFAULT_MODEL` for the fusion).
         step: offline window step (frames at 100 Hz).
         backend: ``"auto"``, ``"onnx"`` or ``"torch"``.
+        speed_scale: the factor on every horizontal root step, offline and live (``stride calibrate``
+            fits it for a rig or suit, :mod:`stride.prediction.calibration`; 1: as predicted).
     """
 
     def __init__(self, *, method: str = DEFAULT_METHOD, model=None, step: int = DEFAULT_STEP,
-                 backend: str = "auto"):
+                 backend: str = "auto", speed_scale: float = 1.0):
+        from stride.prediction.calibration import check_speed_scale
+
         if step < 1:
             raise ValueError(f"step must be at least 1 frame, got {step}")
-        self.method, self.step = method, int(step)
+        self.method, self.step, self.speed_scale = method, int(step), check_speed_scale(speed_scale)
         model = method_model(method, model)
         self.runner = None if model is None else (model if isinstance(model, Runner) else Runner(model, backend=backend))
 
@@ -41,7 +45,7 @@ class Predictor:
                 up: str | None = None, floor: float = 0.0) -> Trajectory:
         """The trajectory of a whole clip; see :func:`stride.prediction.core.predict`."""
         return predict(source, model=self.runner, method=self.method, step=self.step, start=start,
-                       mapping=mapping, units=units, up=up, floor=floor)
+                       mapping=mapping, units=units, up=up, floor=floor, speed_scale=self.speed_scale)
 
     def stream(self, *, delay: int = DEFAULT_DELAY, stride: int | None = None, leg: float | None = None,
                start: np.ndarray | None = None, floor: float = 0.0) -> StreamingPredictor:
@@ -50,4 +54,4 @@ class Predictor:
         if self.runner is None:
             raise ValueError(f"method {self.method!r} has no live version; live methods: fusion, unet, cnn, unet-rwi")
         return StreamingPredictor(self.runner, delay=delay, stride=stride, leg=leg, start=start, floor=floor,
-                                  method="fusion" if self.method == "fusion" else "unet")
+                                  method="fusion" if self.method == "fusion" else "unet", speed_scale=self.speed_scale)

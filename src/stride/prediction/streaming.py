@@ -98,11 +98,15 @@ class StreamingPredictor:
         fusion_settings: keyword arguments of :func:`stride.prediction.fusion.fuse` for the live
             fusion (default: its defaults), e.g. ``{"feet_handover": None}``; R, log k and the pose
             lock are the stream's (:data:`STREAM_DECIDED`).
+        speed_scale: every horizontal step of the estimate is multiplied by this, the factor
+            ``stride calibrate`` fits for a rig or suit (:mod:`stride.prediction.calibration`; 1: as
+            predicted), as ``predict(..., speed_scale=...)`` does offline.
     """
 
     def __init__(self, model=DEFAULT_MODEL, delay: int = DEFAULT_DELAY, leg: float | None = None,
                  start: np.ndarray | None = None, floor: float = 0.0, stride: int | None = None,
-                 method: str | None = None, history: int = FUSION_HISTORY, fusion_settings: dict | None = None):
+                 method: str | None = None, history: int = FUSION_HISTORY, fusion_settings: dict | None = None,
+                 speed_scale: float = 1.0):
         self.runner = model if isinstance(model, Runner) else Runner(model, threads=1)
         self.T = self.runner.window
         if not 0 <= delay <= self.T:
@@ -126,6 +130,9 @@ class StreamingPredictor:
         self.fixed_leg = leg
         self.start = None if start is None else np.asarray(start, dtype=np.float64)
         self.floor = float(floor)
+        from stride.prediction.calibration import check_speed_scale
+
+        self.speed_scale = check_speed_scale(speed_scale)
         self.reset()
 
     @property
@@ -164,6 +171,7 @@ class StreamingPredictor:
         self._fused = np.zeros((L, 3))  # live fusion: pelvis (x step, height, z step) per pending frame
         self._pos = None  # integrated horizontal position of the last emitted frame
         self._pelvis_xz = None  # the same for the fused pelvis
+        self._pelvis0 = None  # the network's first emitted pelvis (X, Z), about which speed_scale scales
         self._off_sum = self._path_sum = 0.0  # the per-clip switch's disagreement sums so far
         self._feet_sum = self._net_sum = 0.0  # the feet handover's speed sums so far
         self._counted = 0  # the last frame whose step they hold
@@ -269,8 +277,7 @@ class StreamingPredictor:
                 self._pos = self._pos + mean[:2] * self.leg
             track = np.array([self._pos[0], mean[2] * self.leg + self.floor, self._pos[1]])
             pelvis = track - self._offset[k] if target_cm else track
-            if self.method == "fusion":
-                pelvis = self._fused_pelvis(f, k, pelvis)
+            pelvis = self._fused_pelvis(f, k, pelvis) if self.method == "fusion" else self._scaled(pelvis)
             out.append(Estimate(frame=f, com=pelvis + self._offset[k], pelvis=pelvis, uncertainty=std, windows=int(n)))
         self.emitted = max(self.emitted, upto)
         return out
@@ -316,10 +323,19 @@ class StreamingPredictor:
         self._net_sum += float(net[1:][new].sum())
         self._counted = int(frames[-1])
 
+    def _scaled(self, pelvis: np.ndarray) -> np.ndarray:
+        """The network's pelvis ``(3,)`` with its horizontal travel since the stream's first frame
+        multiplied by ``speed_scale``, as :func:`stride.prediction.calibration.scale_travel` does offline."""
+        if self._pelvis0 is None:
+            self._pelvis0 = pelvis[[0, 2]].copy()
+        out = pelvis.copy()
+        out[[0, 2]] = self._pelvis0 + self.speed_scale * (pelvis[[0, 2]] - self._pelvis0)
+        return out
+
     def _fused_pelvis(self, f: int, k: int, net_pelvis: np.ndarray) -> np.ndarray:
         """The fused pelvis of frame ``f`` (ring slot ``k``), integrated from the previous one."""
         if self._pelvis_xz is None or f == 0:
             self._pelvis_xz = net_pelvis[[0, 2]].copy()
         else:
-            self._pelvis_xz = self._pelvis_xz + self._fused[k, [0, 2]]
+            self._pelvis_xz = self._pelvis_xz + self.speed_scale * self._fused[k, [0, 2]]
         return np.array([self._pelvis_xz[0], self._fused[k, 1], self._pelvis_xz[1]])
