@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from stride.cli import main
-from stride.prediction.calibration import calibrate, calibration_clip, fit_speed_scale, scale_travel
+from stride.prediction.calibration import (CalibrationClip, calibrate, calibration_clip, fit_speed_scale,
+                                          scale_travel)
 from stride.prediction.core import Runner, predict
 from stride.prediction.streaming import StreamingPredictor
 
@@ -38,6 +39,21 @@ def test_fit_speed_scale_by_displacements_and_by_distances():
         fit_speed_scale(np.zeros((1, 2)), np.array([100.0]))
 
 
+def test_calibrate_fits_on_straight_walks_only():
+    """A curved path (its end 0.3 of its path from its start) is left out of the fit; with none
+    straight there is nothing to fit on."""
+    walk = CalibrationClip("a", np.array([400.0, 0.0]), np.array([420.0, 0.0]), 0.98, 430.0)
+    walk2 = CalibrationClip("b", np.array([0.0, 300.0]), np.array([0.0, 318.0]), 0.95, 330.0)
+    curve = CalibrationClip("c", np.array([50.0, 0.0]), np.array([200.0, 0.0]), 0.3, 660.0)
+    got = calibrate([walk, curve, walk2])
+    assert got["used"] == [True, False, True] and got["per_clip"] == pytest.approx([1.05, None, 1.06])
+    assert got["speed_scale"] == pytest.approx((420 * 400 + 318 * 300) / (400**2 + 300**2))
+    assert [r["path"] for r in got["left_out"]] == ["a", "b"]
+    assert got["recommended"] == got["speed_scale"]  # each walk ends nearer with the other's factor
+    with pytest.raises(ValueError, match="none of the 1 clip"):
+        calibrate([curve])
+
+
 def test_calibrate_on_the_bundled_walk_and_run(samples, capsys):
     """The shipped default on the two bundled Bandai clips (a source it trained on): each ends within
     0.5 % of its path, so the factors are near 1 and one fitted on the other clip does not help."""
@@ -55,8 +71,8 @@ def test_calibrate_on_the_bundled_walk_and_run(samples, capsys):
     assert doc["speed_scale"] == doc["recommended"] == pytest.approx(1.03, abs=1e-6)
     assert main(["calibrate", str(samples["bandai_walk"]), str(samples["bandai_run"])]) == 0
     out = capsys.readouterr().out
-    assert ("factor 0.998 from 2 clips, for --method fusion, but it does not carry over from clip to clip: stride's "
-            "speed is as good as these clips can tell; keep --speed-scale 1") in out
+    assert ("factor 0.998 from 2 walks, for --method fusion, but it does not carry over from walk to walk: stride's "
+            "speed is as good as these walks can tell; keep --speed-scale 1") in out
     assert got["recommended"] == 1.0
     assert calibrate(clips[:1])["recommended"] is None
 

@@ -122,27 +122,30 @@ def calibration_clip(path, distance_m: float | None = None, **predict_kw) -> Cal
 def calibrate(clips: list[CalibrationClip]) -> dict:
     """The speed scale of ``clips`` and how well it carries over.
 
-    Returns a dict: ``speed_scale`` (:func:`fit_speed_scale` over all clips), ``per_clip`` (each
-    clip's own factor) and, with two clips or more, ``left_out``: per clip, the end error (cm; and %
-    of the reference's path when it has one) as predicted and with the factor fitted on the *other*
-    clips, the honest estimate of what the calibration does to a clip it was not fitted on; and
-    ``recommended``: ``speed_scale`` where that lowers the mean end error of the clips left out
-    (:func:`left_out_means`),
-    else 1 (the factor does not carry over from clip to clip: the speed is as good as they can tell);
-    ``None`` with one clip, which cannot tell.
+    Only straight walks are fitted on (:data:`STRAIGHT`; with a measured distance every clip is, as
+    its walker says): on a curved path the end says little about the speed.  Returns a dict:
+    ``used`` (per clip, whether it was fitted on), ``speed_scale`` (:func:`fit_speed_scale` over
+    those), ``per_clip`` (each clip's own factor, ``None`` for the clips not used) and, with two used
+    clips or more, ``left_out``: per used clip, the end error (cm; and % of the reference's path when
+    it has one) as predicted and with the factor fitted on the *other* used clips, the honest
+    estimate of what the calibration does to a clip it was not fitted on; and ``recommended``:
+    ``speed_scale`` where that lowers the mean end error of the clips left out
+    (:func:`left_out_means`), else 1 (the factor does not carry over from clip to clip: the speed is
+    as good as they can tell); ``None`` with one used clip, which cannot tell.
     """
-    if not clips:
-        raise ValueError("no calibration clips")
-    pred = np.stack([c.predicted for c in clips])
-    true = np.stack([c.true for c in clips])
-    out = {"speed_scale": check_speed_scale(fit_speed_scale(pred, true)),
-           "per_clip": [fit_speed_scale(pred[i:i + 1], true[i:i + 1]) for i in range(len(clips))], "left_out": []}
-    for i, c in enumerate(clips):
-        if len(clips) < 2:
-            break
-        rest = [j for j in range(len(clips)) if j != i]
+    used = [c.true.ndim == 0 or c.straightness >= STRAIGHT for c in clips]
+    fit = [c for c, u in zip(clips, used) if u]
+    if not fit:
+        raise ValueError(f"none of the {len(clips)} clip(s) is a straight walk (its end at least {STRAIGHT} of its path "
+                         "from its start): calibrate on straight walks of 3 m or more")
+    pred, true = np.stack([c.predicted for c in fit]), np.stack([c.true for c in fit])
+    own = iter(fit_speed_scale(pred[i:i + 1], true[i:i + 1]) for i in range(len(fit)))
+    out = {"used": used, "speed_scale": check_speed_scale(fit_speed_scale(pred, true)),
+           "per_clip": [next(own) if u else None for u in used], "left_out": []}
+    for i, c in enumerate(fit if len(fit) > 1 else []):
+        rest = [j for j in range(len(fit)) if j != i]
         s = fit_speed_scale(pred[rest], true[rest])
-        before, after = (_end_error(c, 1.0), _end_error(c, s))
+        before, after = _end_error(c, 1.0), _end_error(c, s)
         row = {"path": c.path, "scale_from_others": s, "end_cm": before, "end_cm_scaled": after}
         if c.reference_path_cm:
             row.update(end_pct=100 * before / c.reference_path_cm, end_pct_scaled=100 * after / c.reference_path_cm)
@@ -169,28 +172,30 @@ def _end_error(c: CalibrationClip, s: float) -> float:
 
 def describe(result: dict, clips: list[CalibrationClip], method: str, model: str | None) -> str:
     """The report ``stride calibrate`` prints."""
-    lines = [f"{Path(c.path).name}: travels {np.linalg.norm(c.true) / 100:.2f} m, the prediction "
-             f"{np.linalg.norm(c.predicted) / 100:.2f} m (factor {f:.3f})"
-             + ("" if c.straightness >= STRAIGHT else f"; not a straight walk (end {c.straightness:.2f} of the path "
-                                                      "from the start): straight walks calibrate best")
+    lines = [f"{Path(c.path).name}: ends {np.linalg.norm(c.true) / 100:.2f} m from its start, the prediction "
+             f"{np.linalg.norm(c.predicted) / 100:.2f} m"
+             + (f" (factor {f:.3f})" if f is not None else
+                f"; not a straight walk (end {c.straightness:.2f} of the path from the start): left out of the fit")
+             + ("" if f is None or c.straightness >= STRAIGHT else
+                f"; the prediction is not straight (end {c.straightness:.2f} of its path from its start)")
              for c, f in zip(clips, result["per_clip"])]
-    s, factors = result["speed_scale"], result["per_clip"]
+    s, factors = result["speed_scale"], [f for f in result["per_clip"] if f is not None]
     if max(factors) > 1.15 * min(factors):
         lines.append(f"warning: the clips' own factors disagree ({min(factors):.3f} to {max(factors):.3f}): check the "
                      "distances, and that every clip is the same rig and suit")
     where = f"--method {method}" + (f" --model {model}" if model else "")
     rows = result["left_out"]
     if not rows:
-        lines.append(f"factor {s:.3f} from one clip, for {where}; give three or more walks: one cannot tell whether "
+        lines.append(f"factor {s:.3f} from one walk, for {where}; give three or more walks: one cannot tell whether "
                      "the factor carries over to another")
         return "\n".join(lines)
     before, after, unit = left_out_means(rows)
-    lines.append(f"each clip scaled by the factor of the others: mean end error {before:.2f} -> {after:.2f} {unit}")
+    lines.append(f"each walk scaled by the factor of the others: mean end error {before:.2f} -> {after:.2f} {unit}")
     if result["recommended"] == 1.0:
-        lines.append(f"factor {s:.3f} from {len(clips)} clips, for {where}, but it does not carry over from clip to "
-                     "clip: stride's speed is as good as these clips can tell; keep --speed-scale 1")
+        lines.append(f"factor {s:.3f} from {len(factors)} walks, for {where}, but it does not carry over from walk to "
+                     "walk: stride's speed is as good as these walks can tell; keep --speed-scale 1")
     else:
-        lines.append(f"speed scale {s:.3f} from {len(clips)} clips, for {where}: stride predict ... --speed-scale {s:.3f}")
+        lines.append(f"speed scale {s:.3f} from {len(factors)} walks, for {where}: stride predict ... --speed-scale {s:.3f}")
     return "\n".join(lines)
 
 

@@ -516,9 +516,10 @@ def predict_file(path: Path, out: Path, formats: tuple[str, ...], model=None, st
     output BVH with :func:`stride.feet.cleanup.clean_feet` (leg rotations only); ``flight``: ballistic
     flight phases (:func:`stride.feet.cleanup.apply_flight`); ``notes``: a dict that gets, by the
     file's path, what the default method decided, in words
-    (:func:`stride.prediction.fusion.describe_decisions`; nothing for the other methods), and a line
-    per sign that the rig's mapping is wrong (:func:`stride.skeleton.mapping_warnings`, the checks that
-    do not read the pose)."""
+    (:func:`stride.prediction.fusion.describe_decisions`; nothing for the other methods), a line
+    naming the speed scale when there is one (``load["speed_scale"]``, passed on to :func:`predict`),
+    and a line per sign that the rig's mapping is wrong (:func:`stride.skeleton.mapping_warnings`,
+    the checks that do not read the pose)."""
     from stride.io import read_motion, write_bvh
     from stride.evaluation.plots import trajectory_figure
 
