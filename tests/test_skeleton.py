@@ -190,6 +190,12 @@ SCHEMES = {  # Bandai's left-side joints (and Head) in each naming scheme; the r
     "VRoid J_Bip_": (["J_Bip_L_UpperLeg", "J_Bip_L_LowerLeg", "J_Bip_L_Foot", "J_Bip_L_ToeBase", "J_Bip_L_Shoulder",
                       "J_Bip_L_UpperArm", "J_Bip_L_LowerArm", "J_Bip_L_Hand"], "J_Bip_C_Head",
                      lambda n: n.replace("_L_", "_R_")),
+    # OptiTrack Motive: LShoulder is the clavicle, LUArm / LFArm the upper arm and forearm
+    "OptiTrack Motive": (["LThigh", "LShin", "LFoot", "LToe", "LShoulder", "LUArm", "LFArm", "LHand"], "Head",
+                         lambda n: "R" + n[1:]),
+    # Azure Kinect body tracking: ANKLE_LEFT is the ankle and FOOT_LEFT below it the toe
+    "Azure Kinect": (["HIP_LEFT", "KNEE_LEFT", "ANKLE_LEFT", "FOOT_LEFT", "CLAVICLE_LEFT", "SHOULDER_LEFT",
+                      "ELBOW_LEFT", "WRIST_LEFT"], "HEAD", lambda n: n.replace("LEFT", "RIGHT")),
     "Daz Genesis": (["lThighBend", "lShin", "lFoot", "lToe", "lCollar", "lShldrBend", "lForearmBend", "lHand"],
                     "head", lambda n: "r" + n[1:]),
 }
@@ -208,6 +214,20 @@ def test_naming_schemes_map_to_same_joints(samples, scheme):
     assert got.spine_chain == sk.map_rig(m).spine_chain
     assert all(r.startswith("name") or r == "parent of the elbow" for r in got.rules.values())
     assert "topology" not in got.rules.values()
+
+
+def test_a_start_every_name_shares_is_dropped(samples):
+    """OptiTrack Motive's exports put the skeleton's name before every joint (``Skeleton1_LThigh``)."""
+    m = read_bvh(samples["bandai_walk"])
+    left, head, to_right = SCHEMES["OptiTrack Motive"]
+    names = dict(zip(BANDAI_LEFT, left))
+    names.update({k.replace("_L", "_R"): to_right(v) for k, v in zip(BANDAI_LEFT, left)})
+    names.update({"Head": head, "Hips": "Hip", "Spine": "Ab", "Chest": "Chest", "Neck": "Neck"})
+    prefixed = renamed(m, {n: "Skeleton1_" + names.get(n, n) for n in m.joint_names})
+    got = sk.map_rig(prefixed)
+    assert got.joints == sk.map_rig(m).joints
+    assert got.rules["left_shoulder"] == "name: Skeleton1_ + side prefix L/R"
+    assert prefixed.joint_names[got.joints["left_shoulder"]] == "Skeleton1_LUArm"
 
 
 @pytest.mark.parametrize("clip", ["bandai_walk", CMU, NEURON])

@@ -56,6 +56,7 @@ MIRROR: tuple[int, ...] = tuple(
 """Index permutation that swaps left and right joints (for mirroring)."""
 
 import json
+import os
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -256,15 +257,16 @@ _SIDE_FORMS = (  # (pattern on the prefix-stripped name, regex flags, label)
     (r"^(?P<part>.+?)[\s_.\-](?P<side>[lr])$", 0, "side suffix _l/_r"),
     (r"^(?P<side>[lr])(?P<part>[A-Z].+)$", 0, "side prefix l/r"),
     (r"^(?P<side>[LR])(?P<part>[A-Z][a-z].+)$", 0, "side prefix L/R"),
+    (r"^(?P<side>[LR])(?P<part>[A-Z][A-Z][a-z]+)$", 0, "side prefix L/R"),  # OptiTrack Motive: LUArm, LFArm
 )
 _PART_WORDS: dict[str, tuple[str, ...]] = {  # most specific first; "shoulder" is absent on purpose
     "hip": ("upleg", "upperleg", "thigh", "thighbend", "legupper", "femur", "hip"),  # (a clavicle in many
     "knee": ("lowerleg", "lowleg", "leglower", "shin", "calf", "tibia", "knee", "leg"),  # rigs): the shoulder
-    "ankle": ("foot", "ankle"),                                            # is the elbow's parent
-    "toe": ("toebase", "toe", "toes", "toe0", "toejoint", "foottoe", "ball"),
-    "elbow": ("forearm", "forearmbend", "lowerarm", "lowarm", "armlower", "elbow"),
+    "ankle": ("ankle", "foot"),  # is the elbow's parent. Where a rig names both, "foot" is below the
+    "toe": ("toebase", "toe", "toes", "toe0", "toejoint", "foottoe", "ball", "foot"),  # ankle (Azure Kinect)
+    "elbow": ("forearm", "forearmbend", "lowerarm", "lowarm", "armlower", "farm", "elbow"),
     "wrist": ("hand", "wrist"),
-    "shoulder": ("upperarm", "uparm", "armupper", "humerus", "shldr", "shldrbend", "arm"),
+    "shoulder": ("upperarm", "uparm", "uarm", "armupper", "humerus", "shldr", "shldrbend", "arm"),
 }
 _HEAD_EXCLUDE = ("top", "end", "nub", "site", "tip", "twist", "jaw", "eye")
 
@@ -298,16 +300,27 @@ def _rig_vendor(names: list[str], smpl: bool) -> str:
         return "3ds Max Biped"
     for key, vendor in (("upperlegl", "Bandai"), ("leftupleg", "MotionBuilder/CMU"),
                         ("leftupperleg", "Xsens/Unity humanoid"), ("leftthigh", "Rokoko"),
-                        ("lthigh", "cgspeed/Daz"), ("lefthip", "3ds Max Biped"), ("lupleg", "mocopi")):
+                        ("luarm", "OptiTrack Motive"), ("lthigh", "cgspeed/Daz"), ("lefthip", "3ds Max Biped"), ("lupleg", "mocopi")):
         if key in have:
             return vendor
     return "known names"
 
 
+def _shared_prefix(names: list[str]) -> str:
+    """The start every joint name shares, up to and including its last separator (OptiTrack Motive's
+    ``Skeleton1_``), or ``""``."""
+    m = re.match(r"^(.*[\s_.:|\-])", os.path.commonprefix(names))
+    return m.group(1) if m and all(len(n) > m.end() for n in names) else ""
+
+
 def _map_by_scheme(names: list[str], joints: dict[str, int], rules: dict[str, str]) -> None:
     """Fill the canonical joints still missing from ``joints`` by side marker and body-part word
-    (``lHip``, ``L_Thigh``, ``thigh_l``, ``CC_Base_L_Calf``, ``Bip01 L Forearm``, ...)."""
+    (``lHip``, ``L_Thigh``, ``thigh_l``, ``CC_Base_L_Calf``, ``Bip01 L Forearm``, ...; a start that
+    every name shares is dropped where the whole name has no side marker)."""
+    shared = _shared_prefix(names)
     parsed = [parse_joint_name(n) for n in names]
+    if shared:
+        parsed = [p if p[0] else (*parse_joint_name(n[len(shared):])[:3], shared) for n, p in zip(names, parsed)]
     used = set(joints.values())
     for side in ("left", "right"):
         for part, words in _PART_WORDS.items():
