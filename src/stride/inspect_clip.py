@@ -49,6 +49,8 @@ def inspect_clip(path, mapping=None, units: str | None = None, up: str | None = 
 
         info["fbx"], warning = settings_report(motion, clip, units)
         info["warnings"] += [warning] if warning else []
+    if hasattr(motion, "gltf_info"):  # glTF: which animation and skin were read, at what rate
+        info["gltf"] = motion.gltf_info
     return info
 
 

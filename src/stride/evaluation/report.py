@@ -305,7 +305,7 @@ def cleanup_section(records: list[dict], model: str, report, workers: int | None
 
 def register_cli(sub) -> None:
     p = sub.add_parser("evaluate", help="compare methods on clips that have a real global root")
-    p.add_argument("inputs", nargs="+", help="BVH or FBX files, folders or globs (with a real global root)")
+    p.add_argument("inputs", nargs="+", help="BVH, FBX or glTF files, folders or globs (with a real global root)")
     p.add_argument("--methods", default="fusion,unet,cnn,foot-locking",
                    help=f"comma-separated, from {','.join(METHODS)}; LABEL=CHECKPOINT adds a u-net checkpoint, "
                         "LABEL=METHOD:CHECKPOINT a method run with that checkpoint")

@@ -21,7 +21,9 @@ prediction, evaluation and the BVH/glTF writers work unchanged:
   human size), and then the unit is detected from the leg length as for BVH.
 
 Joints get three rotation channels (``Zrotation Xrotation Yrotation``); the root, and any
-joint whose translation in its parent changes over the clip, also get position channels.
+joint whose translation in its parent changes over the clip, also get position channels (the
+conversion from world transforms to a Motion is :func:`stride.io.world.motion_fields_from_world`,
+which the glTF reader shares).
 
 ufbx runs in a short-lived child process (:data:`_CHILD`). Its Python binding (0.0.5, the
 current release) returns the element objects it caches without a new reference
@@ -44,13 +46,12 @@ from pathlib import Path
 
 import numpy as np
 
-from stride.geometry import quat_to_matrix
 from stride.io.bvh import BVHError, Motion
+from stride.io.world import (PLAUSIBLE_LEG_CM, TYPICAL_LEG_CM, compose_world, euler_zxy,  # noqa: F401
+                             motion_fields_from_world, orthonormal, plausible_unit)
+from stride.io.world import NAMED_UNITS_CM as _NAMED_UNITS_CM
 
-TYPICAL_LEG_CM = 85.0
-PLAUSIBLE_LEG_CM = (0.5 * TYPICAL_LEG_CM, 2.0 * TYPICAL_LEG_CM)
-"""Leg lengths (hip→knee→ankle) for which the unit an FBX file states is believed."""
-_NAMED_UNITS_CM = {"cm": 1.0, "m": 100.0, "mm": 0.1, "inch": 2.54}
+_orthonormal = orthonormal  # the names these had when they lived here
 _AXIS_NAMES = ("+x", "-x", "+y", "-y", "+z", "-z", "unknown")
 
 
@@ -77,10 +78,7 @@ class FBXMotion(Motion):
 
     def units_for(self, leg_file_units: float) -> str | None:
         """The stated unit when it makes ``leg_file_units`` a human leg (else ``None``: detect it)."""
-        if self.units is None or not np.isfinite(leg_file_units):
-            return None
-        leg_cm = leg_file_units * _NAMED_UNITS_CM[self.units]
-        return self.units if PLAUSIBLE_LEG_CM[0] <= leg_cm <= PLAUSIBLE_LEG_CM[1] else None
+        return plausible_unit(self.units, leg_file_units)
 
 
 # --------------------------------------------------------------------- the ufbx child
@@ -257,21 +255,6 @@ def _axis(a) -> str:
     return _AXIS_NAMES[int(a)] if 0 <= int(a) < len(_AXIS_NAMES) else "unknown"
 
 
-def compose_world(trs: np.ndarray, parents: list[int]) -> np.ndarray:
-    """World matrices ``(F, N, 4, 4)`` from local ``(F, N, 10)`` translation, rotation, scale
-    (ufbx ``Transform``s), with normal inheritance: ``world = parent_world @ T @ R @ S``."""
-    F, N = trs.shape[:2]
-    local = np.zeros((F, N, 4, 4))
-    local[..., :3, :3] = quat_to_matrix(trs[..., 3:7]) * trs[..., None, 7:10]
-    local[..., :3, 3] = trs[..., :3]
-    local[..., 3, 3] = 1.0
-    world = local.copy()
-    for i, p in enumerate(parents):  # ufbx lists parents before children
-        if p >= 0:
-            world[:, i] = world[:, p] @ local[:, i]
-    return world
-
-
 def read_fbx(path: str | os.PathLike) -> FBXMotion:
     """Read the skeleton and its animation from a binary or ASCII FBX file.
 
@@ -321,86 +304,10 @@ def read_fbx(path: str | os.PathLike) -> FBXMotion:
     units = next(u for u, cm in _NAMED_UNITS_CM.items() if math.isclose(loaded_cm, cm, rel_tol=1e-6))
     if not np.isfinite(world).all():
         raise FBXError(name, "non-finite node transforms after evaluating the animation")
-    return _to_motion(name, units, [names[j] for j in order], [pos_in.get(parents[j], -1) for j in order],
-                      world[:, order], info["fps"], settings)
-
-
-# --------------------------------------------------------------------- to a Motion
-def _orthonormal(m: np.ndarray) -> np.ndarray:
-    """The rotation nearest to each ``(..., 3, 3)`` matrix (scale and shear removed)."""
-    u, _, vt = np.linalg.svd(m)
-    r = u @ vt
-    flip = np.linalg.det(r) < 0
-    if flip.any():
-        u[flip, :, -1] *= -1
-        r = u @ vt
-    return r
-
-
-def euler_zxy(r: np.ndarray) -> np.ndarray:
-    """``(..., 3)`` intrinsic Z-X-Y angles in degrees with ``R = Rz(a) @ Rx(b) @ Ry(c)`` (BVH's
-    ``Zrotation Xrotation Yrotation``) of rotation matrices ``(..., 3, 3)``."""
-    b = np.arctan2(r[..., 2, 1], np.hypot(r[..., 0, 1], r[..., 1, 1]))
-    a = np.arctan2(-r[..., 0, 1], r[..., 1, 1])
-    c = np.arctan2(-r[..., 2, 0], r[..., 2, 2])
-    lock = np.hypot(r[..., 0, 1], r[..., 1, 1]) < 1e-9  # gimbal lock: put the whole turn in a
-    if lock.any():
-        a = np.where(lock, np.arctan2(r[..., 1, 0], r[..., 0, 0]), a)
-        c = np.where(lock, 0.0, c)
-    return np.degrees(np.stack([a, b, c], axis=-1))
-
-
-def _to_motion(name: str, units: str, names: list[str], parents: list[int], world: np.ndarray, fps: float,
-               fbx_settings: dict) -> FBXMotion:
-    F, N = world.shape[:2]
-    rot = _orthonormal(world[..., :3, :3])
-    pos = world[..., :3, 3]
-    par = np.array(parents)
-    local_r = rot.copy()
-    local_t = pos.copy()
-    nz = par >= 0
-    pr = rot[:, par[nz]]
-    local_r[:, nz] = np.swapaxes(pr, -1, -2) @ rot[:, nz]
-    local_t[:, nz] = (np.swapaxes(pr, -1, -2) @ (pos[:, nz] - pos[:, par[nz]])[..., None])[..., 0]
-    # Exporters key every channel: bone translations that "never move" still carry float32 noise
-    # (Blender: ~1e-6 of a bone); a change under 1e-5 of the longest bone is not a motion.
-    bone = float(np.linalg.norm(local_t[:, nz], axis=-1).max()) if F and nz.any() else 1.0
-    tol = 1e-5 * max(bone, 1e-12)
-    moving_t = np.ptp(local_t, axis=0).max(axis=-1) > tol if F else np.zeros(N, bool)
-    has_kids = np.zeros(N, bool)
-    has_kids[par[nz]] = True
-    # Leaves that never move in their parent become End Sites (one per parent).
-    end_of: dict[int, int] = {}
-    for j in range(1, N):
-        if not has_kids[j] and not moving_t[j] and par[j] >= 0 and par[j] not in end_of:
-            end_of[par[j]] = j
-    ends = set(end_of.values())
-    joints = [j for j in range(N) if j not in ends]
-    new = {j: i for i, j in enumerate(joints)}
-    names = [n or f"node{j}" for j, n in enumerate(names)]
-    seen: dict[str, int] = {}
-    out_names = []
-    for j in joints:  # BVH needs distinct names
-        n = names[j].replace("{", "_").replace("}", "_")
-        n = "_".join(n.split()) or f"node{j}"
-        seen[n] = seen.get(n, 0) + 1
-        out_names.append(n if seen[n] == 1 else f"{n}.{seen[n] - 1}")
-    channels, cols, offsets = [], [], []
-    for j in joints:
-        c = ()
-        if j == 0 or moving_t[j]:
-            c += ("Xposition", "Yposition", "Zposition")
-            cols.append(local_t[:, j])
-        c += ("Zrotation", "Xrotation", "Yrotation")
-        cols.append(np.unwrap(euler_zxy(local_r[:, j]), period=360.0, axis=0) if F else np.zeros((0, 3)))
-        channels.append(c)
-        offsets.append(local_t[:, j].mean(axis=0) if F else np.zeros(3))
-    values = np.concatenate(cols, axis=1) if cols else np.zeros((F, 0))
-    end_sites = {new[p]: local_t[:, e].mean(axis=0) for p, e in end_of.items()}
-    return FBXMotion(joint_names=out_names, parents=np.array([-1] + [new[par[j]] for j in joints[1:]]),
-                     offsets=np.array(offsets), channels=channels, channel_values=values, frame_time=1.0 / fps,
-                     end_sites=end_sites, path=name, units=units, up_axis="y", fbx_settings=fbx_settings,
-                     end_site_names={new[p]: names[e] for p, e in end_of.items()})
+    fields = motion_fields_from_world([names[j] for j in order], [pos_in.get(parents[j], -1) for j in order],
+                                      world[:, order])
+    return FBXMotion(**fields, frame_time=1.0 / info["fps"], path=name, units=units, up_axis="y",
+                     fbx_settings=settings)
 
 
 def world_positions(path: str | os.PathLike) -> tuple[list[str], np.ndarray]:

@@ -504,7 +504,7 @@ def expand_inputs(inputs: list[str]) -> list[Path]:
         else:
             files.append(p)
     if not files:
-        raise FileNotFoundError(f"no .bvh or .fbx files found in {' '.join(inputs)}")
+        raise FileNotFoundError(f"no {'/'.join(MOTION_SUFFIXES)} files found in {' '.join(inputs)}")
     return files
 
 
@@ -635,7 +635,7 @@ def predict_files(inputs: list[str], out: str | os.PathLike, formats=("bvh", "cs
 
 def register_cli(sub) -> None:
     p = sub.add_parser("predict", help="predict the global trajectory of clips and write it into them")
-    p.add_argument("inputs", nargs="+", help="BVH or FBX files, folders or globs")
+    p.add_argument("inputs", nargs="+", help="BVH, FBX or glTF (.glb, .gltf, .vrma) files, folders or globs")
     p.add_argument("-o", "--out", required=True,
                    help="output folder, or for one input a file (take_global.bvh, .glb, ...) naming the outputs")
     p.add_argument("--method", default=DEFAULT_METHOD, choices=METHODS,

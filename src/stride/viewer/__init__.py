@@ -8,7 +8,7 @@ distance of its centre of mass from the reference's), its uncertainty and the fo
 play / pause / scrub / speed.  ``--serve`` serves it on localhost.
 
 Predictions are trajectory files written by ``stride predict`` (``.csv``, ``.json``, ``.npz``)
-or predicted motion files (``.bvh``, ``.fbx``: their own root is the prediction).  With none,
+or predicted motion files (``.bvh``, ``.fbx``, ``.glb``: their own root is the prediction).  With none,
 the page shows the default method's prediction, computed on the spot.
 
 Pages are built from :func:`page_data` (plain JSON: lengths in mm as integers, 100 Hz) by
@@ -244,9 +244,9 @@ def register_cli(sub) -> None:
     from stride import skeleton as sk
 
     p = sub.add_parser("view", help="write (and serve) an HTML page showing a clip and its predicted trajectories")
-    p.add_argument("clip", help="the motion file (BVH or FBX)")
+    p.add_argument("clip", help="the motion file (BVH, FBX or glTF)")
     p.add_argument("predictions", nargs="*",
-                   help="trajectory files of `stride predict` (.csv/.json/.npz) or predicted .bvh/.fbx files; "
+                   help="trajectory files of `stride predict` (.csv/.json/.npz) or predicted .bvh/.fbx/.glb files; "
                         "none: the default method is run")
     p.add_argument("-o", "--out", help="the .html file to write (default: CLIP_view.html here)")
     p.add_argument("--method", help="also run this method on the clip (fusion, unet, cnn, unet-rwi, foot-locking)")
