@@ -50,6 +50,19 @@ class BVHError(ValueError):
         return f"{where}: line {self.line}: {self.problem}" if self.line else f"{where}: {self.problem}"
 
 
+def read_input_bytes(path: str, error: type = BVHError, expected: str | None = None) -> bytes:
+    """The bytes of an input file, or ``error(path, ...)`` (a :class:`BVHError` subclass) saying
+    why it cannot be read; with ``expected`` (what the file should be, e.g. ``"an FBX file"``), an
+    empty file is refused too."""
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as e:
+        raise error(path, f"cannot read the file: {e.strerror or e}") from None
+    if expected and not raw:
+        raise error(path, f"the file is empty: expected {expected}")
+    return raw
+
+
 @dataclass(eq=False)
 class Motion:
     """A BVH clip: skeleton (hierarchy) plus the raw channel values of every frame.
@@ -442,10 +455,7 @@ def read_bvh(path: str | os.PathLike) -> Motion:
             and what was expected there.
     """
     name = os.fspath(path)
-    try:
-        raw = Path(path).read_bytes()
-    except OSError as e:
-        raise BVHError(name, f"cannot read the file: {e.strerror or e}") from None
+    raw = read_input_bytes(name)
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:

@@ -42,11 +42,10 @@ import math
 import os
 import struct
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from stride.io.bvh import BVHError, Motion
+from stride.io.bvh import BVHError, Motion, read_input_bytes
 from stride.io.world import (PLAUSIBLE_LEG_CM, TYPICAL_LEG_CM, compose_world, euler_zxy,  # noqa: F401
                              motion_fields_from_world, orthonormal, plausible_unit)
 from stride.io.world import NAMED_UNITS_CM as _NAMED_UNITS_CM
@@ -241,12 +240,7 @@ def _check_binary(name: str, raw: bytes) -> None:
 
 def _precheck(path) -> str:
     name = os.fspath(path)
-    try:
-        raw = Path(path).read_bytes()
-    except OSError as e:
-        raise FBXError(name, f"cannot read the file: {e.strerror or e}") from None
-    if not raw:
-        raise FBXError(name, "the file is empty: expected an FBX file")
+    raw = read_input_bytes(name, FBXError, "an FBX file")
     _check_binary(name, raw)
     return name
 

@@ -45,7 +45,7 @@ import numpy as np
 
 from stride.geometry import quat_multiply, quat_to_matrix
 from stride.io.atomic import atomic_write
-from stride.io.bvh import BVHError, Motion
+from stride.io.bvh import BVHError, Motion, read_input_bytes
 from stride.io.world import chain_world, motion_fields_from_world, orthonormal, plausible_unit, trs_matrices
 
 _FLOAT, _USHORT, _UBYTE, _UINT = 5126, 5123, 5121, 5125
@@ -399,12 +399,7 @@ def _load(name: str) -> _Document:
 
     import pygltflib as pg
 
-    try:
-        raw = Path(name).read_bytes()
-    except OSError as e:
-        raise GLTFError(name, f"cannot read the file: {e.strerror or e}") from None
-    if not raw:
-        raise GLTFError(name, "the file is empty: expected glTF 2.0 (.glb, .gltf or .vrma)")
+    raw = read_input_bytes(name, GLTFError, "glTF 2.0 (.glb, .gltf or .vrma)")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # pygltflib warns of unknown chunks and buffer layouts
         if raw[:4] == b"glTF":
