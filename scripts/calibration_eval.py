@@ -1,17 +1,19 @@
 """What ``stride calibrate`` does to the clips it was not fitted on, per source, on stored runs.
 
-    python scripts/calibration_eval.py RUN.pkl... [--walks 1,3] [--draws 100] [--seed 0]
+    python scripts/calibration_eval.py RUN.pkl... [--walks 1,3,5] [--draws 100] [--seed 0]
 
 For each stored run of ``scripts/fusion_replay.py build`` (a source and the network held out from
 it), the default fusion of every clip is computed once.  Then, ``--draws`` times, ``n`` calibration
 walks are drawn from the source's straight clips (the reference travels at least 3 m, its end at
 least :data:`stride.prediction.calibration.STRAIGHT` of its path from the start), and the factor
 ``stride calibrate`` would recommend from their displacements
-(:func:`~stride.prediction.calibration.calibrate`: fitted on all, kept only where each walk scaled by
-the others' factor ends nearer; with one walk, the factor as fitted) is applied
-(:func:`~stride.prediction.calibration.scale_travel`) to the source's other clips.  Printed per source and ``n``: the mean over draws of the mean end drift
-(% of path, clips >= 1 m, ``loso_table``'s rule), its 10th-90th percentiles over draws, the clips beyond
-lowest-joint + 1 point and the median factor; first, the same without calibration.
+(:func:`~stride.prediction.calibration.calibrate`: fitted on all, kept only where each walk scaled
+by the others' factor ends nearer; with one walk, the factor as fitted) is applied
+(:func:`~stride.prediction.calibration.scale_travel`) to the source's other clips.  Printed per
+source and ``n``: the mean over draws of the mean end drift (% of path, clips >= 1 m,
+``loso_table``'s rule), its 10th-90th percentiles over draws, the clips beyond lowest-joint + 1
+point, how often a factor was recommended and the median factor; first, the same without
+calibration.
 """
 from __future__ import annotations
 
@@ -66,7 +68,8 @@ def evaluate(rows: list[dict], n: int, draws: int, rng) -> dict | None:
         means.append(d.mean())
         beyond.append(int(sum(x > r["lj_pct"] + 1.0 for x, r in zip(d, rest))))
         scales.append(s)
-    return {"mean": float(np.mean(means)), "p10": float(np.percentile(means, 10)), "p90": float(np.percentile(means, 90)),
+    return {"mean": float(np.mean(means)), "p10": float(np.percentile(means, 10)),
+            "p90": float(np.percentile(means, 90)),
             "beyond": float(np.mean(beyond)), "applied": float(np.mean(np.array(scales) != 1.0)),
             "scale": float(np.median(scales)), "walks": len(walks)}
 

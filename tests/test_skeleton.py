@@ -296,8 +296,8 @@ def test_predict_warns_of_a_mapping_that_looks_wrong(samples, tmp_path, capsys):
     wrong.write_text('left_shoulder = "Shoulder_L"\nright_shoulder = "Shoulder_R"\n')
     assert main([*args, "--mapping", str(wrong)]) == 0
     out = capsys.readouterr().out
-    assert (f"  warning: the shoulders are 10.0 cm apart, 0.12 of the leg length (0.24 or more on every rig we "
-            f"have): is a clavicle mapped as the shoulder? (see `stride inspect {walk}`)\n") in out
+    assert ("  warning: the shoulders are 10.0 cm apart, 0.12 of the leg length (0.24 or more on every rig we "
+            "have): is a clavicle mapped as the shoulder? (`stride inspect` shows the mapping)\n") in out
 
 
 def test_inspect_shows_rules_and_warnings(samples):

@@ -136,8 +136,8 @@ def calibrate(clips: list[CalibrationClip]) -> dict:
     used = [c.true.ndim == 0 or c.straightness >= STRAIGHT for c in clips]
     fit = [c for c, u in zip(clips, used) if u]
     if not fit:
-        raise ValueError(f"none of the {len(clips)} clip(s) is a straight walk (its end at least {STRAIGHT} of its path "
-                         "from its start): calibrate on straight walks of 3 m or more")
+        raise ValueError(f"none of the {len(clips)} clip(s) is a straight walk (its end at least {STRAIGHT} of its "
+                         "path from its start): calibrate on straight walks of 3 m or more")
     pred, true = np.stack([c.predicted for c in fit]), np.stack([c.true for c in fit])
     own = iter(fit_speed_scale(pred[i:i + 1], true[i:i + 1]) for i in range(len(fit)))
     out = {"used": used, "speed_scale": check_speed_scale(fit_speed_scale(pred, true)),
@@ -195,7 +195,8 @@ def describe(result: dict, clips: list[CalibrationClip], method: str, model: str
         lines.append(f"factor {s:.3f} from {len(factors)} walks, for {where}, but it does not carry over from walk to "
                      "walk: stride's speed is as good as these walks can tell; keep --speed-scale 1")
     else:
-        lines.append(f"speed scale {s:.3f} from {len(factors)} walks, for {where}: stride predict ... --speed-scale {s:.3f}")
+        lines.append(f"speed scale {s:.3f} from {len(factors)} walks, for {where}: "
+                     f"stride predict ... --speed-scale {s:.3f}")
     return "\n".join(lines)
 
 
@@ -221,7 +222,8 @@ def register_cli(sub) -> None:
 
         files = expand_inputs(args.inputs)
         if args.distance is not None and len(args.distance) != len(files):
-            raise ValueError(f"--distance: {len(args.distance)} distance(s) for {len(files)} input(s); give one per input")
+            raise ValueError(f"--distance: {len(args.distance)} distance(s) for {len(files)} input(s); "
+                             "give one per input")
         distances = args.distance or [None] * len(files)
         clips = [calibration_clip(f, d, method=args.method, model=args.model, mapping=args.mapping,
                                   units=args.units, up=args.up) for f, d in zip(files, distances)]

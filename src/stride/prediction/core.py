@@ -532,7 +532,8 @@ def predict_file(path: Path, out: Path, formats: tuple[str, ...], model=None, st
         lines = [describe_decisions(traj.fusion, float(path_length(traj.com)[-1]))]
         if traj.speed_scale != 1.0:
             lines.append(f"every horizontal root step × {traj.speed_scale:.3f} (--speed-scale)")
-        lines += [f"warning: {w} (see `stride inspect {path}`)" for w in sk.mapping_warnings(traj.clip.joints, pose=False)]
+        warnings = sk.mapping_warnings(traj.clip.joints, pose=False)
+        lines += [f"warning: {w} (`stride inspect` shows the mapping)" for w in warnings]
         notes[str(path)] = "\n".join(line for line in lines if line)
     if flight:
         from stride.feet.cleanup import apply_flight

@@ -259,11 +259,14 @@ _SIDE_FORMS = (  # (pattern on the prefix-stripped name, regex flags, label)
     (r"^(?P<side>[LR])(?P<part>[A-Z][a-z].+)$", 0, "side prefix L/R"),
     (r"^(?P<side>[LR])(?P<part>[A-Z][A-Z][a-z]+)$", 0, "side prefix L/R"),  # OptiTrack Motive: LUArm, LFArm
 )
-_PART_WORDS: dict[str, tuple[str, ...]] = {  # most specific first; "shoulder" is absent on purpose
-    "hip": ("upleg", "upperleg", "thigh", "thighbend", "legupper", "femur", "hip"),  # (a clavicle in many
-    "knee": ("lowerleg", "lowleg", "leglower", "shin", "calf", "tibia", "knee", "leg"),  # rigs): the shoulder
-    "ankle": ("ankle", "foot"),  # is the elbow's parent. Where a rig names both, "foot" is below the
-    "toe": ("toebase", "toe", "toes", "toe0", "toejoint", "foottoe", "ball", "foot"),  # ankle (Azure Kinect)
+# Body-part words, most specific first.  "shoulder" is absent on purpose (a clavicle in many rigs: the
+# shoulder is the elbow's parent); where a rig names both an "ankle" and a "foot", the foot is below
+# the ankle, at the toes (Azure Kinect).
+_PART_WORDS: dict[str, tuple[str, ...]] = {
+    "hip": ("upleg", "upperleg", "thigh", "thighbend", "legupper", "femur", "hip"),
+    "knee": ("lowerleg", "lowleg", "leglower", "shin", "calf", "tibia", "knee", "leg"),
+    "ankle": ("ankle", "foot"),
+    "toe": ("toebase", "toe", "toes", "toe0", "toejoint", "foottoe", "ball", "foot"),
     "elbow": ("forearm", "forearmbend", "lowerarm", "lowarm", "armlower", "farm", "elbow"),
     "wrist": ("hand", "wrist"),
     "shoulder": ("upperarm", "uparm", "uarm", "armupper", "humerus", "shldr", "shldrbend", "arm"),
@@ -300,10 +303,16 @@ def _rig_vendor(names: list[str], smpl: bool) -> str:
         return "3ds Max Biped"
     for key, vendor in (("upperlegl", "Bandai"), ("leftupleg", "MotionBuilder/CMU"),
                         ("leftupperleg", "Xsens/Unity humanoid"), ("leftthigh", "Rokoko"),
-                        ("luarm", "OptiTrack Motive"), ("lthigh", "cgspeed/Daz"), ("lefthip", "3ds Max Biped"), ("lupleg", "mocopi")):
+                        ("luarm", "OptiTrack Motive"), ("lthigh", "cgspeed/Daz"), ("lefthip", "3ds Max Biped"),
+                        ("lupleg", "mocopi")):
         if key in have:
             return vendor
     return "known names"
+
+
+def _name_rule(prefix: str, form: str) -> str:
+    """The rule column of a joint found by naming scheme: ``"name: CC_Base_ + side prefix L_/R_"``."""
+    return f"name: {prefix + ' + ' if prefix else ''}{form}"
 
 
 def _shared_prefix(names: list[str]) -> str:
@@ -333,7 +342,7 @@ def _map_by_scheme(names: list[str], joints: dict[str, int], rules: dict[str, st
                     joints[canon] = hit
                     used.add(hit)
                     form, prefix = parsed[hit][2], parsed[hit][3]
-                    rules[canon] = f"name: {prefix + ' + ' if prefix else ''}{form}"
+                    rules[canon] = _name_rule(prefix, form)
                     break
     if "head" not in joints:
         heads = [i for i, (s, w, _, _) in enumerate(parsed) if s is None and w.endswith("head")
@@ -341,7 +350,7 @@ def _map_by_scheme(names: list[str], joints: dict[str, int], rules: dict[str, st
         if heads:
             hit = min(heads, key=lambda i: (parsed[i][1] != "head", i))
             joints["head"] = hit
-            rules["head"] = f"name: {parsed[hit][3] + ' + ' if parsed[hit][3] else ''}head"
+            rules["head"] = _name_rule(parsed[hit][3], "head")
 
 
 def _longest_chain(start: int, children: list[list[int]], bone: np.ndarray) -> list[int]:
@@ -627,7 +636,7 @@ def _upper_arm_below_clavicle(motion: "Motion", joints: dict[str, int], rules: d
             s, part, form, prefix = parse_joint_name(motion.joint_names[j])
             if s == side and part in _PART_WORDS["shoulder"]:
                 joints[f"{side}_shoulder"] = j
-                rules[f"{side}_shoulder"] = f"name: {prefix + ' + ' if prefix else ''}{form} (below a clavicle)"
+                rules[f"{side}_shoulder"] = _name_rule(prefix, f"{form} (below a clavicle)")
                 break
 
 
