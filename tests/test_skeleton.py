@@ -300,6 +300,29 @@ def test_predict_warns_of_a_mapping_that_looks_wrong(samples, tmp_path, capsys):
             "have): is a clavicle mapped as the shoulder? (`stride inspect` shows the mapping)\n") in out
 
 
+def test_inspect_writes_a_mapping_file_to_edit(samples, other_rigs, tmp_path, capsys):
+    """`stride inspect --write-mapping` writes the mapping stride found (the rule as a comment, a toe on
+    the ankle's End Site as "<ankle>.end"); passed back with --mapping it gives the same joints, and a
+    line edited there changes that joint.  An existing file is not overwritten."""
+    from stride.cli import main
+
+    neuron = other_rigs / NEURON
+    out = tmp_path / "neuron.toml"
+    assert main(["inspect", str(neuron), "--write-mapping", str(out)]) == 0
+    text = out.read_text()
+    assert 'left_toe = "LeftFoot.end"  # End Site of the ankle\n' in text
+    assert 'left_shoulder = "LeftArm"  # name: MotionBuilder/CMU\n' in text
+    m = read_bvh(neuron)
+    assert sk.map_rig(m, out).joints == sk.map_rig(m).joints
+    out.write_text(text.replace('left_shoulder = "LeftArm"', 'left_shoulder = "LeftShoulder"'))
+    assert m.joint_names[sk.map_rig(m, out).joints["left_shoulder"]] == "LeftShoulder"
+    capsys.readouterr()
+    assert main(["inspect", str(samples["bandai_walk"]), "--write-mapping", str(out)]) == 2
+    assert "exists: stride does not overwrite it" in capsys.readouterr().err
+    assert "LeftShoulder" in out.read_text()  # left as it was
+    assert main(["inspect", str(samples["bandai_walk"]), "--write-mapping", str(tmp_path / "m.json")]) == 2
+
+
 def test_inspect_shows_rules_and_warnings(samples):
     from stride.inspect_clip import inspect_clip
 

@@ -2,21 +2,24 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 
 from stride import skeleton as sk
 from stride.features import load_clip
-from stride.io import read_motion
+from stride.io import Motion, read_motion
+from stride.io.atomic import atomic_write
 
 
 def inspect_clip(path, mapping=None, units: str | None = None, up: str | None = None) -> dict:
-    """Summary of a clip: frames, rate, units, up axis, joint mapping, root path length.
+    """Summary of a clip (a file's path, or the :class:`~stride.io.Motion` read from it): frames,
+    rate, units, up axis, joint mapping, root path length.
 
     Returns a JSON-ready dict; lengths are given in cm and in the file's units.
     """
-    motion = read_motion(path)
-    info = {"file": str(path), "frames": motion.n_frames, "fps": round(motion.fps, 6),
+    motion = path if isinstance(path, Motion) else read_motion(path)
+    info = {"file": str(motion.path or path), "frames": motion.n_frames, "fps": round(motion.fps, 6),
             "duration_s": round(max(motion.n_frames - 1, 0) / motion.fps, 4),
             "joints": motion.n_joints, "channels": int(motion.channel_values.shape[1])}
     clip = load_clip(motion, fps=None, mapping=mapping, units=units, up=up)
@@ -54,6 +57,18 @@ def inspect_clip(path, mapping=None, units: str | None = None, up: str | None = 
     return info
 
 
+def write_mapping_file(motion: Motion, out, mapping=None) -> Path:
+    """Write the joint mapping of ``motion`` (with the user's ``mapping``, if any) to the new TOML
+    file ``out`` (:func:`stride.skeleton.mapping_file_text`); an existing file is not overwritten."""
+    out = Path(out)
+    if out.suffix.lower() != ".toml":
+        raise ValueError(f"--write-mapping {out}: the mapping file must end in .toml")
+    if out.exists():
+        raise FileExistsError(f"{out} exists: stride does not overwrite it; remove it or choose another name")
+    text = sk.mapping_file_text(sk.map_rig(motion, mapping), motion)
+    return atomic_write(out, lambda tmp: Path(tmp).write_text(text))
+
+
 def register_cli(sub) -> None:
     p = sub.add_parser("inspect", help="show frames, rate, units, up axis and joint mapping of a clip")
     p.add_argument("file")
@@ -61,9 +76,18 @@ def register_cli(sub) -> None:
     p.add_argument("--mapping", help="joint mapping file (TOML/JSON) for unknown rigs")
     p.add_argument("--units", choices=list(sk.UNITS_CM), help="override the detected length unit")
     p.add_argument("--up", choices=["y", "z"], help="override the detected up axis")
+    p.add_argument("--write-mapping", metavar="FILE.toml",
+                   help="write the joint mapping as a file to edit and pass back with --mapping")
 
     def run(args) -> int:
-        info = inspect_clip(args.file, args.mapping, args.units, args.up)
+        import sys
+
+        motion = read_motion(args.file)
+        info = inspect_clip(motion, args.mapping, args.units, args.up)
+        if args.write_mapping:
+            out = write_mapping_file(motion, args.write_mapping, args.mapping)
+            print(f"stride inspect: wrote the joint mapping to {out}: fix a line there and pass it with "
+                  f"--mapping {out}", file=sys.stderr)
         if args.json:
             print(json.dumps(info, indent=1))
             return 0

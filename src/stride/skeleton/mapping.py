@@ -232,6 +232,22 @@ def load_mapping_file(path: str | Path) -> dict[str, str]:
     return {k: str(v) for k, v in data.items()}
 
 
+def mapping_file_text(mapping: "RigMapping", motion: "Motion") -> str:
+    """A mapping file (TOML, :func:`load_mapping_file` reads it back) of ``mapping``: one line per
+    canonical joint with the rig joint and, as a comment, the rule that picked it; a toe placed on the
+    ankle's End Site is written ``"<ankle>.end"``.  Edit a line to fix a joint."""
+    names = motion.joint_names
+    where = f" for {Path(motion.path).name}" if getattr(motion, "path", None) else ""
+    lines = [f"# stride joint mapping{where}: canonical joint = rig joint (stride inspect --write-mapping).",
+             "# Fix a wrong line and pass the file with --mapping; lines you delete are found automatically."]
+    for canon in MAPPED_JOINTS:
+        i = mapping.joints[canon]
+        rig = names[i] if i >= 0 else f"{names[mapping.joints[canon.replace('toe', 'ankle')]]}.end"
+        rule = mapping.rules.get(canon, "")
+        lines.append(f"{canon} = {json.dumps(rig)}" + (f"  # {rule}" if rule else ""))
+    return "\n".join(lines) + "\n"
+
+
 def ancestors_of(parents: np.ndarray, joint: int) -> list[int]:
     """``joint`` and its ancestors up to the root, in that order."""
     out = []
