@@ -1,5 +1,6 @@
-"""Seeded mutation fuzzing of stride's two readers of untrusted input: BVH files (``read_bvh`` +
-forward kinematics) and VMC packets (``VMCRelay.handle_packet``).
+"""Seeded mutation fuzzing of stride's readers of untrusted input: BVH files (``read_bvh`` +
+forward kinematics), glTF files (``read_gltf`` + forward kinematics) and VMC packets
+(``VMCRelay.handle_packet``).
 
 Shared by ``tests/test_fuzz.py`` (a bounded run in the suite) and ``scripts/fuzz_campaign.py``
 (long campaigns).  Everything is deterministic: input ``i`` of seed ``s`` is a function of
@@ -12,6 +13,8 @@ Properties checked (:func:`check_bvh`, :class:`VMCHarness`):
   positions or raises :class:`~stride.io.BVHError` whose message starts with the file's path;
   anything else (another exception, non-finite positions, a BVHError not naming the file) is a
   failure.
+* glTF (:func:`check_gltf`): the same, with :class:`~stride.io.gltf.GLTFError`; binary files
+  mutated byte by byte, JSON files field by field (wrong types, indices, huge counts).
 * VMC: ``handle_packet`` / ``poll`` never raise and never reach the relay's safety net (the
   ``errors`` counter stays 0; ``send_errors`` too); a packet is relayed, passed through or counted
   (malformed, nan, incomplete, duplicates, late, ...); every forwarded root position is finite.
@@ -370,6 +373,89 @@ def check_bvh(data: bytes, path: Path) -> str:
         return "rejected"
     if not np.isfinite(pos).all():
         raise FuzzFailure("read_bvh accepted the file but forward kinematics gives non-finite positions",
+                          f"{motion.n_frames} frames, {motion.n_joints} joints")
+    return "accepted"
+
+
+# ----------------------------------------------------------------------------------------
+# glTF.
+
+GLTF_VALUES = (-1, 0, 1, 2, 3, 10**9, 10**15, -10**9, None, "", [], {}, 1e308, -1e308, 0.5, "LINEAR", "STEP",
+               "CUBICSPLINE", "rotation", "translation", "scale", "weights", [0], [0, 0, 0, 1], [1e308, 0, 0],
+               True, "xxxxx")
+"""Values a glTF JSON field is set to: wrong types, indices out of range, huge counts, enum words."""
+
+
+def gltf_seeds() -> list[tuple[str, bytes]]:
+    """Valid small glTF files ``(suffix, bytes)``: 3-frame crops of the bundled clips as stride writes
+    them (``.glb``) and the same documents as JSON with a data-URI buffer (``.gltf``)."""
+    import base64
+
+    from stride.io.gltf import build_gltf
+
+    seeds = []
+    for name in sample_names():
+        gltf = build_gltf(read_bvh(sample_path(name)).crop(0, 3))
+        seeds.append((".glb", b"".join(gltf.save_to_bytes())))
+        blob = gltf.binary_blob()
+        gltf.buffers[0].uri = "data:application/octet-stream;base64," + base64.b64encode(blob).decode()
+        seeds.append((".gltf", gltf.to_json().encode()))
+    return seeds
+
+
+def _json_mutation(doc, rng) -> None:
+    """Set, delete or duplicate one field found by a random walk of up to 5 steps into ``doc``."""
+    node, path = doc, []
+    for _ in range(rng.randint(1, 5)):
+        if not isinstance(node, (dict, list)) or not node:
+            break
+        key = rng.choice(list(node)) if isinstance(node, dict) else rng.randrange(len(node))
+        path.append((node, key))
+        node = node[key]
+    if not path:
+        return
+    parent, key = path[-1]
+    r = rng.random()
+    if r < 0.7:
+        parent[key] = rng.choice(GLTF_VALUES)
+    elif isinstance(parent, dict):
+        del parent[key]
+    else:
+        parent.append(parent[key])
+
+
+def mutate_gltf(seeds: list[tuple[str, bytes]], rng) -> tuple[str, bytes]:
+    """One mutated glTF file ``(suffix, bytes)``: a binary seed with 1-6 byte mutations, or a JSON
+    seed with 1-4 field mutations (:func:`_json_mutation`)."""
+    import json
+
+    suffix, data = rng.choice(seeds)
+    if suffix == ".glb":
+        data = bytearray(data)
+        for _ in range(rng.randint(1, 6)):
+            rng.choice(BYTE_MUTATIONS)(data, rng)
+        return suffix, bytes(data)
+    doc = json.loads(data)
+    for _ in range(rng.randint(1, 4)):
+        _json_mutation(doc, rng)
+    return suffix, json.dumps(doc).encode()
+
+
+def check_gltf(data: bytes, path: Path) -> str:
+    """Write ``data`` to ``path``, read it with ``read_gltf`` and run forward kinematics: as
+    :func:`check_bvh`, with :class:`~stride.io.gltf.GLTFError` (a BVHError) the expected refusal."""
+    from stride.io.gltf import read_gltf
+
+    _write(path, data)
+    try:
+        motion = read_gltf(path)
+        pos = motion.global_positions(include_end_sites=True)
+    except BVHError as e:
+        if not str(e).startswith(str(path)):
+            raise FuzzFailure("GLTFError message does not name the file", str(e)) from e
+        return "rejected"
+    if not np.isfinite(pos).all():
+        raise FuzzFailure("read_gltf accepted the file but forward kinematics gives non-finite positions",
                           f"{motion.n_frames} frames, {motion.n_joints} joints")
     return "accepted"
 
@@ -803,6 +889,25 @@ def run_bvh(seed: int, start: int, count: int, path: Path, seeds: list[bytes] | 
                     raise
                 counts["failures"] += 1
                 on_failure(i, data, e)
+    return counts
+
+
+def run_gltf(seed: int, start: int, count: int, folder: Path, timeout: float | None = None,
+             on_failure=None) -> dict[str, int]:
+    """Inputs ``start .. start + count - 1`` of glTF campaign ``seed`` (files in ``folder``); as
+    :func:`run_bvh`."""
+    seeds = gltf_seeds()
+    counts = {"accepted": 0, "rejected": 0, "failures": 0}
+    for i in range(start, start + count):
+        suffix, data = mutate_gltf(seeds, input_rng(seed, i, "gltf"))
+        try:
+            with time_limit(timeout):
+                counts[check_gltf(data, folder / f"fuzz{suffix}")] += 1
+        except (Exception, FuzzTimeout) as e:
+            if on_failure is None:
+                raise
+            counts["failures"] += 1
+            on_failure(i, data, e)
     return counts
 
 

@@ -1,7 +1,9 @@
-"""Bounded fuzzing of the two readers of untrusted input (seeded, fixed counts: a few seconds).
+"""Bounded fuzzing of the readers of untrusted input (seeded, fixed counts: a few seconds).
 
 * BVH: 2,000 mutated crops of the bundled clips through ``read_bvh`` + forward kinematics: only
   :class:`~stride.io.BVHError` (naming the file), and finite positions when accepted.
+* glTF: 200 mutated files (bytes of a ``.glb``, fields of a ``.gltf``) through ``read_gltf`` +
+  forward kinematics: only :class:`~stride.io.gltf.GLTFError` (naming the file), finite positions.
 * VMC: 2,000 mutated packets (plus the clean frames that keep a stream going, ~2,700 packets)
   through ``VMCRelay.handle_packet`` on an injected clock, no network: every packet relayed,
   passed through or counted, none reaching the relay's safety net, no non-finite root forwarded.
@@ -42,6 +44,21 @@ def test_bvh_mutations_raise_only_bvh_error(tmp_path):
     assert not failures, f"{len(failures)} of {BVH_INPUTS} inputs broke read_bvh:\n{_report(failures)}"
     assert counts["accepted"] + counts["rejected"] == BVH_INPUTS
     assert counts["accepted"] > 50 and counts["rejected"] > 1000  # both outcomes exercised
+
+
+GLTF_INPUTS = 200
+
+
+def test_gltf_mutations_raise_only_gltf_error(tmp_path):
+    """200 mutated glTF files (half binary, half JSON): a Motion with finite positions, or a
+    GLTFError naming the file; never another exception, a hang or an exhausted memory."""
+    failures = []
+    counts = fuzzing.run_gltf(SEED, 0, GLTF_INPUTS, tmp_path, timeout=HANG_S,
+                              on_failure=lambda i, data, e: failures.append((i, data, e)))
+    assert not failures, f"{len(failures)} of {GLTF_INPUTS} inputs broke read_gltf:\n{_report(failures)}"
+    assert counts["accepted"] > 20 and counts["rejected"] > 100  # both outcomes exercised
+    for k, (suffix, data) in enumerate(fuzzing.gltf_seeds()):
+        assert fuzzing.check_gltf(data, tmp_path / f"seed{k}{suffix}") == "accepted"
 
 
 def test_bvh_seeds_are_valid(tmp_path):

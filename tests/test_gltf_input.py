@@ -290,3 +290,28 @@ def test_nan_values_are_refused(tmp_path):
     gltf.save_binary(str(path))
     with pytest.raises(GLTFError, match="NaN"):
         read_gltf(path)
+
+
+def test_sizes_beyond_what_a_take_needs_are_refused(tmp_path):
+    """An accessor of a billion zeros without data, or one key 100,000 s after the others, would take
+    gigabytes: both are refused by name instead of exhausting the memory (found by fuzzing)."""
+    import pygltflib as pg
+
+    path = build_hand_made("vrma", tmp_path)
+    gltf = pg.GLTF2().load_binary(str(path))
+    acc = gltf.accessors[gltf.animations[0].samplers[0].output]
+    acc.bufferView, acc.count = None, 10**9
+    gltf.save_binary(str(tmp_path / "zeros.vrma"))
+    with pytest.raises(GLTFError, match="1,000,000,000 elements without data"):
+        read_gltf(tmp_path / "zeros.vrma")
+    gltf = pg.GLTF2().load_binary(str(path))
+    blob = bytearray(gltf.binary_blob())
+    times = gltf.accessors[gltf.animations[0].samplers[0].input]
+    view = gltf.bufferViews[times.bufferView]
+    last = view.byteOffset + (times.byteOffset or 0) + 4 * (times.count - 1)
+    blob[last:last + 4] = np.float32(1e5).tobytes()
+    times.max = [1e5]
+    gltf.set_binary_blob(bytes(blob))
+    gltf.save_binary(str(tmp_path / "long.vrma"))
+    with pytest.raises(GLTFError, match="more than stride reads at once"):
+        read_gltf(tmp_path / "long.vrma")

@@ -362,6 +362,8 @@ class _Document:
         dtype = np.dtype(_COMPONENT_DTYPES[acc.componentType])
         width, count = _WIDTHS[acc.type], int(acc.count)
         if acc.bufferView is None:
+            if count * width > MAX_EMPTY_VALUES:
+                raise self.fail(f"accessor {i}: {count:,} elements without data: a corrupt file?")
             out = np.zeros((count, width))
         else:
             out = self._view(acc.bufferView, acc.byteOffset or 0, dtype, count, width, f"accessor {i}")
@@ -640,15 +642,18 @@ def _tracks(doc: _Document, anim, nodes: set[int]) -> tuple[list[tuple], int]:
     return tracks, ignored
 
 
-MAX_FRAMES = 10_000_000
-"""More frames than this (a day at 120 fps) is a corrupt file, not a take."""
+MAX_SAMPLES = 15_000_000
+"""Frames × skeleton nodes read at most (the world matrices take 128 bytes each: about 2 GB; 70
+minutes at 60 fps of a 60-node rig); more is a corrupt file or a take to split."""
+MAX_EMPTY_VALUES = 1 << 24
+"""Values an accessor without data (all zeros) may hold at most; more is a corrupt file."""
 
 
-def _frame_times(doc: _Document, tracks: list[tuple]) -> tuple[np.ndarray, float, str]:
+def _frame_times(doc: _Document, tracks: list[tuple], nodes: int) -> tuple[np.ndarray, float, str]:
     """Sample times ``(F,)`` s from the earliest to the latest key (the span rounded to whole
     frames; a last sample just past the last key holds its value), the rate
     (:func:`keyframe_rate` of the first channel, or of the first with two keys), and where it
-    came from."""
+    came from; at most :data:`MAX_SAMPLES` frames × ``nodes`` (the skeleton's)."""
     start = min(float(t[2][0]) for t in tracks)
     end = max(float(t[2][-1]) for t in tracks)
     rates = [(k, r) for k, r in enumerate(keyframe_rate(t[2]) for t in tracks) if r is not None]
@@ -658,8 +663,10 @@ def _frame_times(doc: _Document, tracks: list[tuple]) -> tuple[np.ndarray, float
         k, rate = rates[0]
         source = f"keyframe spacing of channel {k}"
     span = (end - start) * rate
-    if span > MAX_FRAMES:
-        raise doc.fail(f"the animation's keys span {end - start:g} s: more than {MAX_FRAMES} frames")
+    if (span + 1) * nodes > MAX_SAMPLES:
+        raise doc.fail(f"the animation's keys span {end - start:g} s ({span + 1:.0f} frames at {rate:g} fps of "
+                       f"{nodes} nodes): more than stride reads at once ({MAX_SAMPLES:,} frames × nodes); "
+                       "split the take")
     F = int(np.floor(span + 0.5)) + 1
     return start + np.arange(F) / rate, rate, source
 
@@ -705,7 +712,8 @@ def read_gltf(path: str | os.PathLike) -> GLTFMotion:
     """
     name = os.fspath(path)
     try:
-        return _read_gltf(name)
+        with np.errstate(all="ignore"):  # a malformed file's NaN are caught by name below, not warned of
+            return _read_gltf(name)
     except GLTFError:
         raise
     except (ImportError, MemoryError):
@@ -731,7 +739,7 @@ def _read_gltf(name: str) -> GLTFMotion:
     tracks, ignored = _tracks(doc, anim, set(order))
     if not tracks:
         raise doc.fail("the animation moves none of the skin's joints or their ancestors")
-    times, rate, rate_from = _frame_times(doc, tracks)
+    times, rate, rate_from = _frame_times(doc, tracks, len(order))
     world = _evaluate(doc, order, parents, tracks, times)
     names = [gltf.nodes[j].name or f"node{j}" for j in order]
     skin_joints = set(gltf.skins[skin].joints) & set(order) if skin is not None else set()
