@@ -285,6 +285,26 @@ def test_end_to_end_matches_offline(runner, delay):
         np.testing.assert_allclose(traj.pelvis - joints[:, sk.PELVIS], want, atol=1e-6)
 
 
+def test_relay_speed_scale_scales_the_forwarded_root(runner):
+    """`stride relay --speed-scale 1.1`: every horizontal step of the forwarded pelvis is 1.1 times the
+    unscaled relay's; heights are the same."""
+    rep = live.VMCReplayer(WALK, strip_root=True)
+    packets = [rep.bundle(i) for i in range(rep.n_frames)]
+    pelvis = []
+    for scale in (1.0, 1.1):
+        relay, out = simulated_relay(runner, 16, speed_scale=scale)
+        feed(relay, packets)
+        relay.flush()
+        pelvis.append(out.roots_cm() + rep.canonical_frames()[0][:, sk.PELVIS])
+    step = [np.diff(p[:, [0, 2]], axis=0) for p in pelvis]
+    np.testing.assert_allclose(step[1], 1.1 * step[0], atol=1e-3)
+    np.testing.assert_allclose(pelvis[1][:, 1], pelvis[0][:, 1], atol=1e-6)
+    assert np.abs(step[0]).sum() > 100.0  # the walk travels
+    from stride.cli import build_parser
+
+    assert build_parser().parse_args(["relay", "--speed-scale", "1.04"]).speed_scale == 1.04
+
+
 def test_relay_over_udp_on_loopback(runner, receiver):
     """The real sockets: a replayer sends, the relay forwards, a python-osc server receives."""
     rep = live.VMCReplayer(WALK, strip_root=True)
