@@ -25,6 +25,7 @@ A per-input time limit (:func:`time_limit`, SIGALRM) turns a hang into a :class:
 from __future__ import annotations
 
 import contextlib
+import copy
 import logging
 import math
 import os
@@ -416,12 +417,12 @@ def _json_mutation(doc, rng) -> None:
         return
     parent, key = path[-1]
     r = rng.random()
-    if r < 0.7:
-        parent[key] = rng.choice(GLTF_VALUES)
+    if r < 0.7:  # copies: the values are shared, and a later mutation may walk into one
+        parent[key] = copy.deepcopy(rng.choice(GLTF_VALUES))
     elif isinstance(parent, dict):
         del parent[key]
     else:
-        parent.append(parent[key])
+        parent.append(copy.deepcopy(parent[key]))
 
 
 def mutate_gltf(seeds: list[tuple[str, bytes]], rng) -> tuple[str, bytes]:
