@@ -52,6 +52,9 @@ def test_calibrate_fits_on_straight_walks_only():
     assert got["recommended"] == got["speed_scale"]  # each walk ends nearer with the other's factor
     with pytest.raises(ValueError, match="none of the 1 clip"):
         calibrate([curve])
+    measured = CalibrationClip("d", np.array([400.0, 0.0]), np.asarray(410.0), 0.9, None)
+    with pytest.raises(ValueError, match="give every clip a distance, or none"):
+        calibrate([walk, measured])
 
 
 def test_calibrate_on_the_bundled_walk_and_run(samples, capsys):

@@ -133,6 +133,8 @@ def calibrate(clips: list[CalibrationClip]) -> dict:
     (:func:`left_out_means`), else 1 (the factor does not carry over from clip to clip: the speed is
     as good as they can tell); ``None`` with one used clip, which cannot tell.
     """
+    if len({c.true.ndim for c in clips}) > 1:
+        raise ValueError("some clips have a measured distance and some a root: give every clip a distance, or none")
     used = [c.true.ndim == 0 or c.straightness >= STRAIGHT for c in clips]
     fit = [c for c, u in zip(clips, used) if u]
     if not fit:
