@@ -46,11 +46,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from stride.io.bvh import BVHError, Motion, read_input_bytes
-from stride.io.world import (PLAUSIBLE_LEG_CM, TYPICAL_LEG_CM, compose_world, euler_zxy,  # noqa: F401
-                             motion_fields_from_world, orthonormal, plausible_unit)
-from stride.io.world import NAMED_UNITS_CM as _NAMED_UNITS_CM
+from stride.io.world import NAMED_UNITS_CM, compose_world, motion_fields_from_world, plausible_unit
 
-_orthonormal = orthonormal  # the names these had when they lived here
 _AXIS_NAMES = ("+x", "-x", "+y", "-y", "+z", "-z", "unknown")
 
 
@@ -295,7 +292,7 @@ def read_fbx(path: str | os.PathLike) -> FBXMotion:
                 "front": _axis(info["front"]), "creator": info["creator"], "version": info["version"],
                 "format": "ascii" if info["ascii"] else "binary", "start_s": info["t0"]}
     loaded_cm = info["loaded_unit_meters"] * 100.0
-    units = next(u for u, cm in _NAMED_UNITS_CM.items() if math.isclose(loaded_cm, cm, rel_tol=1e-6))
+    units = next(u for u, cm in NAMED_UNITS_CM.items() if math.isclose(loaded_cm, cm, rel_tol=1e-6))
     if not np.isfinite(world).all():
         raise FBXError(name, "non-finite node transforms after evaluating the animation")
     fields = motion_fields_from_world([names[j] for j in order], [pos_in.get(parents[j], -1) for j in order],
@@ -319,7 +316,7 @@ def settings_report(motion: FBXMotion, clip, units_given: str | None) -> tuple[d
     """What an FBX file states (unit, axes, rate, creator) and where ``clip``'s unit came from,
     plus a warning when the stated unit was not believed (``stride inspect``)."""
     st = motion.fbx_settings
-    stated_leg_cm = clip.leg / clip.scale_cm * _NAMED_UNITS_CM[motion.units] if motion.units else None
+    stated_leg_cm = clip.leg / clip.scale_cm * NAMED_UNITS_CM[motion.units] if motion.units else None
     if units_given:
         source, warning = "--units", None
     elif clip.units == motion.units:
