@@ -664,3 +664,20 @@ def test_the_default_method_runs_the_default_network_offline_and_live(samples):
     p = argparse.ArgumentParser()
     register_cli(p.add_subparsers())
     assert p.parse_args(["relay"]).model == DEFAULT_MODEL
+
+
+def test_predict_into_a_folder_under_its_inputs_does_not_take_its_results_as_inputs(samples, tmp_path, capsys):
+    """`stride predict takes/ -o takes/out/`, run twice: the second run predicts the one take again
+    and not the BVH and glb the first run wrote under takes/out/."""
+    import shutil
+
+    from stride.cli import main
+
+    takes = tmp_path / "takes"
+    takes.mkdir()
+    shutil.copy(samples["bandai_walk"], takes / "walk.bvh")
+    args = ["predict", str(takes), "-o", str(takes / "out"), "--formats", "bvh,glb", "--method", "lowest-joint"]
+    for _ in range(2):
+        assert main(args) == 0
+        assert capsys.readouterr().out.endswith("1 done, 0 failed\n")
+    assert sorted(p.name for p in (takes / "out").iterdir()) == ["walk.bvh", "walk.glb"]

@@ -489,16 +489,21 @@ def output_file_format(out: Path) -> str | None:
 _WORKER: dict = {}
 
 
-def expand_inputs(inputs: list[str]) -> list[Path]:
+def expand_inputs(inputs: list[str], skip: Path | None = None) -> list[Path]:
+    """The motion files of ``inputs``: files as given, folders searched recursively for
+    :data:`stride.io.MOTION_SUFFIXES`, globs expanded.  A folder search leaves out what lies in the
+    folder ``skip`` (``stride predict``'s output folder: its results are not new inputs)."""
     import glob
 
     from stride.io import MOTION_SUFFIXES
 
+    skip = None if skip is None else skip.resolve()
     files: list[Path] = []
     for item in inputs:
         p = Path(item)
         if p.is_dir():
-            files += sorted(f for f in p.rglob("*") if f.suffix.lower() in MOTION_SUFFIXES and f.is_file())
+            files += sorted(f for f in p.rglob("*") if f.suffix.lower() in MOTION_SUFFIXES and f.is_file()
+                            and not (skip is not None and f.resolve().is_relative_to(skip)))
         elif any(ch in item for ch in "*?["):
             files += sorted(Path(f) for f in glob.glob(item, recursive=True))
         else:
@@ -600,9 +605,9 @@ def predict_files(inputs: list[str], out: str | os.PathLike, formats=("bvh", "cs
     from stride.prediction.calibration import check_speed_scale
 
     check_speed_scale(load.get("speed_scale", 1.0))  # before any file
-    files = expand_inputs(list(inputs))
     out = Path(out)
     named = output_file_format(out)
+    files = expand_inputs(list(inputs), skip=None if named else out)
     if named and len(files) > 1:
         raise ValueError(f"-o {out}: several inputs need an output folder, not a .{named} file")
     if named and named not in formats:
