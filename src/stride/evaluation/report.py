@@ -306,7 +306,7 @@ def cleanup_section(records: list[dict], model: str, report, workers: int | None
 def register_cli(sub) -> None:
     p = sub.add_parser("evaluate", help="compare methods on clips that have a real global root")
     p.add_argument("inputs", nargs="+", help="BVH, FBX or glTF files, folders or globs (with a real global root)")
-    p.add_argument("--methods", default="fusion,unet,cnn,foot-locking",
+    p.add_argument("--methods", default="fusion,unet,cnn,foot-locking,lowest-joint",
                    help=f"comma-separated, from {','.join(METHODS)}; LABEL=CHECKPOINT adds a u-net checkpoint, "
                         "LABEL=METHOD:CHECKPOINT a method run with that checkpoint")
     p.add_argument("--model", help="checkpoint for the 'unet' and 'fusion' methods (default: the method's own, "
