@@ -61,6 +61,14 @@ def test_gltf_mutations_raise_only_gltf_error(tmp_path):
         assert fuzzing.check_gltf(data, tmp_path / f"seed{k}{suffix}") == "accepted"
 
 
+@pytest.mark.parametrize("index", [5053, 5155, 11762])
+def test_gltf_regressions(index, tmp_path):
+    """Inputs of glTF campaign seed 1 that read with a node translation near 1e308: forward kinematics
+    overflowed to inf.  Now refused: node transforms beyond ``stride.io.bvh.MAX_ABS_VALUE``."""
+    suffix, data = fuzzing.mutate_gltf(fuzzing.gltf_seeds(), fuzzing.input_rng(1, index, "gltf"))
+    assert fuzzing.check_gltf(data, tmp_path / f"case{suffix}") == "rejected"
+
+
 def test_bvh_seeds_are_valid(tmp_path):
     for k, data in enumerate(fuzzing.bvh_seeds()):
         assert fuzzing.check_bvh(data, tmp_path / f"seed{k}.bvh") == "accepted"

@@ -45,7 +45,7 @@ import numpy as np
 
 from stride.geometry import quat_multiply, quat_to_matrix
 from stride.io.atomic import atomic_write
-from stride.io.bvh import BVHError, Motion, read_input_bytes
+from stride.io.bvh import MAX_ABS_VALUE, BVHError, Motion, read_input_bytes
 from stride.io.world import chain_world, motion_fields_from_world, orthonormal, plausible_unit, trs_matrices
 
 _FLOAT, _USHORT, _UBYTE, _UINT = 5126, 5123, 5121, 5125
@@ -690,6 +690,9 @@ def _evaluate(doc: _Document, order: list[int], parents: list[int], tracks: list
     world = chain_world(local, parents)
     if not np.isfinite(world).all():
         raise doc.fail("NaN or infinite node transforms after evaluating the animation (a zero quaternion?)")
+    if np.abs(world).max() > MAX_ABS_VALUE:
+        raise doc.fail(f"node transforms of magnitude {np.abs(world).max():.3g}: expected magnitudes up to "
+                       f"{MAX_ABS_VALUE:g} (metres, scales)")
     return world
 
 
