@@ -2,12 +2,15 @@
 
     python scripts/fuzz_campaign.py --target bvh --inputs 1000000 --seed 1 --crash-dir fuzz-crashes/bvh
     python scripts/fuzz_campaign.py --target vmc --inputs 1000000 --seed 1 --crash-dir fuzz-crashes/vmc
+    python scripts/fuzz_campaign.py --target gltf --inputs 15000 --seed 1 --crash-dir fuzz-crashes/gltf
 
 The mutators and properties are those of the bounded test in the suite (``tests/fuzzing.py``,
 ``tests/test_fuzz.py``):
 
 * ``bvh``: a mutated small BVH file through ``read_bvh`` + ``global_positions``; the only
   allowed exception is ``BVHError`` naming the file, an accepted file must give finite positions;
+* ``gltf``: a mutated ``.glb`` (bytes) or ``.gltf`` (fields) through ``read_gltf`` +
+  ``global_positions``; as ``bvh``, with ``GLTFError`` (a ``BVHError``);
 * ``vmc``: a mutated VMC packet (after 0-1 clean frames) through ``VMCRelay.handle_packet`` on
   an injected clock, no network; nothing may reach the relay's safety net (``errors``), no
   non-finite root may be forwarded.
@@ -49,11 +52,13 @@ _state: dict = {}
 
 
 def _init(target: str, tmp_dir: str | None) -> None:
-    """Per process: the seeds (BVH) or the relay harness (VMC), a scratch file."""
+    """Per process: the seeds (BVH) or the relay harness (VMC), a scratch file (or folder: glTF)."""
     _state["target"] = target
     if target == "bvh":
         _state["seeds"] = fuzzing.bvh_seeds()
         _state["path"] = Path(tempfile.mkdtemp(prefix="stride-fuzz-", dir=tmp_dir)) / "input.bvh"
+    elif target == "gltf":
+        _state["path"] = Path(tempfile.mkdtemp(prefix="stride-fuzz-", dir=tmp_dir))
     else:
         _state["harness"] = fuzzing.VMCHarness()
 
@@ -83,6 +88,8 @@ def _block(args: tuple[int, int, int]) -> dict:
     if _state["target"] == "bvh":
         counts = fuzzing.run_bvh(seed, start, count, _state["path"], _state["seeds"], timeout=HANG_S,
                                  on_failure=on_failure)
+    elif _state["target"] == "gltf":
+        counts = fuzzing.run_gltf(seed, start, count, _state["path"], timeout=HANG_S, on_failure=on_failure)
     else:
         h = _state["harness"]
         h.forwarded = 0
@@ -108,7 +115,7 @@ def _duration(s: float) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--target", choices=("bvh", "vmc"), required=True)
+    ap.add_argument("--target", choices=("bvh", "gltf", "vmc"), required=True)
     ap.add_argument("--inputs", type=int, default=1_000_000, help="number of inputs (default 1,000,000)")
     ap.add_argument("--start", type=int, default=0, help="index of the first input (default 0)")
     ap.add_argument("--seed", type=int, default=1, help="campaign seed (the test suite uses 0)")
