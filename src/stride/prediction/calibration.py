@@ -206,7 +206,7 @@ def register_cli(sub) -> None:
     from stride import skeleton as sk
 
     p = sub.add_parser("calibrate", help="fit one speed factor for a rig or suit from walks of known travel")
-    p.add_argument("inputs", nargs="+", help="straight walks (BVH, FBX or glTF), each travelling 1 m or more")
+    p.add_argument("inputs", nargs="+", help="straight walks (BVH, FBX or glTF) of 3 m or more (1 m at the least)")
     p.add_argument("--distance", type=float, nargs="+", metavar="METRES",
                    help="per input, the distance walked from start to end, measured in the room (default: "
                         "the files' own root, when they have a real one)")
