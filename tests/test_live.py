@@ -517,3 +517,17 @@ def test_cli_has_relay_and_replay():
     assert a.delay == 8 and a.listen == live.DEFAULT_LISTEN and a.forward == "127.0.0.1:1234"
     b = p.parse_args(["replay", "clip.bvh", "--rate", "60", "--strip-root", "--loop"])
     assert b.rate == 60 and b.strip_root and b.loop and b.to == live.DEFAULT_LISTEN
+
+
+def test_replayer_reads_any_motion_file(tmp_path):
+    """`stride replay take.glb` (or .fbx): the replayer reads what `stride.io.read_motion` reads; the
+    walk written as glTF sends the same canonical frames as the BVH, to float32's precision."""
+    from stride.features import load_clip
+    from stride.io import read_bvh
+    from stride.io.gltf import write_glb
+
+    clip = load_clip(read_bvh(WALK), fps=None)
+    glb = write_glb(read_bvh(WALK), tmp_path / "walk.glb", scale_cm=clip.scale_cm, up=clip.up)
+    a, b = live.VMCReplayer(WALK).canonical_frames(), live.VMCReplayer(glb).canonical_frames()
+    assert a[0].shape == b[0].shape
+    assert np.abs(a[0] - b[0]).max() < 0.01  # cm

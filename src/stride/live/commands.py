@@ -73,8 +73,8 @@ def run_relay(args) -> int:
 
 
 def _add_replay(sub) -> None:
-    r = sub.add_parser("replay", help="send a BVH clip as a live VMC stream")
-    r.add_argument("clip", help="BVH file")
+    r = sub.add_parser("replay", help="send a motion file (BVH, FBX, glTF) as a live VMC stream")
+    r.add_argument("clip", help="motion file (BVH, FBX or glTF)")
     r.add_argument("--to", default=DEFAULT_LISTEN, help=f"HOST:PORT to send to (default {DEFAULT_LISTEN})")
     r.add_argument("--rate", type=float, default=100.0, help="frames per second (default 100)")
     r.add_argument("--strip-root", action="store_true", help="send the root position as zeros (pose only)")

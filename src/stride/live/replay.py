@@ -38,7 +38,8 @@ class VMCReplayer:
     the canonical spine points come out identical.
 
     Args:
-        clip: a BVH path or :class:`~stride.io.Motion`.
+        clip: a motion file's path (BVH, FBX, glTF: :func:`stride.io.read_motion`) or a
+            :class:`~stride.io.Motion`.
         to: destination ``"host:port"``.
         rate: frames per second sent (the clip is resampled to it).
         strip_root: send the root position as zeros (what a pose-only suit sends).
@@ -48,9 +49,9 @@ class VMCReplayer:
     def __init__(self, clip, to=DEFAULT_LISTEN, rate: float = 100.0, strip_root: bool = False, loop: bool = False,
                  *, mapping=None, units: str | None = None, up: str | None = None):
         from stride.features import load_clip
-        from stride.io import Motion, read_bvh
+        from stride.io import Motion, read_motion
 
-        motion = clip if isinstance(clip, Motion) else read_bvh(clip)
+        motion = clip if isinstance(clip, Motion) else read_motion(clip)
         if not (math.isfinite(rate) and rate > 0):
             raise ValueError(f"--rate must be positive, got {rate}")
         self.rate = float(rate)
