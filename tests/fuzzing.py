@@ -358,24 +358,30 @@ def _write(path: Path, data: bytes) -> None:
         os.close(fd)
 
 
-def check_bvh(data: bytes, path: Path) -> str:
-    """Write ``data`` to ``path``, read it and run forward kinematics.
+def check_file(data: bytes, path: Path, read) -> str:
+    """Write ``data`` to ``path``, read it with ``read`` (``read_bvh``, ``read_gltf``) and run forward
+    kinematics.
 
-    Returns ``"accepted"`` or ``"rejected"`` (a BVHError naming the file); raises
+    Returns ``"accepted"`` or ``"rejected"`` (a BVHError, or a subclass, naming the file); raises
     :class:`FuzzFailure` for a broken property and lets any other exception through.
     """
     _write(path, data)
     try:
-        motion = read_bvh(path)
+        motion = read(path)
         pos = motion.global_positions(include_end_sites=True)
     except BVHError as e:
         if not str(e).startswith(str(path)):
-            raise FuzzFailure("BVHError message does not name the file", str(e)) from e
+            raise FuzzFailure(f"{type(e).__name__} message does not name the file", str(e)) from e
         return "rejected"
     if not np.isfinite(pos).all():
-        raise FuzzFailure("read_bvh accepted the file but forward kinematics gives non-finite positions",
+        raise FuzzFailure(f"{read.__name__} accepted the file but forward kinematics gives non-finite positions",
                           f"{motion.n_frames} frames, {motion.n_joints} joints")
     return "accepted"
+
+
+def check_bvh(data: bytes, path: Path) -> str:
+    """:func:`check_file` with ``read_bvh``."""
+    return check_file(data, path, read_bvh)
 
 
 # ----------------------------------------------------------------------------------------
@@ -443,22 +449,10 @@ def mutate_gltf(seeds: list[tuple[str, bytes]], rng) -> tuple[str, bytes]:
 
 
 def check_gltf(data: bytes, path: Path) -> str:
-    """Write ``data`` to ``path``, read it with ``read_gltf`` and run forward kinematics: as
-    :func:`check_bvh`, with :class:`~stride.io.gltf.GLTFError` (a BVHError) the expected refusal."""
+    """:func:`check_file` with ``read_gltf`` (its refusal, :class:`~stride.io.gltf.GLTFError`, is a BVHError)."""
     from stride.io.gltf import read_gltf
 
-    _write(path, data)
-    try:
-        motion = read_gltf(path)
-        pos = motion.global_positions(include_end_sites=True)
-    except BVHError as e:
-        if not str(e).startswith(str(path)):
-            raise FuzzFailure("GLTFError message does not name the file", str(e)) from e
-        return "rejected"
-    if not np.isfinite(pos).all():
-        raise FuzzFailure("read_gltf accepted the file but forward kinematics gives non-finite positions",
-                          f"{motion.n_frames} frames, {motion.n_joints} joints")
-    return "accepted"
+    return check_file(data, path, read_gltf)
 
 
 # ----------------------------------------------------------------------------------------
@@ -870,21 +864,18 @@ class VMCHarness:
             logging.disable(logging.NOTSET)
 
 
-def run_bvh(seed: int, start: int, count: int, path: Path, seeds: list[bytes] | None = None,
-            timeout: float | None = None, on_failure=None) -> dict[str, int]:
-    """Inputs ``start .. start + count - 1`` of BVH campaign ``seed``; returns outcome counts.
-
-    A failure (any exception but BVHError, a broken property, a timeout) calls
-    ``on_failure(index, data, exc)`` if given (then the run goes on), else propagates.
-    """
-    seeds = seeds or bvh_seeds()
+def _run_files(target: str, seed: int, start: int, count: int, make_input, timeout, on_failure) -> dict[str, int]:
+    """Inputs ``start .. start + count - 1`` of file campaign ``target``/``seed``: ``make_input(rng)``
+    gives ``(data, check)``, ``check(data)`` its outcome; returns outcome counts.  A failure (any
+    exception but BVHError, a broken property, a timeout) calls ``on_failure(index, data, exc)`` if
+    given (then the run goes on), else propagates."""
     counts = {"accepted": 0, "rejected": 0, "failures": 0}
     with np.errstate(all="ignore"):
         for i in range(start, start + count):
-            data = mutate_bvh(seeds, input_rng(seed, i, "bvh"))
+            data, check = make_input(input_rng(seed, i, target))
             try:
                 with time_limit(timeout):
-                    counts[check_bvh(data, path)] += 1
+                    counts[check(data)] += 1
             except (Exception, FuzzTimeout) as e:
                 if on_failure is None:
                     raise
@@ -893,23 +884,24 @@ def run_bvh(seed: int, start: int, count: int, path: Path, seeds: list[bytes] | 
     return counts
 
 
+def run_bvh(seed: int, start: int, count: int, path: Path, seeds: list[bytes] | None = None,
+            timeout: float | None = None, on_failure=None) -> dict[str, int]:
+    """Inputs ``start .. start + count - 1`` of BVH campaign ``seed`` (:func:`_run_files`)."""
+    seeds = seeds or bvh_seeds()
+    return _run_files("bvh", seed, start, count, lambda rng: (mutate_bvh(seeds, rng), lambda d: check_bvh(d, path)),
+                      timeout, on_failure)
+
+
 def run_gltf(seed: int, start: int, count: int, folder: Path, timeout: float | None = None,
              on_failure=None) -> dict[str, int]:
-    """Inputs ``start .. start + count - 1`` of glTF campaign ``seed`` (files in ``folder``); as
-    :func:`run_bvh`."""
+    """Inputs ``start .. start + count - 1`` of glTF campaign ``seed``, files in ``folder`` (:func:`_run_files`)."""
     seeds = gltf_seeds()
-    counts = {"accepted": 0, "rejected": 0, "failures": 0}
-    for i in range(start, start + count):
-        suffix, data = mutate_gltf(seeds, input_rng(seed, i, "gltf"))
-        try:
-            with time_limit(timeout):
-                counts[check_gltf(data, folder / f"fuzz{suffix}")] += 1
-        except (Exception, FuzzTimeout) as e:
-            if on_failure is None:
-                raise
-            counts["failures"] += 1
-            on_failure(i, data, e)
-    return counts
+
+    def make_input(rng):
+        suffix, data = mutate_gltf(seeds, rng)
+        return data, lambda d: check_gltf(d, folder / f"fuzz{suffix}")
+
+    return _run_files("gltf", seed, start, count, make_input, timeout, on_failure)
 
 
 def run_vmc(harness: VMCHarness, seed: int, start: int, count: int, timeout: float | None = None,
