@@ -89,7 +89,8 @@ def test_refuses_to_overwrite_its_input(walk, tmp_path):
         write_glb(walk, walk.path)
 
 
-def test_khronos_validator_finds_no_error_or_warning(walk, tmp_path):
+def _khronos_issues(path) -> dict:
+    """The Khronos glTF validator's ``issues`` for ``path`` (skips without the validator; fails on CI)."""
     node = shutil.which("node")
     if node is None or not (VALIDATOR_MODULES / "gltf-validator").is_dir():
         message = (f"the Khronos glTF validator is not installed (node and {VALIDATOR_MODULES}/gltf-validator; "
@@ -97,12 +98,27 @@ def test_khronos_validator_finds_no_error_or_warning(walk, tmp_path):
         if _on_ci():
             pytest.fail(message)
         pytest.skip(message)
-    path = write_glb(walk, tmp_path / "walk.glb")
     env = {**os.environ, "NODE_PATH": str(VALIDATOR_MODULES)}
     out = subprocess.run([node, str(ROOT / "tests" / "gltf_validate.js"), str(path)], capture_output=True, text=True,
                          env=env, timeout=120)
     assert out.returncode == 0, out.stderr
-    issues = json.loads(out.stdout)["issues"]
+    return json.loads(out.stdout)["issues"]
+
+
+def test_khronos_validator_finds_no_error_or_warning(walk, tmp_path):
+    issues = _khronos_issues(write_glb(walk, tmp_path / "walk.glb"))
     assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"][:10]
     # what remains is information only: the End Site nodes are empty leaves
     assert {m["code"] for m in issues["messages"]} <= {"NODE_EMPTY"}
+
+
+def test_khronos_validator_on_a_users_gltf_written_back(walk, tmp_path):
+    """`stride predict take.glb --formats glb --clean-feet` writes a valid file: the samplers it
+    replaced are left unused (information only)."""
+    from stride.prediction.core import predict_file
+
+    src = write_glb(walk, tmp_path / "walk.glb")
+    (written,) = predict_file(src, tmp_path / "out", ("glb",), method="lowest-joint", clean_feet=True)
+    issues = _khronos_issues(written)
+    assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"][:10]
+    assert {m["code"] for m in issues["messages"]} <= {"NODE_EMPTY", "UNUSED_OBJECT"}

@@ -315,3 +315,59 @@ def test_sizes_beyond_what_a_take_needs_are_refused(tmp_path):
     gltf.save_binary(str(tmp_path / "long.vrma"))
     with pytest.raises(GLTFError, match="more than stride reads at once"):
         read_gltf(tmp_path / "long.vrma")
+
+
+def _in_a_scaled_armature(glb, out):
+    """``glb`` with its skeleton under a new top node, scaled 0.5 and turned 90° about Y, as
+    exporters put an armature (the skeleton keeps its own transforms)."""
+    import pygltflib as pg
+
+    gltf = pg.GLTF2().load(str(glb))
+    root = gltf.scenes[0].nodes[0]
+    gltf.nodes.append(pg.Node(name="Armature", children=[root], scale=[0.5, 0.5, 0.5], rotation=_quat(1, 90.0)))
+    gltf.scenes[0].nodes[0] = len(gltf.nodes) - 1
+    gltf.save_binary(str(out))
+    return out
+
+
+@pytest.mark.parametrize("armature", [False, True])
+def test_predict_writes_the_root_back_into_the_users_gltf(walk_glb, tmp_path, armature):
+    """`stride predict take.glb --formats glb` writes the user's own file with its root replaced: read
+    back, its pelvis is the prediction's (to 0.01 cm, also under a scaled, turned armature node), every
+    other joint's local rotation is the file's own, and the mesh, skin and material are kept."""
+    import pygltflib as pg
+
+    from stride.prediction.core import apply_to_motion, predict, predict_file
+
+    src = _in_a_scaled_armature(walk_glb, tmp_path / "armature.glb") if armature else walk_glb
+    out = tmp_path / "out"
+    before = read_gltf(src)
+    want = apply_to_motion(predict(before, method="lowest-joint"), before)  # at the file's own frames
+    (written,) = predict_file(src, out, ("glb",), method="lowest-joint")
+    back = read_gltf(written)
+    np.testing.assert_allclose(load_clip(back, fps=None).joints[:, 0], load_clip(want, fps=None).joints[:, 0],
+                               atol=0.01)
+    pelvis = load_clip(back, fps=None).joints[:, 0]
+    assert np.linalg.norm(pelvis[-1, [0, 2]] - pelvis[0, [0, 2]]) > 100.0  # it travels (cm)
+    moved = back.channels.index(next(c for c in back.channels if "Xposition" in c))
+    rot = [j for j in range(back.n_joints) if j != moved]
+    np.testing.assert_allclose(back.local_rotations[:, rot], before.local_rotations[:, rot], atol=1e-6)
+    a, b = pg.GLTF2().load(str(src)), pg.GLTF2().load(str(written))
+    assert (len(b.meshes), len(b.skins), len(b.materials), len(b.nodes)) == (len(a.meshes), len(a.skins),
+                                                                              len(a.materials), len(a.nodes))
+    assert b.nodes[-1].name == a.nodes[-1].name and b.skins[0].joints == a.skins[0].joints
+
+
+def test_clean_feet_are_written_back_into_the_users_gltf(walk_glb, tmp_path):
+    """With `--clean-feet` the leg joints change too; the file written back has them: its joints'
+    world positions are those of the cleaned motion (to 0.01 cm)."""
+    from stride.feet.cleanup import clean_feet
+    from stride.prediction.core import apply_to_motion, predict, predict_file
+
+    before = read_gltf(walk_glb)
+    want = clean_feet(apply_to_motion(predict(before, method="lowest-joint"), before))
+    (written,) = predict_file(walk_glb, tmp_path / "out", ("glb",), method="lowest-joint", clean_feet=True)
+    back = read_gltf(written)
+    assert np.abs(back.global_positions() - want.global_positions()).max() < 1e-4  # metres
+    assert np.abs(want.global_positions() - apply_to_motion(predict(before, method="lowest-joint"),
+                                                             before).global_positions()).max() > 1e-3

@@ -297,6 +297,7 @@ def read_fbx(path: str | os.PathLike) -> FBXMotion:
         raise FBXError(name, "non-finite node transforms after evaluating the animation")
     fields = motion_fields_from_world([names[j] for j in order], [pos_in.get(parents[j], -1) for j in order],
                                       world[:, order])
+    del fields["joint_nodes"]  # which ufbx node each joint is: FBX is not written back
     return FBXMotion(**fields, frame_time=1.0 / info["fps"], path=name, units=units, up_axis="y",
                      fbx_settings=settings)
 

@@ -34,6 +34,10 @@ URIs or buffer files beside it):
 * units and axes: glTF's metres and Y up (:attr:`GLTFMotion.units`, :attr:`GLTFMotion.up_axis`),
   metres believed only when they make the leg 42–170 cm (:meth:`GLTFMotion.units_for`);
 * errors: a :class:`GLTFError` whose message starts with the file's path, never a traceback.
+
+:func:`write_into_source` writes a :class:`GLTFMotion` with a new root (and, cleaned, new legs)
+back into a copy of the user's own file: everything else in it is kept (``stride predict
+take.glb --formats glb``).
 """
 from __future__ import annotations
 
@@ -129,18 +133,20 @@ class _Blob:
     def __init__(self, gltf, pg):
         self.gltf, self.pg, self.data = gltf, pg, bytearray()
 
-    def add(self, array: np.ndarray, kind: str, component: int, target: int | None = None,
-            minmax: bool = False) -> int:
-        pg = self.pg
-        raw = np.ascontiguousarray(array).tobytes()
+    def view(self, raw: bytes, target: int | None = None) -> int:
+        """Append ``raw`` (4-byte aligned) as a new bufferView of buffer 0; its index."""
         while len(self.data) % 4:
             self.data.append(0)
-        view = pg.BufferView(buffer=0, byteOffset=len(self.data), byteLength=len(raw), target=target)
+        self.gltf.bufferViews.append(self.pg.BufferView(buffer=0, byteOffset=len(self.data), byteLength=len(raw),
+                                                        target=target))
         self.data += raw
-        self.gltf.bufferViews.append(view)
+        return len(self.gltf.bufferViews) - 1
+
+    def add(self, array: np.ndarray, kind: str, component: int, target: int | None = None,
+            minmax: bool = False) -> int:
+        view = self.view(np.ascontiguousarray(array).tobytes(), target)
         count = int(array.shape[0])
-        acc = pg.Accessor(bufferView=len(self.gltf.bufferViews) - 1, componentType=component, count=count,
-                          type=kind)
+        acc = self.pg.Accessor(bufferView=view, componentType=component, count=count, type=kind)
         if minmax:
             flat = array.reshape(count, -1).astype(np.float64)
             acc.min = [float(v) for v in flat.min(axis=0)]
@@ -295,6 +301,8 @@ class GLTFMotion(Motion):
     ``ignored_channels``."""
     end_site_names: dict = field(default_factory=dict)
     """Joint index -> name of the glTF node its End Site came from."""
+    gltf_nodes: list = field(default_factory=list)
+    """The glTF node index of each joint (:func:`write_into_source` writes back there)."""
 
     def units_for(self, leg_file_units: float) -> str | None:
         """Metres when they make ``leg_file_units`` a human leg (42–170 cm), else ``None``: the
@@ -725,7 +733,26 @@ def read_gltf(path: str | os.PathLike) -> GLTFMotion:
         raise GLTFError(name, f"corrupt glTF: {type(e).__name__}: {e}") from None
 
 
-def _read_gltf(name: str) -> GLTFMotion:
+@dataclass
+class _Scene:
+    """A glTF file's skeleton and first animation as :func:`read_gltf` evaluates them: the nodes
+    ``order`` (glTF indices, parents first) with ``parents`` (positions in ``order``), the sample
+    ``times`` ``(F,)`` s and the nodes' ``world`` matrices ``(F, N, 4, 4)`` there (metres)."""
+
+    doc: _Document
+    order: list[int]
+    parents: list[int]
+    skin: int | None
+    tracks: list[tuple]
+    ignored: int
+    times: np.ndarray
+    rate: float
+    rate_from: str
+    world: np.ndarray
+
+
+def _scene(name: str) -> _Scene:
+    """Load and evaluate ``name`` (see :func:`read_gltf`)."""
     doc = _load(name)
     gltf = doc.gltf
     if not gltf.nodes:
@@ -738,17 +765,140 @@ def _read_gltf(name: str) -> GLTFMotion:
         raise doc.fail("the animation moves no node (only morph weights or extension targets): "
                        "stride needs a skeleton's motion")
     order, parents, skin = _skeleton(doc, targets)
-    pos = {j: k for k, j in enumerate(order)}
     tracks, ignored = _tracks(doc, anim, set(order))
     if not tracks:
         raise doc.fail("the animation moves none of the skin's joints or their ancestors")
     times, rate, rate_from = _frame_times(doc, tracks, len(order))
     world = _evaluate(doc, order, parents, tracks, times)
-    names = [gltf.nodes[j].name or f"node{j}" for j in order]
-    skin_joints = set(gltf.skins[skin].joints) & set(order) if skin is not None else set()
-    fields = motion_fields_from_world(names, parents, world, keep_joints={pos[j] for j in skin_joints})
+    return _Scene(doc, order, parents, skin, tracks, ignored, times, rate, rate_from, world)
+
+
+def _read_gltf(name: str) -> GLTFMotion:
+    sc = _scene(name)
+    gltf = sc.doc.gltf
+    pos = {j: k for k, j in enumerate(sc.order)}
+    names = [gltf.nodes[j].name or f"node{j}" for j in sc.order]
+    skin_joints = set(gltf.skins[sc.skin].joints) & set(sc.order) if sc.skin is not None else set()
+    fields = motion_fields_from_world(names, sc.parents, sc.world, keep_joints={pos[j] for j in skin_joints})
+    anim = gltf.animations[0]
     info = {"generator": getattr(gltf.asset, "generator", None), "animation": anim.name or 0,
-            "animations": len(gltf.animations), "skin": skin, "fps": rate,
-            "fps_from": rate_from, "start_s": float(times[0]),
-            "interpolations": sorted({t[4] for t in tracks}), "ignored_channels": ignored}
-    return GLTFMotion(**fields, frame_time=1.0 / rate, path=name, gltf_info=info)
+            "animations": len(gltf.animations), "skin": sc.skin, "fps": sc.rate,
+            "fps_from": sc.rate_from, "start_s": float(sc.times[0]),
+            "interpolations": sorted({t[4] for t in sc.tracks}), "ignored_channels": sc.ignored}
+    nodes = [sc.order[k] for k in fields.pop("joint_nodes")]
+    return GLTFMotion(**fields, frame_time=1.0 / sc.rate, path=name, gltf_info=info, gltf_nodes=nodes)
+
+
+# ===================================================================== writing back into the source
+_MIME = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".webp": "image/webp",
+         ".ktx2": "image/ktx2"}
+
+
+def write_into_source(motion: GLTFMotion, path: str | os.PathLike) -> Path:
+    """The glTF file ``motion`` was read from, written to ``path`` (binary ``.glb``) with the motion of
+    every joint whose channels ``motion`` changed (the predicted root; with ``--clean-feet`` also the
+    legs): meshes, skins, materials, textures and every other animation channel are the file's own.
+
+    The changed joints get LINEAR translation and rotation samplers at the times the file was read at
+    (``gltf_info["start_s"]`` + frame / fps), in place of their channels in the first animation; the
+    local transforms are taken through the parents' world transforms, so a scaled armature node
+    keeps its scale.  External buffers and images are packed into the one binary chunk.
+
+    Raises:
+        GLTFError: the source cannot be read again, or ``motion`` no longer matches it.
+    """
+    import pygltflib as pg
+
+    path = Path(path)
+    if Path(motion.path).resolve() == path.resolve():
+        raise FileExistsError(f"{path}: refusing to overwrite the file this motion was read from")
+    sc = _scene(motion.path)
+    changed = _changed_nodes(motion, read_gltf(motion.path), sc)
+    local = _new_local_transforms(motion, sc, changed)
+    gltf = sc.doc.gltf
+    blob = _Blob(gltf, pg)
+    _pack_buffers(sc.doc, blob)
+    times = blob.add(sc.times.astype(np.float32), "SCALAR", _FLOAT, minmax=True)
+    anim = gltf.animations[0]
+    for k, (t, q) in local.items():
+        for prop, values, kind in (("translation", t, "VEC3"), ("rotation", q, "VEC4")):
+            out = blob.add(values.astype(np.float32), kind, _FLOAT)
+            anim.samplers.append(pg.AnimationSampler(input=times, output=out, interpolation="LINEAR"))
+            anim.channels = [c for c in anim.channels if not (c.target and c.target.node == sc.order[k]
+                                                               and c.target.path == prop)]
+            anim.channels.append(pg.AnimationChannel(sampler=len(anim.samplers) - 1,
+                                                     target=pg.AnimationChannelTarget(node=sc.order[k], path=prop)))
+    gltf.buffers = [pg.Buffer(byteLength=len(blob.data))]
+    gltf.set_binary_blob(bytes(blob.data))
+    return atomic_write(path, lambda tmp: gltf.save_binary(str(tmp)))
+
+
+def _changed_nodes(motion: GLTFMotion, original: GLTFMotion, sc: _Scene) -> list[int]:
+    """Positions in ``sc.order`` of the joints whose channel values ``motion`` changed."""
+    if (motion.joint_names != original.joint_names or motion.channels != original.channels
+            or motion.channel_values.shape != original.channel_values.shape):
+        raise GLTFError(motion.path, "the motion no longer has the file's joints and frames: cannot write it back")
+    pos = {j: k for k, j in enumerate(sc.order)}
+    col = np.cumsum([0] + [len(c) for c in motion.channels])
+    diff = np.abs(motion.channel_values - original.channel_values) > 1e-9
+    return [pos[motion.gltf_nodes[j]] for j in range(motion.n_joints) if diff[:, col[j]:col[j + 1]].any()]
+
+
+def _new_local_transforms(motion: GLTFMotion, sc: _Scene, changed: list[int]) -> dict:
+    """Per changed node (position in ``sc.order``): its new local translation ``(F, 3)`` and rotation
+    ``(F, 4)`` (x, y, z, w; sign-continuous) under its parent's new world transform, its own world
+    scale kept; the other nodes follow their parents with their own local transforms."""
+    from stride.geometry import matrix_to_quat
+
+    joint_of = {n: j for j, n in enumerate(motion.gltf_nodes)}
+    g_pos, g_rot = motion.global_positions(), quat_to_matrix(motion.global_rotations())
+    world = sc.world.copy()
+    for k, p in enumerate(sc.parents):  # parents first
+        if k in changed:
+            j = joint_of[sc.order[k]]
+            scale = np.linalg.norm(sc.world[:, k, :3, :3], axis=-2)  # (F, 3) the node's world scale
+            world[:, k, :3, :3] = g_rot[:, j] * scale[:, None, :]
+            world[:, k, :3, 3] = g_pos[:, j]
+        elif p >= 0:
+            world[:, k] = world[:, p] @ np.linalg.solve(sc.world[:, p], sc.world[:, k])
+    out = {}
+    for k in changed:
+        p = sc.parents[k]
+        local = np.linalg.solve(world[:, p], world[:, k]) if p >= 0 else world[:, k]
+        q = matrix_to_quat(orthonormal(local[:, :3, :3]))
+        flip = np.cumsum(np.concatenate([[False], np.sum(q[1:] * q[:-1], axis=-1) < 0])) % 2 == 1
+        q[flip] *= -1.0
+        out[k] = (local[:, :3, 3], q)
+    return out
+
+
+def _pack_buffers(doc: _Document, blob: _Blob) -> None:
+    """Every buffer of ``doc`` into ``blob`` (4-byte aligned), the buffer views pointed at it, and
+    images given by a file or data URI moved into buffer views (the output may go elsewhere)."""
+    import base64
+    from urllib.parse import unquote
+
+    gltf = doc.gltf
+    start = []
+    for i in range(len(gltf.buffers)):
+        while len(blob.data) % 4:
+            blob.data.append(0)
+        start.append(len(blob.data))
+        blob.data += doc.buffer(i)
+    for view in gltf.bufferViews:
+        view.byteOffset, view.buffer = (view.byteOffset or 0) + start[view.buffer], 0
+    for image in gltf.images or []:
+        if image.uri is None:
+            continue
+        if image.uri.startswith("data:"):
+            head, _, body = image.uri.partition(",")
+            data, mime = base64.b64decode(body), head[5:].split(";")[0]
+        else:
+            file = Path(doc.name).parent / unquote(image.uri)
+            try:
+                data = file.read_bytes()
+            except OSError as e:
+                raise doc.fail(f"image {image.uri!r}: cannot read {file} ({e.strerror or e})") from None
+            mime = _MIME.get(file.suffix.lower(), "application/octet-stream")
+        image.bufferView = blob.view(data)
+        image.uri, image.mimeType = None, image.mimeType or mime

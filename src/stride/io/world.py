@@ -145,7 +145,7 @@ def motion_fields_from_world(names: list[str], parents: list[int], world: np.nda
         The Motion's ``joint_names``, ``parents``, ``offsets`` (the mean local translation, file
         units), ``channels``, ``channel_values`` ``(F, C)`` (file units and degrees) and
         ``end_sites``; plus ``end_site_names`` (joint index -> name of the node its End Site came
-        from).  Give ``frame_time`` and ``path`` to make the Motion (``cls(**fields, ...)``).
+        from) and ``joint_nodes`` (each joint's position among the nodes given).  Give ``frame_time`` and ``path`` to make the Motion (``cls(**fields, ...)``).
     """
     F, N = world.shape[:2]
     par = np.array(parents)
@@ -180,4 +180,4 @@ def motion_fields_from_world(names: list[str], parents: list[int], world: np.nda
             "offsets": np.array(offsets), "channels": channels,
             "channel_values": np.concatenate(cols, axis=1) if cols else np.zeros((F, 0)),
             "end_sites": {new[p]: local_t[:, e].mean(axis=0) for p, e in end_of.items()},
-            "end_site_names": {new[p]: names[e] for p, e in end_of.items()}}
+            "end_site_names": {new[p]: names[e] for p, e in end_of.items()}, "joint_nodes": joints}

@@ -559,9 +559,12 @@ def predict_file(path: Path, out: Path, formats: tuple[str, ...], model=None, st
                 result = plant(result, floor=load.get("floor", 0.0), mapping=load.get("mapping"),
                                units=load.get("units"), up=load.get("up"))
             if fmt == "glb":
-                from stride.io.gltf import write_glb
+                from stride.io.gltf import GLTFMotion, write_glb, write_into_source
 
-                write_glb(result, target, scale_cm=traj.clip.scale_cm, up=traj.clip.up)
+                if isinstance(result, GLTFMotion):  # the user's own glTF, its root (and feet) replaced
+                    write_into_source(result, target)
+                else:
+                    write_glb(result, target, scale_cm=traj.clip.scale_cm, up=traj.clip.up)
             else:
                 write_bvh(result, target)
         elif fmt == "png":
