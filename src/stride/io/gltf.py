@@ -774,7 +774,12 @@ def _scene(name: str) -> _Scene:
 
 
 def _read_gltf(name: str) -> GLTFMotion:
-    sc = _scene(name)
+    return _motion_of(_scene(name))
+
+
+def _motion_of(sc: _Scene) -> GLTFMotion:
+    """The :class:`GLTFMotion` of an evaluated scene (:func:`read_gltf`)."""
+    name = sc.doc.name
     gltf = sc.doc.gltf
     pos = {j: k for k, j in enumerate(sc.order)}
     names = [gltf.nodes[j].name or f"node{j}" for j in sc.order]
@@ -813,7 +818,7 @@ def write_into_source(motion: GLTFMotion, path: str | os.PathLike) -> Path:
     if Path(motion.path).resolve() == path.resolve():
         raise FileExistsError(f"{path}: refusing to overwrite the file this motion was read from")
     sc = _scene(motion.path)
-    changed = _changed_nodes(motion, read_gltf(motion.path), sc)
+    changed = _changed_nodes(motion, _motion_of(sc), sc)
     local = _new_local_transforms(motion, sc, changed)
     gltf = sc.doc.gltf
     blob = _Blob(gltf, pg)
