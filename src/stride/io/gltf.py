@@ -247,25 +247,11 @@ def write_glb(motion, path: str | os.PathLike, scale_cm: float = 1.0, up: str = 
 def read_glb_animation(path: str | os.PathLike) -> dict:
     """Node names, parents and the sampled animation of a ``.glb`` written by :func:`write_glb`,
     read back with pygltflib: ``{"names", "parents", "times", "translation" (F, N, 3),
-    "rotation" (F, N, 4)}`` (nodes without a channel keep their rest values); for tests."""
-    import pygltflib as pg
-
-    gltf = pg.GLTF2().load(str(path))
-    blob = gltf.binary_blob()
-
-    def data(i):
-        acc = gltf.accessors[i]
-        view = gltf.bufferViews[acc.bufferView]
-        width = {"SCALAR": 1, "VEC3": 3, "VEC4": 4, "MAT4": 16}[acc.type]
-        dtype = {_FLOAT: np.float32, _UBYTE: np.uint8, _USHORT: np.uint16, _UINT: np.uint32}[acc.componentType]
-        start = (view.byteOffset or 0) + (acc.byteOffset or 0)
-        return np.frombuffer(blob, dtype=dtype, count=acc.count * width, offset=start).reshape(acc.count, width)
-
-    N = len(gltf.nodes)
-    parents = [-1] * N
-    for i, n in enumerate(gltf.nodes):
-        for c in n.children or []:
-            parents[c] = i
+    "rotation" (F, N, 4)}`` (nodes without a channel keep their rest values), its accessors
+    decoded by the reader's :meth:`_Document.accessor`; for tests."""
+    doc = _load(os.fspath(path))
+    gltf, data = doc.gltf, doc.accessor
+    parents = _parents_of(doc)
     anim = gltf.animations[0]
     times = data(anim.samplers[0].input)[:, 0]
     F = len(times)
