@@ -50,7 +50,8 @@ import numpy as np
 from stride.geometry import quat_multiply, quat_to_matrix
 from stride.io.atomic import atomic_write
 from stride.io.bvh import MAX_ABS_VALUE, BVHError, Motion, read_input_bytes
-from stride.io.world import chain_world, motion_fields_from_world, orthonormal, plausible_unit, trs_matrices
+from stride.io.world import (chain_world, compose_world, motion_fields_from_world, orthonormal, plausible_unit,
+                             trs_matrices)
 
 _FLOAT, _USHORT, _UBYTE, _UINT = 5126, 5123, 5121, 5125
 _ARRAY, _ELEMENTS = 34962, 34963
@@ -81,20 +82,6 @@ def motion_tracks(motion, scale_cm: float = 1.0, up: str = "y") -> dict[str, np.
     return {"translation": t, "rotation": q,
             "end_sites": np.array([motion.end_sites[j] * m for j in ends]).reshape(-1, 3),
             "end_parents": np.array(ends, dtype=np.int64)}
-
-
-def _world(parents, t: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """``(J, 4, 4)`` world matrices of one frame of local translations and rotations."""
-    J = len(parents)
-    local = np.zeros((J, 4, 4))
-    local[:, :3, :3] = quat_to_matrix(q)
-    local[:, :3, 3] = t
-    local[:, 3, 3] = 1.0
-    world = local.copy()
-    for j, p in enumerate(parents):
-        if p >= 0:
-            world[j] = world[p] @ local[j]
-    return world
 
 
 def _bone_mesh(world: np.ndarray, parents, ends: np.ndarray, end_parents: np.ndarray):
@@ -180,7 +167,7 @@ def build_gltf(motion, scale_cm: float = 1.0, up: str = "y", name: str = "stride
     for e, p in enumerate(end_parents):
         gltf.nodes.append(pg.Node(name=f"{motion.joint_names[p]}_end", translation=[float(v) for v in ends[e]]))
     # skin and stick-figure mesh in the first frame's pose
-    world = _world(parents, t[0], q[0])
+    world = compose_world(np.concatenate([t[:1], q[:1], np.ones_like(t[:1])], axis=-1), parents)[0]
     inverse_bind = np.linalg.inv(world).transpose(0, 2, 1).astype(np.float32)  # column-major
     ibm = blob.add(inverse_bind.reshape(J, 16), "MAT4", _FLOAT)
     gltf.skins.append(pg.Skin(name=f"{name}_skeleton", joints=list(range(J)), skeleton=0, inverseBindMatrices=ibm))
