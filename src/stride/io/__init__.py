@@ -15,7 +15,9 @@ from pathlib import Path
 from stride.io.bvh import *  # noqa: F401,F403  (Motion, read_bvh, write_bvh, BVHError, ...)
 from stride.io.bvh import Motion, read_bvh
 
-MOTION_SUFFIXES = (".bvh", ".fbx", ".glb", ".gltf", ".vrma")
+GLTF_SUFFIXES = (".glb", ".gltf", ".vrma")
+"""File suffixes :func:`read_motion` reads as glTF 2.0 (case-insensitive)."""
+MOTION_SUFFIXES = (".bvh", ".fbx", *GLTF_SUFFIXES)
 """File suffixes :func:`read_motion` reads (case-insensitive)."""
 
 
@@ -29,7 +31,7 @@ def read_motion(path: str | os.PathLike) -> Motion:
         from stride.io.fbx import read_fbx
 
         return read_fbx(path)
-    if suffix in (".glb", ".gltf", ".vrma"):
+    if suffix in GLTF_SUFFIXES:
         from stride.io.gltf import read_gltf
 
         return read_gltf(path)
