@@ -825,20 +825,22 @@ def _changed_nodes(motion: GLTFMotion, original: GLTFMotion, sc: _Scene) -> list
 def _new_local_transforms(motion: GLTFMotion, sc: _Scene, changed: list[int]) -> dict:
     """Per changed node (position in ``sc.order``): its new local translation ``(F, 3)`` and rotation
     ``(F, 4)`` (x, y, z, w; sign-continuous) under its parent's new world transform, its own world
-    scale kept; the other nodes follow their parents with their own local transforms."""
+    scale kept; the nodes below a changed one follow it with their own local transforms."""
     from stride.geometry import matrix_to_quat
 
     joint_of = {n: j for j, n in enumerate(motion.gltf_nodes)}
     g_pos, g_rot = motion.global_positions(), quat_to_matrix(motion.global_rotations())
-    world = sc.world.copy()
+    world, moved = sc.world.copy(), set()
     for k, p in enumerate(sc.parents):  # parents first
         if k in changed:
             j = joint_of[sc.order[k]]
             scale = np.linalg.norm(sc.world[:, k, :3, :3], axis=-2)  # (F, 3) the node's world scale
             world[:, k, :3, :3] = g_rot[:, j] * scale[:, None, :]
             world[:, k, :3, 3] = g_pos[:, j]
-        elif p >= 0:
+            moved.add(k)
+        elif p in moved:
             world[:, k] = world[:, p] @ np.linalg.solve(sc.world[:, p], sc.world[:, k])
+            moved.add(k)
     out = {}
     for k in changed:
         p = sc.parents[k]
