@@ -106,7 +106,8 @@ def calibration_clip(path, distance_m: float | None = None, **predict_kw) -> Cal
     if distance_m is None:
         ref = displacement(reference)
         ref_path = float(path_length(reference)[-1])
-        travel, straight = float(np.linalg.norm(ref)), float(np.linalg.norm(ref)) / max(ref_path, 1e-9)
+        travel = float(np.linalg.norm(ref))
+        straight = travel / max(ref_path, 1e-9)
     else:
         ref, ref_path = np.asarray(float(distance_m) * 100.0), None
         travel = float(ref)
