@@ -392,6 +392,48 @@ def test_onnx_export_matches_pytorch(tiny_run, tmp_path):
     assert meta["arch"] == "unet" and meta["window"] == config["window"]
 
 
+def test_an_onnx_export_starts_a_fine_tune(tmp_path):
+    """The shipped ONNX export gives the checkpoint it was exported from: same arch, config and
+    tensors, so `stride train --init NET.onnx` starts from any committed network."""
+    from stride.nn.model import checkpoint_from_onnx
+
+    pt = load_checkpoint("unet-sources")
+    onnx_ckpt = load_checkpoint(MODELS_DIR / "unet-sources.onnx")
+    assert onnx_ckpt["arch"] == pt["arch"] == "unet" and onnx_ckpt["config"] == pt["config"]
+    assert set(onnx_ckpt["state_dict"]) == set(pt["state_dict"])
+    for name, value in pt["state_dict"].items():
+        torch.testing.assert_close(onnx_ckpt["state_dict"][name], value, rtol=0, atol=0)
+    net = Network("unet", {"width": 16, "out": 5, "contacts": True})
+    load_matching(net, MODELS_DIR / "unet-sources.onnx")
+    x = real_windows(4)
+    reference, _ = load_network("unet-sources")
+    np.testing.assert_array_equal(net.eval()(torch.from_numpy(x)).detach().numpy(),
+                                  reference(torch.from_numpy(x)).detach().numpy())
+    import onnx
+
+    bare = onnx.load(str(MODELS_DIR / "unet-sources.onnx"))
+    del bare.metadata_props[:]
+    onnx.save(bare, str(tmp_path / "bare.onnx"))
+    with pytest.raises(ValueError, match="bare.onnx: not a `stride export` file"):
+        checkpoint_from_onnx(tmp_path / "bare.onnx")
+
+
+def test_a_fine_tune_takes_the_network_of_its_init(cache, tmp_path, capsys):
+    """`stride train --init unet-sources.onnx` with no architecture flags trains the same network
+    (width 16, the contact head); a flag given is kept, and a mismatch is named."""
+    from stride.cli import main
+
+    out = tmp_path / "ft"
+    argv = ["train", "--cache", str(cache), "--out", str(out), "--init", str(MODELS_DIR / "unet-sources.onnx"),
+            "--epochs", "1", "--windows-per-epoch", "32", "--batch-size", "16", "--val-windows", "32", "--no-progress"]
+    assert main(argv) == 0
+    net, config = load_network(out / "last.pt")
+    assert (net.arch, config["width"], config["contacts"], config["out"]) == ("unet", 16, True, 5)
+    assert config["train"]["init"].endswith("unet-sources.onnx")
+    assert main([*argv[:4], str(tmp_path / "w8"), *argv[5:], "--width", "8"]) == 2  # a flag given is kept
+    assert "net.down.0.conv1.weight has shape (16, 57, 5), the new network needs (8, 57, 5)" in capsys.readouterr().err
+
+
 def test_load_network_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="unet, cnn, unet-rwi"):
         load_network("no-such-model")

@@ -29,6 +29,9 @@ DROP_JOINTS = {
                    sk.RIGHT_ELBOW, sk.RIGHT_WRIST),
 }
 """Input subsets that hide the joints rigs disagree on most; ``upper-body`` keeps legs and head."""
+INIT_FOLLOWS = ("arch", "width", "kernel", "window", "target", "vertical", "contacts", "drop_joints")
+"""The options that make the network and what it predicts: on the command line, with ``--init``, each
+one not given is the checkpoint's (:func:`init_options`), so a fine-tune needs no architecture flags."""
 CONTACT_WEIGHT = 0.2  # contact BCE against the normalised displacement MSE (contacts=True)
 CHECKPOINT_EVERY_S = 300.0
 
@@ -233,8 +236,26 @@ def _arg_type(f: dataclasses.Field):
     return int  # windows_per_epoch, restart_optimizer_every
 
 
+def init_options(arch: str, config: dict) -> dict:
+    """The :data:`INIT_FOLLOWS` options of a checkpoint's ``arch`` and ``config`` (its ``"config"``
+    entry): ``{"arch": "unet", "width": 16, ..., "drop_joints": None}``; ``width`` only for a u-net."""
+    options = {"arch": arch, **{k: config[k] for k in ("kernel", "window", "target", "vertical")},
+               "contacts": bool(config.get("contacts", False)), "drop_joints": None}
+    if "width" in config:
+        options["width"] = config["width"]
+    dropped = config.get("drop_joints")
+    if dropped:
+        names = [k for k, v in DROP_JOINTS.items() if list(v) == list(dropped)]
+        if not names:
+            raise ValueError(f"the checkpoint hides the joints {dropped}, which no --drop-joints choice "
+                             f"({', '.join(DROP_JOINTS)}) hides")
+        options["drop_joints"] = names[0]
+    return options
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """``--cache``, ``--out`` and one option per :class:`TrainConfig` field (defaults from the fields)."""
+    """``--cache``, ``--out`` and one option per :class:`TrainConfig` field (defaults from the fields;
+    the :data:`INIT_FOLLOWS` options default to ``None``: the field's default, or ``--init``'s)."""
     p.add_argument("--cache", required=True, help="cache folder made by `stride prepare`")
     p.add_argument("--out", required=True, help="run folder (checkpoints, history, loss plot); resumes if it holds last.pt")
     for f in dataclasses.fields(TrainConfig):
@@ -242,7 +263,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         if not meta.get("cli", True):
             continue
         help = meta.get("flag_help", meta["help"]).replace("%", "%%")
-        if meta.get("negatable"):  # --mirror / --no-mirror
+        if f.name in INIT_FOLLOWS:
+            _add_init_follower(p, f, help)
+        elif meta.get("negatable"):  # --mirror / --no-mirror
             p.add_argument(_flag(f), action=argparse.BooleanOptionalAction, default=f.default,
                            help=f"{help} (default {'on' if f.default else 'off'})")
         elif f.default is True:  # --no-resume, --no-progress
@@ -256,13 +279,28 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                            metavar=meta.get("metavar"), help=help + shown)
 
 
-def config_from_args(args: argparse.Namespace) -> TrainConfig:
-    """The :class:`TrainConfig` of parsed :func:`add_arguments` options (minutes become seconds)."""
+def _add_init_follower(p: argparse.ArgumentParser, f: dataclasses.Field, help: str) -> None:
+    """An :data:`INIT_FOLLOWS` option: ``None`` when not given (see :func:`config_from_args`)."""
+    shown = "off" if f.default in (False, None) else f.default
+    help = f"{help} (default {shown}, or the --init checkpoint's)"
+    if f.default is False:  # --contacts
+        p.add_argument(_flag(f), dest=f.name, action="store_true", default=None, help=help)
+    else:
+        p.add_argument(_flag(f), dest=f.name, type=_arg_type(f), default=None, choices=f.metadata.get("choices"),
+                       metavar=f.metadata.get("metavar"), help=help)
+
+
+def config_from_args(args: argparse.Namespace, init: dict | None = None) -> TrainConfig:
+    """The :class:`TrainConfig` of parsed :func:`add_arguments` options (minutes become seconds);
+    an :data:`INIT_FOLLOWS` option not given is ``init``'s (:func:`init_options` of ``--init``'s
+    checkpoint), else the field's default."""
     values = {}
     for f in dataclasses.fields(TrainConfig):
         if not f.metadata.get("cli", True):
             continue
         v = getattr(args, _dest(f))
+        if f.name in INIT_FOLLOWS and v is None:
+            v = (init or {}).get(f.name, f.default)
         values[f.name] = 60.0 * v if f.metadata.get("minutes") and v is not None else v
     try:
         return TrainConfig(**values)

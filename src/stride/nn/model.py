@@ -262,8 +262,37 @@ def load_checkpoint(path_or_name: str | os.PathLike, map_location="cpu") -> dict
     """The raw checkpoint dict (see the module docstring) of a file or shipped model name."""
     path = resolve_model_path(path_or_name)
     if path.suffix == ".onnx":
-        raise ValueError(f"{path}: an ONNX export; PyTorch needs the checkpoint (.pt) it was exported from")
+        return checkpoint_from_onnx(path)
     return torch.load(path, map_location=map_location, weights_only=True)
+
+
+def checkpoint_from_onnx(path: str | os.PathLike) -> dict:
+    """The checkpoint dict (``arch``, ``config``, ``state_dict``; no history) of a ``stride export``
+    file, so that an ONNX network can start a fine-tune (``stride train --init NET.onnx``).
+
+    The export keeps every weight and normalisation buffer as an initializer under its PyTorch
+    name, and the config in the metadata (``stride_config``).  Raises ValueError naming the file
+    when it is not a stride export (no config, or a weight the config's network lacks).
+    """
+    import json
+
+    import onnx
+    from onnx import numpy_helper
+
+    model = onnx.load(str(path))
+    meta = {p.key: p.value for p in model.metadata_props}
+    if "stride_config" not in meta:
+        raise ValueError(f"{path}: not a `stride export` file (no stride_config in its metadata)")
+    config = json.loads(meta["stride_config"])
+    arch = config.pop("arch", "unet")
+    wanted = Network(arch, config).state_dict()
+    weights = {i.name: torch.from_numpy(numpy_helper.to_array(i).copy()) for i in model.graph.initializer
+               if i.name in wanted}
+    missing = sorted(set(wanted) - set(weights))
+    if missing:
+        raise ValueError(f"{path}: the export lacks the weights {missing[:3]} of its {arch} network; "
+                         "export it again with `stride export CHECKPOINT`")
+    return {"arch": arch, "config": config, "state_dict": weights, "epoch": 0, "history": []}
 
 
 def load_network(path_or_name: str | os.PathLike, device: str | torch.device = "cpu") -> tuple[Network, dict]:

@@ -60,9 +60,9 @@ from stride.io.atomic import atomic_write
 from stride.nn.dataset import Cache
 from stride.skeleton import BONES_OF_JOINTS, JOINTS_OF_BONES
 from stride.features import N_FEATURES, heading_frame_windows, window_batch
-from stride.nn.model import ARCH_ARGS, N_CONTACTS, Network, load_matching, save_checkpoint
+from stride.nn.model import ARCH_ARGS, N_CONTACTS, Network, load_checkpoint, load_matching, save_checkpoint
 from stride.nn.config import (CHECKPOINT_EVERY_S, DESCRIPTION, DROP_JOINTS, TrainConfig, add_arguments,  # noqa: F401
-                              config_from_args)
+                              config_from_args, init_options)
 
 RIG_RANGES = {"hips": (0.75, 1.5), "shoulders": (0.8, 1.9), "head": (0.8, 2.2)}
 """Synthetic-rig factors (``rig`` = 1): log-uniform per window.  What the rigs we know differ in,
@@ -728,7 +728,11 @@ def train(cache_dir, out_dir, config: TrainConfig | None = None, *, clock: Calla
 
 def run_from_args(args: argparse.Namespace) -> int:
     """``stride train`` / ``python -m stride.nn.train``: train with the parsed options."""
-    path = train(args.cache, args.out, config_from_args(args))
+    init = None
+    if args.init:
+        ckpt = load_checkpoint(args.init)
+        init = init_options(ckpt["arch"], ckpt["config"])
+    path = train(args.cache, args.out, config_from_args(args, init))
     if int(os.environ.get("RANK", "0")) == 0:
         print(f"best checkpoint: {path}")
     return 0
