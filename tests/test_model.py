@@ -9,6 +9,7 @@ import hashlib
 import itertools
 import importlib.util
 import json
+import math
 import os
 import subprocess
 import sys
@@ -258,6 +259,19 @@ def test_anneal_lowers_the_learning_rate_on_the_clock(cache, tmp_path):
     train(cache, tmp_path, epochs=1, time_limit_s=1000.0, anneal_s=2000.0, clock=lambda: 1e6, **FAST)
     lr = json.loads((tmp_path / "history.json").read_text())[-1]["lr"]
     assert lr == pytest.approx(1e-3 * (0.05 + 0.95 * 0.5), rel=0.01)
+
+
+def test_anneal_by_epochs_follows_the_windows_done(cache, tmp_path):
+    # 4 epochs of 4 batches, annealed over the last 2: the learning rate of each epoch's last batch
+    train(cache, tmp_path, epochs=4, anneal_epochs=2, **FAST)
+    lrs = [h["lr"] for h in json.loads((tmp_path / "history.json").read_text())]
+
+    def cosine(frac):
+        return 1e-3 * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * frac)))
+
+    assert lrs == pytest.approx([1e-3, 1e-3, cosine(0.375), cosine(0.875)], rel=1e-6)
+    with pytest.raises(ValueError, match=r"anneal_epochs must be None or at most epochs \(4\), got 5"):
+        train(cache, tmp_path / "x", epochs=4, anneal_epochs=5, **FAST)
 
 
 def test_resume_continues(cache, tiny_run, tmp_path):

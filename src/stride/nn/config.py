@@ -106,6 +106,8 @@ class TrainConfig:
                                          metavar="MINUTES", minutes=True)
     anneal_s: float | None = _option(None, "with --time-limit: cosine-anneal the learning rate to 5 % over the "
                                      "last MINUTES", flag="--anneal", metavar="MINUTES", minutes=True)
+    anneal_epochs: int | None = _option(None, "cosine-anneal the learning rate to 5 % over the last K of --epochs "
+                                        "(by the windows done, not the clock: a run of fixed length)", metavar="K")
     checkpoint_every_s: float = _option(CHECKPOINT_EVERY_S, "save last.pt this often (seconds) inside an epoch",
                                         cli=False)
     device: str = _option("auto", "auto (CUDA when available), cpu, cuda, cuda:N")
@@ -152,7 +154,8 @@ _INT_MIN = {"width": (1, "a positive integer"), "batch_size": (1, "a positive in
             "epochs": (1, "a positive integer"), "val_windows": (1, "a positive integer"),
             "seed": (0, "a non-negative integer"), "workers": (0, "a non-negative integer")}
 _OPTIONAL_INT_MIN = {"windows_per_epoch": (1, "None (every training window) or a positive integer"),
-                     "restart_optimizer_every": (0, "None or 0 (never) or a positive integer")}
+                     "restart_optimizer_every": (0, "None or 0 (never) or a positive integer"),
+                     "anneal_epochs": (1, "None (no annealing) or a positive integer")}
 _REAL_RANGE = {"lr": (0.0, False, "a positive number"), "weight_decay": (0.0, True, "a non-negative number"),
                "contact_weight": (0.0, True, "a non-negative number"),
                "yaw_deg": (0.0, True, "a non-negative number of degrees"),
@@ -200,6 +203,10 @@ def _validate(c: TrainConfig) -> None:
         v = getattr(c, name)
         if v is not None and (not is_real(v) or not v > 0):
             bad(name, expected)
+    if c.anneal_epochs is not None and c.anneal_epochs > c.epochs:
+        bad("anneal_epochs", f"None or at most epochs ({c.epochs})")
+    if c.anneal_epochs is not None and c.anneal_s is not None:
+        bad("anneal_epochs", "None with anneal_s (one schedule: by the clock or by the epochs)")
     if c.anneal_s is not None and c.time_limit_s is None:
         bad("anneal_s", "None without a time_limit_s (the annealing ends at the time limit)")
     if not isinstance(c.device, str) or not c.device:

@@ -152,27 +152,31 @@ def parse_source(spec: str | os.PathLike) -> tuple[str, Path]:
     if not p.exists():
         raise FileNotFoundError(f"{p}: no such file or folder")
     if not name:
-        base = p.parent if p.suffix.lower() == ".bvh" else p
+        base = p.parent if p.is_file() and not p.name.endswith(_ARCHIVES) else p
         name = next((base.name[:-len(x)] for x in _ARCHIVES if base.name.endswith(x)), base.name)
     return name, p
 
 
-def _bvh_files(sources: list[tuple[str, Path]], tmp: Path) -> list[tuple[str, Path]]:
-    """``(source name, file)`` of every ``.bvh`` in the sources (archives unpacked under ``tmp``)."""
+def _motion_files(sources: list[tuple[str, Path]], tmp: Path) -> list[tuple[str, Path]]:
+    """``(source name, file)`` of every motion file (:data:`stride.io.MOTION_SUFFIXES`) in the
+    sources; archives give their ``.bvh`` files, unpacked under ``tmp``."""
+    from stride.io import MOTION_SUFFIXES
+
     files: list[tuple[str, Path]] = []
     for k, (name, src) in enumerate(sources):
         if src.is_dir():
-            found = sorted(src.rglob("*.bvh"))
+            found = sorted(f for f in src.rglob("*") if f.suffix.lower() in MOTION_SUFFIXES and f.is_file())
         elif src.name.endswith(_ARCHIVES):
             dest = tmp / str(k)
             with tarfile.open(src) as tar:
                 members = [m for m in tar.getmembers() if m.name.endswith(".bvh") and m.isfile()]
                 tar.extractall(dest, members=members, filter="data")
             found = sorted(dest.rglob("*.bvh"))
-        elif src.suffix.lower() == ".bvh":
+        elif src.suffix.lower() in MOTION_SUFFIXES:
             found = [src]
         else:
-            raise FileNotFoundError(f"{src}: not a folder, a .bvh file or a .tar.xz/.tar.gz archive")
+            raise FileNotFoundError(f"{src}: not a folder, a motion file ({', '.join(MOTION_SUFFIXES)}) "
+                                    "or a .tar.xz/.tar.gz archive of .bvh files")
         files += [(name, f) for f in found]
     return files
 
@@ -187,9 +191,9 @@ def prepare(sources, out: str | os.PathLike, fps: float = DEFAULT_FPS, workers: 
     out.mkdir(parents=True, exist_ok=True)
     workers = workers or os.cpu_count() or 1
     with tempfile.TemporaryDirectory(dir=out) as tmp:
-        files = _bvh_files(sources, Path(tmp))
+        files = _motion_files(sources, Path(tmp))
         if not files:
-            raise FileNotFoundError(f"no .bvh files found in {', '.join(str(p) for _, p in sources)}")
+            raise FileNotFoundError(f"no motion files found in {', '.join(str(p) for _, p in sources)}")
         source_of = {str(f): name for name, f in files}
         results = {}
         failed = []
@@ -340,9 +344,10 @@ def split_clips(manifest: dict | str | os.PathLike, split: str) -> list[dict]:
 
 
 def register_cli(sub) -> None:
-    p = sub.add_parser("prepare", help="convert BVH clips (archive, folder, files) into a training cache")
+    p = sub.add_parser("prepare", help="convert clips (BVH, FBX, glTF; folders, archives) into a training cache")
     p.add_argument("sources", nargs="+", metavar="[NAME=]SOURCE",
-                   help=".tar.xz archive, folder of .bvh files, or .bvh files; several go into one cache, "
+                   help="motion files (.bvh, .fbx, .glb, .gltf, .vrma), folders of them, or a .tar.xz archive "
+                        "of .bvh files; several go into one cache, "
                         "each a named source (default: the folder's name) that `stride train --holdout` can leave out")
     p.add_argument("-o", "--out", required=True, help="cache folder to write")
     p.add_argument("--fps", type=float, default=DEFAULT_FPS, help="resample to this rate (default 100)")

@@ -545,12 +545,18 @@ def epoch_windows(run: Run, epoch: int) -> np.ndarray:
     return perm
 
 
-def anneal_lr(run: Run) -> None:
-    """With ``anneal_s`` and ``time_limit_s``: the cosine from ``lr`` to ``lr`` × ANNEAL_TO over the
-    last ``anneal_s`` seconds of the time limit, from the clock."""
+def anneal_lr(run: Run, epoch: int, progress: float) -> None:
+    """The cosine from ``lr`` to ``lr`` × ANNEAL_TO: over the last ``anneal_s`` seconds of the time
+    limit, from the clock, or over the last ``anneal_epochs`` epochs, from ``epoch`` and the share
+    ``progress`` of it done; nothing without either."""
     cfg = run.cfg
-    left = max(0.0, cfg.time_limit_s - (run.clock() - run.t_start))
-    frac = min(1.0, max(0.0, 1.0 - left / cfg.anneal_s))  # 0 before the anneal, 1 at the end
+    if cfg.anneal_epochs:
+        frac = (epoch + progress - (cfg.epochs - cfg.anneal_epochs)) / cfg.anneal_epochs
+    elif cfg.anneal_s and cfg.time_limit_s:
+        frac = 1.0 - max(0.0, cfg.time_limit_s - (run.clock() - run.t_start)) / cfg.anneal_s
+    else:
+        return
+    frac = min(1.0, max(0.0, frac))  # 0 before the anneal, 1 at the end
     for group in run.optimizer.param_groups:
         group["lr"] = cfg.lr * (ANNEAL_TO + (1 - ANNEAL_TO) * 0.5 * (1 + math.cos(math.pi * frac)))
 
@@ -575,8 +581,7 @@ def train_steps(run: Run, epoch: int, shard: np.ndarray, t_epoch: float) -> tupl
                disable=not (cfg.progress and run.is_main), dynamic_ncols=True, leave=False)
     step, stop = run.step - 1, False
     for step, x, y, c in batches(run, epoch, shard, run.step):
-        if cfg.anneal_s and cfg.time_limit_s:
-            anneal_lr(run)
+        anneal_lr(run, epoch, step / n_steps)
         mse, bce = losses(run.network, run.model(run.network.normalise_x(x)), y, c)
         loss = mse if bce is None else mse + cfg.contact_weight * bce
         run.optimizer.zero_grad(set_to_none=True)
