@@ -167,3 +167,28 @@ def test_planted_sliding_scores_a_motion_without_reference():
     drift = feet + np.arange(len(feet))[:, None, None] * np.array([1.0, 0.0, 0.0])  # the root 1 cm/frame off
     assert planted_sliding(drift, 100) > own + 0.6
     assert planted_sliding(feet[::2], 50) == pytest.approx(own, rel=0.1)  # per 1/100 s at any rate
+
+
+def test_prepare_reads_gltf_like_bvh(tmp_path):
+    """A folder with the walk as BVH and as stride's own .glb: the two clips' cached arrays agree
+    (the .glb is read at the rate of its keys and resampled to 100 Hz as the BVH is)."""
+    from stride.io import read_bvh
+    from stride.io.gltf import write_glb
+
+    folder = tmp_path / "takes"
+    folder.mkdir()
+    shutil.copy(DATA / "bandai_walk.bvh", folder / "walk.bvh")
+    write_glb(read_bvh(DATA / "bandai_walk.bvh"), folder / "walk_gltf.glb")
+    (folder / "notes.txt").write_text("not a take")
+    manifest = prepare([str(folder)], tmp_path / "cache", workers=1, progress=False)
+    rows = {c["name"]: c for c in manifest["clips"]}
+    assert set(rows) == {"walk.bvh", "walk_gltf.glb"} and not manifest["failed"]
+    cache = Cache.load(tmp_path / "cache")
+    bvh, glb = rows["walk.bvh"], rows["walk_gltf.glb"]
+    assert bvh["frames"] == glb["frames"] and bvh["leg_cm"] == pytest.approx(glb["leg_cm"], abs=0.01)
+    for k in ("pose", "root"):
+        a = cache.arrays[k][bvh["start"]:bvh["start"] + bvh["frames"]]
+        b = cache.arrays[k][glb["start"]:glb["start"] + glb["frames"]]
+        np.testing.assert_allclose(a, b, atol=1e-3)  # leg lengths
+    with pytest.raises(FileNotFoundError, match=r"notes.txt: not a folder, a motion file \(.bvh, .fbx"):
+        prepare([str(folder / "notes.txt")], tmp_path / "c2", workers=1, progress=False)
