@@ -41,7 +41,7 @@ def register_finetune(sub) -> None:
     p.add_argument("--base", default=DEFAULT_MODEL, help=f"the network to start from (default {DEFAULT_MODEL}, "
                    "the default method's); a .pt or .onnx file")
     p.add_argument("--windows", type=int, default=None, metavar="N",
-                   help="training windows (default 400000: about 7 minutes on one core)")
+                   help="training windows (default 800000: about 14 minutes on one core)")
     p.add_argument("--seed", type=int, default=0, help="seeds the augmentation and the window order")
     p.add_argument("--workers", type=int, default=None, help="processes for reading and checking (default: all cores)")
     p.set_defaults(func=run_finetune)

@@ -1,6 +1,6 @@
 """``stride finetune``: the default's network fitted to one rig or suit, checked on takes it did not see.
 
-    stride finetune takes/ -o my_rig.onnx [--check held_out/] [--base unet-sources] [--windows 400000]
+    stride finetune takes/ -o my_rig.onnx [--check held_out/] [--base unet-sources] [--windows 800000]
 
 A studio that captures its rig or suit beside an optical root (or has optical takes on the same
 skeleton) can teach the network that rig.  The takes are prepared into a training cache (beside the
@@ -13,9 +13,10 @@ checkpoint with the best validation loss is not taken: that would choose on the 
 
 The check takes are ``--check``'s, or else a fifth of the takes, whole takes (and CMU-style subjects)
 at a time (:func:`stride.nn.dataset.group_of`).  A fine-tune can make a network worse: on CMU clips
-retargeted onto one rig, it was (docs/results.md, "Fine-tuning on your rig"), so the verdict says
+retargeted onto one rig, it was (docs/results.md, "Fine-tuning on one rig"), so the verdict says
 whether to use the result; ``stride predict --model my_rig.onnx`` uses it.  A report of the check
-(``my_rig.json``) is written beside the model.
+(``my_rig.json``) is written beside the model.  An interrupted fine-tune resumes from
+``my_rig.run/last.pt`` when run again; remove ``my_rig.run/`` to start it afresh.
 """
 from __future__ import annotations
 
@@ -32,17 +33,18 @@ RECIPE = {"lr": 3e-4, "rig": 1.0, "windows_per_epoch": 50_000, "val_windows": 5_
 second-stage learning rate, annealed over the second half (:data:`ANNEAL_SHARE`), and their
 synthetic-rig augmentation."""
 ANNEAL_SHARE = 0.5  # of the epochs at the end, over which the learning rate is annealed to 5 %
-WINDOWS = 400_000  # training windows of a fine-tune (about 7 minutes on one core of a 2-core laptop)
+WINDOWS = 800_000  # training windows of a fine-tune (about 14 minutes on one core of a 2-core laptop)
 CHECK_SHARE = 0.2  # of the take groups, held out for the check when no --check is given
 LONG_CM = 100.0  # clips travelling this far are scored in % of their path, shorter ones in cm
 RAISED_CM, RAISED_SHARE = 25.0, 0.25
 """A training take whose lowest foot joint is more than RAISED_CM above the floor on more than
 RAISED_SHARE of its frames stands on something (stairs, boxes, a platform): the height it is at
 cannot be learned from the pose, and it is left out of the training.  Of the 3,306 clips of our
-training cache, 7 are: four LAFAN1 obstacle takes (28–36 % of their frames; with
-``obstacles1_subject5``, a fine-tune on subject 5 made the default worse on the other subjects,
-1.88 → 2.42 % of the path, without it better, 1.61 %) and three CMU climbing and stepping takes
-(33–45 %).  The next is a CMU dance with leaps (20 %), the rest at most 11 %, nearly all 0."""
+training cache, 7 are: four LAFAN1 obstacle takes (28–36 % of their frames) and three CMU
+climbing and stepping takes (33–45 %); the next is a CMU dance with leaps (20 %), the rest at most
+11 %, nearly all 0.  With ``obstacles1_subject5``, a fine-tune on LAFAN1's subject 5 (400,000
+windows) made the default worse on the other subjects, 1.88 → 2.42 % of the path; without it,
+better: 1.61 %."""
 
 
 def check_split(files: list[Path]) -> tuple[list[Path], list[Path]]:
