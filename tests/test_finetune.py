@@ -1,6 +1,5 @@
 """`stride finetune`: a fine-tune of the default's network on takes of one rig, checked on takes it did not see."""
 import json
-import math
 import shutil
 from pathlib import Path
 
@@ -76,7 +75,7 @@ def test_finetune_trains_exports_and_checks(tmp_path, capsys):
 
     (ref,) = evaluate_files([str(SAMPLES[2])], ("fusion",), workers=1, progress=False)
     assert row["base"]["end_drift_cm"] == pytest.approx(ref["methods"]["fusion"]["end_drift_cm"], abs=1e-6)
-    assert summary["short"] == 1 and summary["long"] == 0 and math.isnan(summary["base"]["long_pct"])
+    assert summary["short"] == 1 and summary["long"] == 0 and summary["base"]["long_pct"] is None
     assert summary["use"] == (row["fine-tuned"]["end_drift_cm"] < row["base"]["end_drift_cm"])
     assert json.loads(out.with_suffix(".json").read_text())["rows"] == summary["rows"]
     text = report(summary)

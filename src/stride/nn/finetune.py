@@ -140,12 +140,19 @@ def score(check: list[Path], base: str, tuned: Path, workers: int | None = None)
     labels = ("base", "fine-tuned", "lowest-joint")
     rows = []
     for r in evaluate_files([str(f) for f in check], labels, models, workers=workers, progress=False):
-        if "error" in r:
-            rows.append({"file": Path(r["file"]).name, "error": r["error"]})
+        errors = [r["error"]] if "error" in r else [f"{m}: {r['methods'][m]['error']}" for m in labels
+                                                    if "error" in r["methods"][m]]
+        if errors:
+            rows.append({"file": Path(r["file"]).name, "error": "; ".join(errors)})
             continue
         rows.append({"file": r["file"], "path_cm": float(r["path_cm"]),
-                     **{m: {k: float(r["methods"][m][k]) for k in ("end_drift_cm", "end_drift_pct")} for m in labels}})
+                     **{m: {k: _number(r["methods"][m][k]) for k in ("end_drift_cm", "end_drift_pct")} for m in labels}})
     return rows
+
+
+def _number(v) -> float | None:
+    """A float for the JSON report; None for NaN (the % of a clip that does not travel)."""
+    return float(v) if math.isfinite(v) else None
 
 
 def verdict(rows: list[dict]) -> dict:
@@ -156,7 +163,7 @@ def verdict(rows: list[dict]) -> dict:
     long, short = [r for r in good if r["path_cm"] >= LONG_CM], [r for r in good if r["path_cm"] < LONG_CM]
 
     def mean(group, method, key):
-        return float(sum(r[method][key] for r in group) / len(group)) if group else math.nan
+        return float(sum(r[method][key] for r in group) / len(group)) if group else None
 
     out = {"clips": len(good), "failed": [r["file"] for r in rows if "error" in r], "long": len(long),
            "short": len(short), "nearer": sum(bool(r["fine-tuned"]["end_drift_cm"] < r["base"]["end_drift_cm"])
@@ -164,7 +171,7 @@ def verdict(rows: list[dict]) -> dict:
     for m in ("base", "fine-tuned", "lowest-joint"):
         out[m] = {"long_pct": mean(long, m, "end_drift_pct"), "short_cm": mean(short, m, "end_drift_cm")}
     key = "long_pct" if long else "short_cm"
-    out["use"] = bool(good) and bool(out["fine-tuned"][key] < out["base"][key])
+    out["use"] = bool(good) and out["fine-tuned"][key] < out["base"][key]
     return out
 
 
@@ -217,8 +224,8 @@ def report(summary: dict) -> str:
              f"  {'method':<{width}}  {'end drift, clips ≥ 1 m':>22}  {'clips < 1 m':>11}"]
     for m, label in labels.items():
         pct, cm = summary[m]["long_pct"], summary[m]["short_cm"]
-        lines.append(f"  {label:<{width}}  {'–' if math.isnan(pct) else f'{pct:.2f} % of path':>22}  "
-                     f"{'–' if math.isnan(cm) else f'{cm:.1f} cm':>11}")
+        lines.append(f"  {label:<{width}}  {'–' if pct is None else f'{pct:.2f} % of path':>22}  "
+                     f"{'–' if cm is None else f'{cm:.1f} cm':>11}")
     lines.append(f"  the fine-tuned network ends nearer on {summary['nearer']} of {summary['clips']} clips")
     if summary["use"]:
         lines.append(f"use it: stride predict TAKES --model {summary['model']}")
