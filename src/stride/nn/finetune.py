@@ -24,6 +24,7 @@ import hashlib
 import json
 import math
 import os
+import sys
 from pathlib import Path
 
 from stride.nn.files import DEFAULT_MODEL
@@ -175,34 +176,45 @@ def verdict(rows: list[dict]) -> dict:
     return out
 
 
+def takes(inputs: list[str], check: list[str] | None) -> tuple[list[Path], list[Path]]:
+    """``(training takes, check takes)`` of the command's files and folders: ``check``'s, or a fifth
+    of the inputs' takes (:func:`check_split`).  Raises ValueError for a take given as both."""
+    from stride.prediction.core import expand_inputs
+
+    files = expand_inputs(list(inputs))
+    if not check:
+        return check_split(files)
+    held = expand_inputs(list(check))
+    both = {f.resolve() for f in files} & {f.resolve() for f in held}
+    if both:
+        raise ValueError(f"{sorted(both)[0]} is a training take and a check take: a check must be unseen")
+    return files, held
+
+
 def finetune(inputs: list[str], out: str | os.PathLike, check: list[str] | None = None, base: str = DEFAULT_MODEL,
              windows: int = WINDOWS, seed: int = 0, workers: int | None = None, progress: bool = True) -> dict:
     """Fine-tune ``base`` on the takes ``inputs`` (files or folders of BVH/FBX/glTF with a real root),
-    export it to ``out`` (.onnx) and score it against ``base`` on the check takes (``check``, or a fifth
-    of the inputs' takes).  Returns :func:`verdict`'s summary with the per-clip ``rows``, the ``model``
-    and the ``check`` files; also written to ``out`` with the suffix ``.json``.  Refuses (ValueError)
-    an output that exists or is not ``.onnx``, and a check take that is also a training take."""
+    export it to ``out`` (.onnx) and score it against ``base`` on the check takes (:func:`takes`).
+    Returns :func:`verdict`'s summary with the per-clip ``rows``, the ``model``, ``base_model``,
+    ``train`` and ``check`` files and the takes ``left_out`` or ``unread``; also written to ``out``
+    with the suffix ``.json``.  Refuses (ValueError) an output that exists or is not ``.onnx``."""
     from stride.nn.export import export_onnx
     from stride.nn.train import train
-    from stride.prediction.core import expand_inputs
 
     out = Path(out)
     if out.suffix != ".onnx":
         raise ValueError(f"{out}: the fine-tuned model is written as ONNX; give a name ending in .onnx")
     if out.exists():
         raise ValueError(f"{out} exists; give another name (stride finetune never overwrites a model)")
-    files = expand_inputs(list(inputs))
-    if check:
-        held = expand_inputs(list(check))
-        both = {f.resolve() for f in files} & {f.resolve() for f in held}
-        if both:
-            raise ValueError(f"{sorted(both)[0]} is a training take and a check take: a check must be unseen")
-    else:
-        files, held = check_split(files)
+    files, held = takes(inputs, check)
     cache, run = out.with_suffix(".cache"), out.with_suffix(".run")
+    say = (lambda text: print(f"stride finetune: {text}", file=sys.stderr)) if progress else (lambda text: None)
+    say(f"{len(files)} takes to train on, {len(held)} to check on; reading them into {cache}")
     manifest = prepare_cache(files, held, cache, workers)
+    say(f"training {base} on for {windows:,} windows in {run}")
     last = Path(train(cache, run, train_config(base, windows, manifest, seed, progress))).with_name("last.pt")
     export_onnx(last, out)
+    say(f"checking on the {len(held)} check takes: the default with {base} and with {out}")
     rows = score(held, base, out, workers)
     left_out = {d["file"] for d in (*manifest["left_out"], *manifest["failed"])}
     summary = {**verdict(rows), "model": str(out), "base_model": str(base), "windows": windows,
