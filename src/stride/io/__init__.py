@@ -21,6 +21,11 @@ MOTION_SUFFIXES = (".bvh", ".fbx", *GLTF_SUFFIXES)
 """File suffixes :func:`read_motion` reads (case-insensitive)."""
 
 
+def motion_files_in(folder: str | os.PathLike) -> list[Path]:
+    """The motion files (:data:`MOTION_SUFFIXES`) under ``folder``, searched recursively, sorted."""
+    return sorted(f for f in Path(folder).rglob("*") if f.suffix.lower() in MOTION_SUFFIXES and f.is_file())
+
+
 def read_motion(path: str | os.PathLike) -> Motion:
     """Read a motion file by its suffix: ``.fbx`` with :func:`stride.io.fbx.read_fbx` (ufbx),
     ``.glb``, ``.gltf`` and ``.vrma`` with :func:`stride.io.gltf.read_gltf` (pygltflib), any other

@@ -160,12 +160,12 @@ def parse_source(spec: str | os.PathLike) -> tuple[str, Path]:
 def _motion_files(sources: list[tuple[str, Path]], tmp: Path) -> list[tuple[str, Path]]:
     """``(source name, file)`` of every motion file (:data:`stride.io.MOTION_SUFFIXES`) in the
     sources; archives give their ``.bvh`` files, unpacked under ``tmp``."""
-    from stride.io import MOTION_SUFFIXES
+    from stride.io import MOTION_SUFFIXES, motion_files_in
 
     files: list[tuple[str, Path]] = []
     for k, (name, src) in enumerate(sources):
         if src.is_dir():
-            found = sorted(f for f in src.rglob("*") if f.suffix.lower() in MOTION_SUFFIXES and f.is_file())
+            found = motion_files_in(src)
         elif src.name.endswith(_ARCHIVES):
             dest = tmp / str(k)
             with tarfile.open(src) as tar:

@@ -495,15 +495,14 @@ def expand_inputs(inputs: list[str], skip: Path | None = None) -> list[Path]:
     folder ``skip`` (``stride predict``'s output folder: its results are not new inputs)."""
     import glob
 
-    from stride.io import MOTION_SUFFIXES
+    from stride.io import MOTION_SUFFIXES, motion_files_in
 
     skip = None if skip is None else skip.resolve()
     files: list[Path] = []
     for item in inputs:
         p = Path(item)
         if p.is_dir():
-            files += sorted(f for f in p.rglob("*") if f.suffix.lower() in MOTION_SUFFIXES and f.is_file()
-                            and not (skip is not None and f.resolve().is_relative_to(skip)))
+            files += [f for f in motion_files_in(p) if not (skip is not None and f.resolve().is_relative_to(skip))]
         elif any(ch in item for ch in "*?["):
             files += sorted(Path(f) for f in glob.glob(item, recursive=True))
         else:
