@@ -292,13 +292,17 @@ class Cache:
         """
         from stride.feet.contacts import foot_contacts
 
-        pose, root = self.arrays["pose"], self.arrays["root"]
-        out = np.zeros((len(pose), 2), dtype=bool)
+        out = np.zeros((len(self.arrays["pose"]), 2), dtype=bool)
         for c in self.manifest["clips"]:
-            sl = slice(c["start"], c["start"] + c["frames"])
-            joints = np.concatenate([root[sl, None], root[sl, None] + pose[sl]], axis=1) * c["leg_cm"]
-            out[sl] = foot_contacts(joints, self.fps)
+            out[c["start"]:c["start"] + c["frames"]] = foot_contacts(self.joints_cm(c), self.fps)
         return out
+
+    def joints_cm(self, clip: dict) -> np.ndarray:
+        """``(frames, joints, 3)`` canonical global joints of one clip of the manifest (the pelvis
+        point, then the pose's joints relative to it), cm, Y up, the clip's floor at 0."""
+        sl = slice(clip["start"], clip["start"] + clip["frames"])
+        root, pose = self.arrays["root"][sl], self.arrays["pose"][sl]
+        return np.concatenate([root[:, None], root[:, None] + pose], axis=1) * clip["leg_cm"]
 
     @cached_property
     def clip_bounds(self) -> np.ndarray:

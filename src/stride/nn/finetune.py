@@ -93,21 +93,14 @@ def prepare_cache(train: list[Path], check: list[Path], cache: Path, workers: in
 
 
 def raised_shares(cache: Path, manifest: dict) -> dict[str, float]:
-    """Per clip of a cache, the share of its frames whose lowest foot joint is more than
-    :data:`RAISED_CM` above the floor."""
-    import numpy as np
-
+    """Per clip of a cache (its ``manifest``), the share of its frames whose lowest foot joint is
+    more than :data:`RAISED_CM` above the floor."""
+    from stride.nn.dataset import Cache
     from stride.skeleton import FEET
 
-    with np.load(cache / "frames.npz") as z:
-        pose, root = z["pose"], z["root"]
-    feet = [j - 1 for j in FEET]  # the pose holds the joints after the pelvis point, relative to it
-    out = {}
-    for c in manifest["clips"]:
-        sl = slice(c["start"], c["start"] + c["frames"])
-        lowest = (root[sl, None, 1] + pose[sl][:, feet, 1]).min(axis=1) * c["leg_cm"]
-        out[c["name"]] = float((lowest > RAISED_CM).mean())
-    return out
+    loaded = Cache.load(cache)
+    return {c["name"]: float((loaded.joints_cm(c)[:, list(FEET), 1].min(axis=1) > RAISED_CM).mean())
+            for c in manifest["clips"]}
 
 
 def train_config(base: str, windows: int, manifest: dict, seed: int = 0, progress: bool = True):
