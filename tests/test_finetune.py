@@ -79,7 +79,7 @@ def test_finetune_trains_exports_and_checks(tmp_path, capsys):
     assert summary["use"] == (row["fine-tuned"]["end_drift_cm"] < row["base"]["end_drift_cm"])
     assert json.loads(out.with_suffix(".json").read_text())["rows"] == summary["rows"]
     text = report(summary)
-    assert "checked on 1 clips it did not train on (0 travelling ≥ 1 m, 1 shorter)" in text
+    assert "checked on 1 clip it did not train on (0 travelling ≥ 1 m, 1 shorter)" in text
     assert f"{row['base']['end_drift_cm']:.1f} cm" in text
     # the fine-tuned model predicts as any model file does
     from stride.cli import main

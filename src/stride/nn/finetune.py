@@ -207,7 +207,7 @@ def finetune(inputs: list[str], out: str | os.PathLike, check: list[str] | None 
     say(f"training {base} on for {windows:,} windows in {run}")
     last = Path(train(cache, run, train_config(base, windows, manifest, seed, progress))).with_name("last.pt")
     export_onnx(last, out)
-    say(f"checking on the {len(held)} check takes: the default with {base} and with {out}")
+    say(f"checking on {_count(len(held), 'take')} it did not train on: the default with {base} and with {out}")
     rows = score(held, base, out, workers)
     left_out = {d["file"] for d in (*manifest["left_out"], *manifest["failed"])}
     summary = {**verdict(rows), "model": str(out), "base_model": str(base), "windows": windows,
@@ -217,6 +217,10 @@ def finetune(inputs: list[str], out: str | os.PathLike, check: list[str] | None 
     return summary
 
 
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" + ("" if n == 1 else "s")
+
+
 def report(summary: dict) -> str:
     """The check as lines of text: the table per method and the verdict."""
     labels = {"base": f"default, {summary['base_model']}", "fine-tuned": "default, fine-tuned",
@@ -224,14 +228,14 @@ def report(summary: dict) -> str:
     width = max(len(v) for v in labels.values())
     failed = f"; failed: {', '.join(summary['failed'])}" if summary["failed"] else ""
     lines = [f"not trained on: {d['file']}: {d['reason']}" for d in (*summary["unread"], *summary["left_out"])]
-    lines += [f"checked on {summary['clips']} clips it did not train on ({summary['long']} travelling ≥ 1 m, "
+    lines += [f"checked on {_count(summary['clips'], 'clip')} it did not train on ({summary['long']} travelling ≥ 1 m, "
              f"{summary['short']} shorter){failed}",
              f"  {'method':<{width}}  {'end drift, clips ≥ 1 m':>22}  {'clips < 1 m':>11}"]
     for m, label in labels.items():
         pct, cm = summary[m]["long_pct"], summary[m]["short_cm"]
         lines.append(f"  {label:<{width}}  {'–' if pct is None else f'{pct:.2f} % of path':>22}  "
                      f"{'–' if cm is None else f'{cm:.1f} cm':>11}")
-    lines.append(f"  the fine-tuned network ends nearer on {summary['nearer']} of {summary['clips']} clips")
+    lines.append(f"  the fine-tuned network ends nearer on {summary['nearer']} of {_count(summary['clips'], 'clip')}")
     if summary["use"]:
         lines.append(f"use it: stride predict TAKES --model {summary['model']}")
     else:
