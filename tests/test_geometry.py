@@ -190,3 +190,15 @@ def test_motion_rotations_match_scipy():
     rot, _ = m._forward_kinematics()
     np.testing.assert_allclose(m.global_rotations().reshape(-1, 4),
                                Rotation.from_matrix(rot.reshape(-1, 3, 3)).as_quat(), atol=1e-14)
+
+
+def test_quat_continuous_keeps_the_rotations_and_removes_the_sign_jumps():
+    from stride.geometry import euler_to_quat, quat_continuous, quat_to_matrix
+
+    q = euler_to_quat(np.stack([np.linspace(0, 720, 50), np.zeros(50), np.zeros(50)], axis=-1), "ZXY")
+    q = np.stack([q, -q], axis=1)  # (50, 2, 4): two joints, one starting on the other hemisphere
+    q[10:20] *= -1.0
+    out = quat_continuous(q)
+    np.testing.assert_allclose(quat_to_matrix(out), quat_to_matrix(q), atol=1e-12)
+    assert (np.sum(out[1:] * out[:-1], axis=-1) > 0).all()
+    np.testing.assert_array_equal(out[0], q[0])  # the first frame is kept

@@ -174,6 +174,17 @@ def quat_apply(quat, v) -> np.ndarray:
     return (quat_to_matrix(quat) @ np.asarray(v, dtype=np.float64)[..., None])[..., 0]
 
 
+def quat_continuous(quat) -> np.ndarray:
+    """Quaternions ``(F, ..., 4)`` with each one's sign flipped where needed so that neighbours
+    along the first axis (frames) lie in the same hemisphere (a positive dot product): the same
+    rotations, no 360° jump when a player interpolates them.  The first frame is kept."""
+    q = np.array(quat, dtype=np.float64)
+    flip = np.sum(q[1:] * q[:-1], axis=-1) < 0
+    odd = np.cumsum(np.concatenate([np.zeros((1,) + flip.shape[1:], bool), flip]), axis=0) % 2 == 1
+    q[odd] *= -1.0
+    return q
+
+
 def slerp(q0, q1, t) -> np.ndarray:
     """Spherical linear interpolation of unit quaternions ``(..., 4)`` along the shorter arc,
     with weights ``t`` (broadcast to ``...``; 0 gives ``q0``, 1 gives ``q1`` or ``-q1``) →

@@ -47,7 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stride.geometry import quat_multiply, quat_to_matrix
+from stride.geometry import quat_continuous, quat_multiply, quat_to_matrix
 from stride.io.atomic import atomic_write
 from stride.io.bvh import MAX_ABS_VALUE, BVHError, Motion, read_input_bytes
 from stride.io.world import (chain_world, compose_world, motion_fields_from_world, orthonormal, plausible_unit,
@@ -74,10 +74,7 @@ def motion_tracks(motion, scale_cm: float = 1.0, up: str = "y") -> dict[str, np.
     c = _UP_QUAT[up]
     t[:, 0] = (quat_to_matrix(c) @ t[:, 0, :, None])[..., 0]
     q[:, 0] = quat_multiply(c, q[:, 0])
-    q /= np.linalg.norm(q, axis=-1, keepdims=True)
-    flip = np.sum(q[1:] * q[:-1], axis=-1) < 0  # sign-continuous along frames
-    sign = np.where(np.cumsum(np.concatenate([np.zeros((1,) + flip.shape[1:], bool), flip]), axis=0) % 2, -1.0, 1.0)
-    q *= sign[..., None]
+    q = quat_continuous(q / np.linalg.norm(q, axis=-1, keepdims=True))
     ends = sorted(motion.end_sites)
     return {"translation": t, "rotation": q,
             "end_sites": np.array([motion.end_sites[j] * m for j in ends]).reshape(-1, 3),
@@ -845,10 +842,7 @@ def _new_local_transforms(motion: GLTFMotion, sc: _Scene, changed: list[int]) ->
     for k in changed:
         p = sc.parents[k]
         local = np.linalg.solve(world[:, p], world[:, k]) if p >= 0 else world[:, k]
-        q = matrix_to_quat(orthonormal(local[:, :3, :3]))
-        flip = np.cumsum(np.concatenate([[False], np.sum(q[1:] * q[:-1], axis=-1) < 0])) % 2 == 1
-        q[flip] *= -1.0
-        out[k] = (local[:, :3, 3], q)
+        out[k] = (local[:, :3, 3], quat_continuous(matrix_to_quat(orthonormal(local[:, :3, :3]))))
     return out
 
 
