@@ -12,6 +12,12 @@ import torch
 from stride.nn.export import export_onnx
 
 
+def _with_history(init: Path) -> Path:
+    """The checkpoint a run started from, with its history: for a `stride export` .onnx (which
+    keeps none), the .pt beside it that it was exported from."""
+    return init.with_suffix(".pt") if init.suffix == ".onnx" and init.with_suffix(".pt").exists() else init
+
+
 def main() -> None:
     src, name = Path(sys.argv[1]), sys.argv[2]
     out = Path(__file__).resolve().parents[1] / "src" / "stride" / "models"
@@ -23,7 +29,7 @@ def main() -> None:
     # shipped file, possibly one of them, is overwritten), oldest first.
     init, chain = ckpt["config"].get("train", {}).get("init"), []
     while init and Path(init).exists():
-        start = torch.load(init, map_location="cpu", weights_only=False)
+        start = torch.load(_with_history(Path(init)), map_location="cpu", weights_only=False)
         chain.insert(0, {"checkpoint": str(init), "config": start["config"], "history": start.get("history", [])})
         if start.get("init_chain"):  # a shipped fine-tune already carries its own chain
             chain[:0] = start["init_chain"]

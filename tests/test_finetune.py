@@ -39,16 +39,22 @@ def test_prepare_cache_makes_the_check_takes_its_validation(tmp_path):
         prepare_cache(SAMPLES[:1], SAMPLES[:1], tmp_path / "again", workers=1)
 
 
-def test_a_take_standing_on_something_is_not_trained_on(tmp_path):
-    """The walk stepping onto a 40 cm platform half-way (its root raised for the second half): the
-    height it is at cannot come from the pose, so the fine-tune leaves it out, and says why."""
+def _onto_a_platform(folder: Path) -> Path:
+    """The walk stepping onto a 40 cm platform half-way (its root raised for the second half)."""
     from stride.io import read_bvh, write_bvh
 
     walk = read_bvh(SAMPLES[1])
     root = walk.root_positions.copy()
     root[len(root) // 2:, 1] += 40.0  # cm, Y up
-    raised = tmp_path / "walk_onto_a_platform.bvh"
+    raised = folder / "walk_onto_a_platform.bvh"
     write_bvh(walk.with_root_positions(root), raised)
+    return raised
+
+
+def test_a_take_standing_on_something_is_not_trained_on(tmp_path):
+    """The walk onto a platform: the height it is at cannot come from the pose, so the fine-tune
+    leaves it out, and says why."""
+    raised = _onto_a_platform(tmp_path)
     manifest = prepare_cache([SAMPLES[0], raised], SAMPLES[2:], tmp_path / "cache", workers=1)
     assert {c["name"]: c["split"] for c in manifest["clips"]} == {
         "bandai_run.bvh": "train", "walk_onto_a_platform.bvh": "test", "bandai_wave.bvh": "val"}
@@ -57,6 +63,32 @@ def test_a_take_standing_on_something_is_not_trained_on(tmp_path):
     assert "its feet are more than 25 cm above the floor on 5" in left["reason"]  # about half its frames
     with pytest.raises(ValueError, match="no training take is left: walk_onto_a_platform.bvh: its feet are"):
         prepare_cache([raised], SAMPLES[2:], tmp_path / "cache2", workers=1)
+
+
+def test_stride_train_leaves_out_a_take_standing_on_something(tmp_path, capsys):
+    """`stride train` leaves the walk onto a platform out of its training clips and names it;
+    `--keep-raised` trains on it."""
+    from stride.cli import main
+    from stride.nn.dataset import Cache, prepare
+
+    cache = tmp_path / "cache"
+    prepare([str(SAMPLES[0]), str(_onto_a_platform(tmp_path)), str(SAMPLES[2])], cache, workers=1, progress=False)
+    manifest = json.loads((cache / "manifest.json").read_text())
+    for c in manifest["clips"]:
+        c["split"] = "val" if c["name"] == "bandai_wave.bvh" else "train"
+    (cache / "manifest.json").write_text(json.dumps(manifest))
+    shares = {c["name"]: round(Cache.load(cache).raised_share(c), 2) for c in manifest["clips"]}
+    assert shares["bandai_run.bvh"] == shares["bandai_wave.bvh"] == 0.0
+    assert 0.45 < shares["walk_onto_a_platform.bvh"] < 0.55
+    argv = ["train", "--cache", str(cache), "--epochs", "1", "--windows-per-epoch", "32", "--batch-size", "16",
+            "--val-windows", "32", "--no-progress", "--width", "8"]
+    assert main([*argv, "--out", str(tmp_path / "without")]) == 0
+    assert "left out of training, standing on something" in capsys.readouterr().err
+    for run, clips in (("without", 1), ("with", 2)):
+        if run == "with":
+            assert main([*argv, "--out", str(tmp_path / run), "--keep-raised"]) == 0
+        trained = load_network(tmp_path / run / "last.pt")[1]["train"]
+        assert (trained["train_clips"], trained["keep_raised"]) == (clips, run == "with")
 
 
 def test_finetune_trains_exports_and_checks(tmp_path, capsys):

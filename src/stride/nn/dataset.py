@@ -55,6 +55,16 @@ RWI_CONTENTS = frozenset({
     "raise-up-both-hands", "raise-up-left-hand", "raise-up-right-hand",
 })
 SUBSETS = ("ALL", "RWI")
+RAISED_CM, RAISED_SHARE = 25.0, 0.25
+"""A take whose lowest foot joint is more than RAISED_CM above its floor on more than RAISED_SHARE
+of its frames stands on something (stairs, boxes, a platform): the height it is at cannot be learned
+from the pose, and ``stride train`` and ``stride finetune`` leave it out of training
+(:meth:`Cache.raised_share`).  Of the 3,306 clips of our training cache, 7 are: four LAFAN1 obstacle
+takes (28–36 % of their frames) and three CMU climbing and stepping takes (33–45 %); the next is a
+CMU dance with leaps (20 %), the rest at most 11 %, nearly all 0.  With ``obstacles1_subject5``, a
+fine-tune on LAFAN1's subject 5 (400,000 windows) made the default worse on the other subjects,
+1.88 → 2.42 % of the path; without it, better: 1.61 % (docs/results.md, "Fine-tuning on one rig"
+and "What makes a held-out network weak")."""
 
 
 def labels_from_name(name: str) -> tuple[str, str]:
@@ -303,6 +313,11 @@ class Cache:
         sl = slice(clip["start"], clip["start"] + clip["frames"])
         root, pose = self.arrays["root"][sl], self.arrays["pose"][sl]
         return np.concatenate([root[:, None], root[:, None] + pose], axis=1) * clip["leg_cm"]
+
+    def raised_share(self, clip: dict) -> float:
+        """The share of one clip's frames whose lowest foot joint is more than :data:`RAISED_CM`
+        above the clip's floor."""
+        return float((self.joints_cm(clip)[:, list(FEET), 1].min(axis=1) > RAISED_CM).mean())
 
     @cached_property
     def clip_bounds(self) -> np.ndarray:

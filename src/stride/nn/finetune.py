@@ -37,15 +37,6 @@ ANNEAL_SHARE = 0.5  # of the epochs at the end, over which the learning rate is 
 WINDOWS = 800_000  # training windows of a fine-tune (about 14 minutes on one core of a 2-core laptop)
 CHECK_SHARE = 0.2  # of the take groups, held out for the check when no --check is given
 LONG_CM = 100.0  # clips travelling this far are scored in % of their path, shorter ones in cm
-RAISED_CM, RAISED_SHARE = 25.0, 0.25
-"""A training take whose lowest foot joint is more than RAISED_CM above the floor on more than
-RAISED_SHARE of its frames stands on something (stairs, boxes, a platform): the height it is at
-cannot be learned from the pose, and it is left out of the training.  Of the 3,306 clips of our
-training cache, 7 are: four LAFAN1 obstacle takes (28–36 % of their frames) and three CMU
-climbing and stepping takes (33–45 %); the next is a CMU dance with leaps (20 %), the rest at most
-11 %, nearly all 0.  With ``obstacles1_subject5``, a fine-tune on LAFAN1's subject 5 (400,000
-windows) made the default worse on the other subjects, 1.88 → 2.42 % of the path; without it,
-better: 1.61 %."""
 
 
 def check_split(files: list[Path]) -> tuple[list[Path], list[Path]]:
@@ -67,7 +58,7 @@ def prepare_cache(train: list[Path], check: list[Path], cache: Path, workers: in
     (the validation loss is the check takes'); returns its manifest.  Raises ValueError when a file
     name is given twice or every training take fails to read."""
     from stride.io.atomic import atomic_write
-    from stride.nn.dataset import prepare
+    from stride.nn.dataset import RAISED_CM, RAISED_SHARE, Cache, prepare
 
     names = [f.name for f in (*train, *check)]
     twice = sorted({n for n in names if names.count(n) > 1})
@@ -75,7 +66,8 @@ def prepare_cache(train: list[Path], check: list[Path], cache: Path, workers: in
         raise ValueError(f"{twice[0]} is given twice (the cache names clips by file name): rename one")
     manifest = prepare([str(f) for f in (*train, *check)], cache, workers=workers, progress=False)
     checked = {f.name for f in check}
-    raised = raised_shares(cache, manifest)
+    loaded = Cache.load(cache)
+    raised = {c["name"]: loaded.raised_share(c) for c in manifest["clips"]}
     manifest["left_out"] = []
     for clip in manifest["clips"]:
         clip["split"] = "val" if clip["name"] in checked else "train"
@@ -90,17 +82,6 @@ def prepare_cache(train: list[Path], check: list[Path], cache: Path, workers: in
     manifest["split_rule"] = "stride finetune: the check takes are val, every other take train"
     atomic_write(cache / "manifest.json", lambda tmp: tmp.write_text(json.dumps(manifest, indent=1)))
     return manifest
-
-
-def raised_shares(cache: Path, manifest: dict) -> dict[str, float]:
-    """Per clip of a cache (its ``manifest``), the share of its frames whose lowest foot joint is
-    more than :data:`RAISED_CM` above the floor."""
-    from stride.nn.dataset import Cache
-    from stride.skeleton import FEET
-
-    loaded = Cache.load(cache)
-    return {c["name"]: float((loaded.joints_cm(c)[:, list(FEET), 1].min(axis=1) > RAISED_CM).mean())
-            for c in manifest["clips"]}
 
 
 def train_config(base: str, windows: int, manifest: dict, seed: int = 0, progress: bool = True):

@@ -57,7 +57,7 @@ from tqdm import tqdm
 from stride import skeleton as sk
 from stride.geometry import axis_angle_to_matrix
 from stride.io.atomic import atomic_write
-from stride.nn.dataset import Cache
+from stride.nn.dataset import RAISED_CM, RAISED_SHARE, Cache
 from stride.skeleton import BONES_OF_JOINTS, JOINTS_OF_BONES
 from stride.features import N_FEATURES, heading_frame_windows, window_batch
 from stride.nn.model import ARCH_ARGS, N_CONTACTS, Network, load_checkpoint, load_matching, save_checkpoint
@@ -382,6 +382,13 @@ def load_data(cache_dir, cfg: TrainConfig, dist: _Dist) -> Data:
     """The cache (refusing a stale one: :class:`~stride.nn.dataset.StaleCacheError`) and its windows."""
     cache = Cache.load(cache_dir)
     train_clips = cache.clips("train", cfg.subset, cfg.holdout)
+    if not cfg.keep_raised:
+        raised = [c["name"] for c in train_clips if cache.raised_share(c) > RAISED_SHARE]
+        if raised and dist.rank == 0:
+            print(f"stride train: left out of training, standing on something (the lowest foot more than "
+                  f"{RAISED_CM:g} cm up on more than {100 * RAISED_SHARE:g} % of the frames; --keep-raised trains "
+                  f"on them): {', '.join(raised)}", file=sys.stderr)
+        train_clips = [c for c in train_clips if c["name"] not in raised]
     val_clips = cache.clips("val", cfg.subset, cfg.holdout)
     train_starts = cache.window_starts(train_clips, cfg.window)
     if len(train_starts) == 0:
@@ -432,6 +439,7 @@ def network_config(cfg: TrainConfig, data: Data, cache_dir, world: int) -> dict:
                       "world_size": world, "cache": str(Path(cache_dir).resolve()),
                       "train_clips": len(data.train_clips), "train_windows": int(len(data.train_starts)),
                       "holdout": list(cfg.holdout), "source_balance": cfg.source_balance,
+                      "keep_raised": cfg.keep_raised,
                       "sources": {s: sum(c.get("source", "") == s for c in data.train_clips)
                                   for s in sorted({c.get("source", "") for c in data.train_clips})},
                       "features_signature": data.cache.manifest.get("features_signature"),
