@@ -115,7 +115,8 @@ def report(by_source: dict[str, list[dict]]) -> None:
 
 def update(path: Path, runs: dict[str, dict]) -> None:
     """Rewrite one ``metrics.json`` of ``scripts/loso_eval.py``: ``foot-locking-v2`` and ``foot-locking``
-    of every clip, from the stored run of its source (matched by file name)."""
+    of every clip that lacks ``foot-locking-v2``, from the stored run of its source (matched by file
+    name); its stored ``foot-locking`` must be one of the two (a check that the run is of the same clip)."""
     d = json.loads(path.read_text())
     if d["source"] not in runs:
         raise SystemExit(f"{path}: no stored run of source {d['source']!r} among the runs given")
@@ -129,11 +130,14 @@ def update(path: Path, runs: dict[str, dict]) -> None:
             raise SystemExit(f"{path}: {row['file']} is not in the stored run of {d['source']}")
         clip = clips[row["file"]]
         v2 = kept_metrics(predict_method(clip, "foot-locking-v2", step=1), clip)
-        if abs(v2["end_drift_cm"] - methods["foot-locking"]["end_drift_cm"]) > 1e-3:
-            raise SystemExit(f"{path}: {row['file']}: the stored foot-locking ({methods['foot-locking']['end_drift_cm']} cm) "
-                             f"is not the rig-relative lock ({v2['end_drift_cm']} cm): a different clip or lock")
-        methods["foot-locking-v2"] = methods["foot-locking"]
-        methods["foot-locking"] = kept_metrics(predict_method(clip, "foot-locking", step=1), clip)
+        today = kept_metrics(predict_method(clip, "foot-locking", step=1), clip)
+        stored = methods["foot-locking"]["end_drift_cm"]
+        # a run made before session 17 stored the rig-relative lock as foot-locking, a later one today's
+        if min(abs(v2["end_drift_cm"] - stored), abs(today["end_drift_cm"] - stored)) > 1e-3:
+            raise SystemExit(f"{path}: {row['file']}: the stored foot-locking ({stored} cm) is neither the "
+                             f"rig-relative lock ({v2['end_drift_cm']} cm) nor today's ({today['end_drift_cm']} cm): "
+                             "a different clip or lock")
+        methods["foot-locking-v2"], methods["foot-locking"] = v2, today
         n += 1
     path.write_text(json.dumps(d, default=float))  # as loso_eval.py writes it
     print(f"{path}: {n} clips updated")
