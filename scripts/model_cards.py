@@ -31,7 +31,17 @@ NOTES = {  # what a reader of a card must know about how a shipped model came to
                     "(session 15) gained on the Bandai test split (6.92 → 6.61 cm after 5 m in the default fusion) "
                     "but not on the sources it never saw (the other rigs 3.33 → 3.44 %, the Xsens take 10.43 → "
                     "10.51 %; the same stage on the network held out from LAFAN1: 1.78 → 2.04 %), so it was not "
-                    "shipped (docs/results.md, \"What makes a held-out network weak\", \"A third stage\").",
+                    "shipped (docs/results.md, \"What makes a held-out network weak\", \"A third stage\"). "
+                    "The final stage (session 22, 25 minutes at stage 2's learning rate) trained without the two "
+                    "LAFAN1 training takes that stand on boxes (obstacles1_subject2, obstacles3_subject4; "
+                    "`stride train` leaves such takes out by default since then, `--keep-raised` trains on them; "
+                    "the cache of its hyper-parameters is `cache/all` with those two moved out of training). Against "
+                    "the same stage with them, the default on the sources it never saw: the other rigs 3.66 → "
+                    "2.91 %, the Xsens take 10.45 → 10.30 %; the Bandai test split 6.85 → 6.70 cm after 5 m "
+                    "(docs/results.md, \"A third stage without the takes that stand on something\"). Its "
+                    "validation loss rose over the stage (0.33 → 0.36): the validation split holds two such "
+                    "takes itself (LAFAN1 obstacles1_subject1, CMU 001_14; 9 % of its frames), which is the "
+                    "likeliest cause; it was not measured clip by clip.",
 }
 
 
@@ -41,7 +51,8 @@ def data_line(train: dict) -> str:
     if not sources or set(sources) == {""}:
         return "- data: Bandai only (see above)"
     held = train.get("holdout") or []
-    return ("- made by `bash scripts/train_sources.sh` (`no-xsens`, then its stage 2 `no-xsens-2`), "
+    return ("- made by `bash scripts/train_sources.sh` (`no-xsens`, its stage 2 `no-xsens-2` and "
+            "stage 3 `no-xsens-3`), "
             "from the cache `stride prepare bandai=... lafan1=... lafan1=... cmu-iclone=... xsens=... -o cache/all` "
             "(split by take and subject)\n"
             "- data: " + "; ".join(f"{s} ({n} training clips): {LICENCES.get(s, '?')}" for s, n in sorted(sources.items()))

@@ -7,18 +7,22 @@
 # planted feet, and a network trained with it generalises worse to every source it never saw
 # (docs/results.md, "What makes a held-out network weak").  So the model held out from LAFAN1 is
 # `bandai-cmu`, and the model held out from the Xsens take is `unet-sources` itself.  Every model has
-# two stages (`stage2`), as the shipped one.
+# two stages (`stage2`), as the shipped one, trained with every training take (`--keep-raised`), and
+# since session 22 a third (`stage3`) without the two LAFAN1 training takes that stand on something
+# (`stride train` leaves them out by default; docs/results.md, "What makes a held-out network weak").
+# `bandai-cmu`, whose training holds no LAFAN1 take, has no third stage.
 # Two runs at a time, one core each, each stopped by its time limit (the cosine anneal ends there).
 #   M=/tmp/more-rigs/more-rigs   # more-rigs.tar.xz unpacked; DATA: Bandai unpacked
 #   stride prepare bandai=$DATA/dataset lafan1=$M/lafan1 lafan1=$M/lafan1-segments \
 #     cmu-iclone=$M/cmu-iclone xsens=$M/xsens-locomotion -o cache/all
 #   bash scripts/train_sources.sh    # runs/sources/{no-bandai-no-xsens,bandai-cmu,no-cmu-no-xsens,no-xsens}{,-2}
+#                                    # and {no-bandai-no-xsens,no-cmu-no-xsens,no-xsens}-3
 # (The earlier set, trained with the Xsens take, `no-bandai`, `no-lafan1`, `no-cmu-iclone`, `all`, `all-2`,
 # was made by this script's previous version, in git history.)
 set -u
 export STRIDE_THREADS=1
 COMMON="--cache cache/all --width 16 --contacts --rig 1 --source-balance 0.5 --windows-per-epoch 200000 \
-  --val-windows 10000 --epochs 1000 --no-progress"
+  --val-windows 10000 --epochs 1000 --no-progress --keep-raised"
 run() {  # NAME MINUTES ANNEAL ARGS...
   local name=$1 minutes=$2 anneal=$3; shift 3
   mkdir -p runs/sources/$name
@@ -29,16 +33,23 @@ stage2() {  # NAME HOLDOUT: the second stage, as unet-sources had: 35 more minut
   # stage's weights and normalisation, a lower learning rate annealed to 5 % over the last 15
   run $1-2 35 15 --lr 0.0003 --holdout $2 --init runs/sources/$1/best.pt
 }
+stage3() {  # NAME HOLDOUT MINUTES ANNEAL: the third stage (session 22), from the second's last weights, at
+  # its learning rate, without the training takes that stand on something
+  run $1-3 $3 $4 --lr 0.0003 --holdout $2 --init runs/sources/$1-2/last.pt --no-keep-raised
+}
 (  # slot A
   run no-bandai-no-xsens 25 10 --lr 0.001 --holdout bandai,xsens
   run bandai-cmu 30 12 --lr 0.001 --holdout lafan1,xsens
   stage2 no-bandai-no-xsens bandai,xsens
   stage2 bandai-cmu lafan1,xsens
+  stage3 no-bandai-no-xsens bandai,xsens 25 10
+  stage3 no-xsens xsens 25 10                 # no-xsens-3, shipped as unet-sources (no-xsens-2: slot B, long done)
 ) &
 (  # slot B
   run no-cmu-no-xsens 25 10 --lr 0.001 --holdout cmu-iclone,xsens
   run no-xsens 30 12 --lr 0.001 --holdout xsens
-  stage2 no-xsens xsens                       # no-xsens-2, shipped as unet-sources
+  stage2 no-xsens xsens                       # no-xsens-2 (shipped as unet-sources until session 22)
   stage2 no-cmu-no-xsens cmu-iclone,xsens
+  stage3 no-cmu-no-xsens cmu-iclone,xsens 22 9
 ) &
 wait

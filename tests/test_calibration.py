@@ -62,9 +62,9 @@ def test_calibrate_on_the_bundled_walk_and_run(samples, capsys):
     0.5 % of its path, so the factors are near 1 and one fitted on the other clip does not help."""
     clips = [calibration_clip(samples[n]) for n in ("bandai_walk", "bandai_run")]
     got = calibrate(clips)
-    assert got["per_clip"] == pytest.approx([1.0033, 0.9953], abs=1e-3)
-    assert got["speed_scale"] == pytest.approx(0.9983, abs=1e-3)
-    assert [r["end_pct"] for r in got["left_out"]] == pytest.approx([0.354, 0.472], abs=0.01)
+    assert got["per_clip"] == pytest.approx([1.0025, 0.9960], abs=1e-3)
+    assert got["speed_scale"] == pytest.approx(0.9984, abs=1e-3)
+    assert [r["end_pct"] for r in got["left_out"]] == pytest.approx([0.265, 0.441], abs=0.01)
     assert all(r["end_pct_scaled"] > r["end_pct"] for r in got["left_out"])
     # the distances walked, measured in the room, instead of the files' roots: 3 % further than predicted
     walked = [1.03 * np.linalg.norm(c.predicted) / 100 for c in clips]
