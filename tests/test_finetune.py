@@ -89,6 +89,13 @@ def test_stride_train_leaves_out_a_take_standing_on_something(tmp_path, capsys):
             assert main([*argv, "--out", str(tmp_path / run), "--keep-raised"]) == 0
         trained = load_network(tmp_path / run / "last.pt")[1]["train"]
         assert (trained["train_clips"], trained["keep_raised"]) == (clips, run == "with")
+    for c in manifest["clips"]:  # the raised walk the only training clip: the refusal says why
+        c["split"] = "train" if c["name"] == "walk_onto_a_platform.bvh" else "val"
+    (cache / "manifest.json").write_text(json.dumps(manifest))
+    capsys.readouterr()
+    assert main([*argv, "--out", str(tmp_path / "none")]) == 2
+    assert "(0 training clips; 1 left out as standing on something (--keep-raised trains on them))" in \
+        capsys.readouterr().err
 
 
 def test_finetune_trains_exports_and_checks(tmp_path, capsys):

@@ -382,9 +382,9 @@ def load_data(cache_dir, cfg: TrainConfig, dist: _Dist) -> Data:
     """The cache (refusing a stale one: :class:`~stride.nn.dataset.StaleCacheError`) and its windows."""
     cache = Cache.load(cache_dir)
     train_clips = cache.clips("train", cfg.subset, cfg.holdout)
-    if not cfg.keep_raised:
-        raised = [c["name"] for c in train_clips if cache.raised_share(c) > RAISED_SHARE]
-        if raised and dist.rank == 0:
+    raised = [] if cfg.keep_raised else [c["name"] for c in train_clips if cache.raised_share(c) > RAISED_SHARE]
+    if raised:
+        if dist.rank == 0:
             print(f"stride train: left out of training, standing on something (the lowest foot more than "
                   f"{RAISED_CM:g} cm up on more than {100 * RAISED_SHARE:g} % of the frames; --keep-raised trains "
                   f"on them): {', '.join(raised)}", file=sys.stderr)
@@ -392,8 +392,9 @@ def load_data(cache_dir, cfg: TrainConfig, dist: _Dist) -> Data:
     val_clips = cache.clips("val", cfg.subset, cfg.holdout)
     train_starts = cache.window_starts(train_clips, cfg.window)
     if len(train_starts) == 0:
+        left_out = f"; {len(raised)} left out as standing on something (--keep-raised trains on them)" if raised else ""
         raise ValueError(f"{cache_dir}: no training windows of {cfg.window} frames in subset {cfg.subset} "
-                         f"({len(train_clips)} training clips)")
+                         f"({len(train_clips)} training clips{left_out})")
     val_starts = cache.window_starts(val_clips, cfg.window)
     if len(val_starts) == 0:
         if dist.rank == 0:
