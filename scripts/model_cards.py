@@ -37,8 +37,10 @@ NOTES = {  # what a reader of a card must know about how a shipped model came to
                     "`stride train` leaves such takes out by default since then, `--keep-raised` trains on them; "
                     "the cache of its hyper-parameters is `cache/all` with those two moved out of training). Against "
                     "the same stage with them, the default on the sources it never saw: the other rigs 3.66 → "
-                    "2.91 %, the Xsens take 10.45 → 10.30 %; the Bandai test split 6.85 → 6.70 cm after 5 m "
-                    "(docs/results.md, \"A third stage without the takes that stand on something\"). Its "
+                    "2.91 %, the Xsens take 10.45 → 10.30 %; the Bandai test split 6.85 → 6.70 cm after 5 m; a "
+                    "second seed of the pair gave the same on the other rigs (3.69 → 2.95 %) and the Bandai test "
+                    "split (6.87 → 6.71 cm), and the Xsens take the other way (10.34 → 10.64 %: inside a seed's "
+                    "spread) (docs/results.md, \"A third stage without the takes that stand on something\"). Its "
                     "validation loss rose over the stage (0.33 → 0.36): the validation split holds two such "
                     "takes itself (LAFAN1 obstacles1_subject1, CMU 001_14; 9 % of its frames), which is the "
                     "likeliest cause; it was not measured clip by clip.",
