@@ -705,8 +705,9 @@ def main() -> int:
         if name not in tables:
             print(f"results_tables: no data for table {name!r}; left as it is", file=sys.stderr)
             continue
-        new = re.sub(rf"(<!-- BEGIN {re.escape(name)} -->\n).*?(\n<!-- END {re.escape(name)} -->)",
-                     lambda m: m.group(1) + tables[name] + m.group(2), new, flags=re.S)
+        # .*? takes the old table with its last newline, or nothing in a new, empty block
+        new = re.sub(rf"(<!-- BEGIN {re.escape(name)} -->\n).*?(<!-- END {re.escape(name)} -->)",
+                     lambda m: m.group(1) + tables[name] + "\n" + m.group(2), new, flags=re.S)
     if args.check:
         print(f"{doc} is " + ("up to date" if new == text else "OUT OF DATE"))
         return int(new != text)
