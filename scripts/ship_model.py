@@ -30,7 +30,10 @@ def main() -> None:
     init, chain = ckpt["config"].get("train", {}).get("init"), []
     while init and Path(init).exists():
         start = torch.load(_with_history(Path(init)), map_location="cpu", weights_only=False)
-        chain.insert(0, {"checkpoint": str(init), "config": start["config"], "history": start.get("history", [])})
+        label = str(init)
+        if Path(init).resolve().parent == out.resolve() and Path(init).stem == name:  # about to be replaced
+            label += f" (the shipped {name} before this one)"
+        chain.insert(0, {"checkpoint": label, "config": start["config"], "history": start.get("history", [])})
         if start.get("init_chain"):  # a shipped fine-tune already carries its own chain
             chain[:0] = start["init_chain"]
             break
