@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 from stride import skeleton as sk
 from stride.checks import is_real
-from stride.nn.dataset import SUBSETS
+from stride.nn.dataset import RAISED_CM, RAISED_SHARE, SUBSETS
 from stride.features import TARGETS, VERTICALS, WINDOW
 
 ARCHS = ("unet", "cnn")
@@ -71,10 +71,10 @@ class TrainConfig:
     holdout: tuple[str, ...] = _option((), "leave these sources of the cache out of training and validation "
                                        "(comma-separated names, `stride prepare NAME=SOURCE`)", metavar="NAMES",
                                        type=lambda v: tuple(x for x in v.split(",") if x))
-    keep_raised: bool = _option(False, "also train on the takes that stand on something (the lowest foot more "
-                                "than 25 cm up on more than a quarter of their frames, stride.nn.dataset.RAISED_CM), "
-                                "which are otherwise left out of training; the shipped networks until session 22 "
-                                "were trained with them", negatable=True)
+    keep_raised: bool = _option(False, f"also train on the takes that stand on something (the lowest foot more "
+                                f"than {RAISED_CM:g} cm up on more than {100 * RAISED_SHARE:g} % of their frames, "
+                                "stride.nn.dataset.RAISED_CM), which are otherwise left out of training; the "
+                                "shipped networks until session 22 were trained with them", negatable=True)
     source_balance: float = _option(1.0, "each source's share of the training windows is proportional to its "
                                     "window count to this power: 1 = every window alike, 0.5 = square root, "
                                     "0 = every source alike")
