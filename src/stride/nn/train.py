@@ -379,7 +379,9 @@ def setup_process(cfg: TrainConfig) -> tuple[torch.device, _Dist]:
 
 
 def load_data(cache_dir, cfg: TrainConfig, dist: _Dist) -> Data:
-    """The cache (refusing a stale one: :class:`~stride.nn.dataset.StaleCacheError`) and its windows."""
+    """The cache (refusing a stale one: :class:`~stride.nn.dataset.StaleCacheError`) and its windows;
+    the training clips without the takes that stand on something (:meth:`Cache.raised_share` above
+    :data:`~stride.nn.dataset.RAISED_SHARE`) unless ``cfg.keep_raised``."""
     cache = Cache.load(cache_dir)
     train_clips = cache.clips("train", cfg.subset, cfg.holdout)
     raised = [] if cfg.keep_raised else [c["name"] for c in train_clips if cache.raised_share(c) > RAISED_SHARE]
