@@ -13,7 +13,7 @@ candidates within 7 cm after 5 m on the Bandai test split are chosen; candidates
 switch ramp, wins (live, R changes as the stream goes on).  For each source the candidate chosen the
 same way without it is reported on it.  ``--prune SRC DST`` (repeatable) copies a ``loso_eval``
 ``metrics.json`` (SRC a file, DST a file) or every one of a run folder (SRC and DST folders) without
-the grid's candidates other than the chosen one (the grid triples their size).
+the grid's candidates other than the chosen one and the default's (the grid triples their size).
 """
 from __future__ import annotations
 
@@ -27,6 +27,8 @@ from choose_fusion import IN_DISTRIBUTION_CM, in_distribution
 from loso_eval import GRID, HANDOVERS, SWITCHES
 import switch_eval
 from loso_table import beyond_lowest_joint, mean_pct, sources
+
+from stride.prediction.fusion import STANCE_HANDOVER, SWITCH
 
 
 def choose(names: list[str], mean) -> str:
@@ -66,13 +68,17 @@ def held_out(cands: dict) -> tuple[dict, str]:
 
 BEFORE = next(c for c, (s, h) in GRID.items() if s == "0.8-1.2" and h == "off")
 """The default before the stance handover: switch (0.8, 1.2), no handover."""
+DEFAULT = next(c for c, (s, h) in GRID.items() if SWITCHES[s] == SWITCH and HANDOVERS[h] == STANCE_HANDOVER)
+"""The grid's candidate of today's defaults (:data:`stride.prediction.fusion.SWITCH` and
+:data:`~stride.prediction.fusion.STANCE_HANDOVER`)."""
 
 
 def prune(src: Path, dst: Path, keep: str) -> None:
     """Copy the ``metrics.json`` ``src`` to the file ``dst``, or every ``*/metrics.json`` of the folder
-    ``src`` into the folder ``dst``, without the grid's candidates but ``keep`` (:data:`BEFORE` is
-    also there as ``loso_table.NO_HANDOVER``)."""
-    drop = set(GRID) - {keep}
+    ``src`` into the folder ``dst``, without the grid's candidates but ``keep`` and :data:`DEFAULT`,
+    which the tables of docs/results.md read (:data:`BEFORE` is also there as
+    ``loso_table.NO_HANDOVER``)."""
+    drop = set(GRID) - {keep, DEFAULT}
     pairs = [(src, dst)] if src.is_file() else [(f, dst / f.parent.name / f.name)
                                                 for f in sorted(src.glob("*/metrics.json"))]
     for f, out in pairs:

@@ -27,12 +27,12 @@ NOTES = {  # what a reader of a card must know about how a shipped model came to
                     "the suit's own root, slides the planted feet, and a network trained with it generalises worse to "
                     "every source it never saw (docs/results.md, \"What makes a held-out network weak\"; the "
                     "previous `unet-sources`, trained with it, ended 8.9 cm after 5 m on the Bandai test split in "
-                    "the fusion of the time, this one 6.7 cm). A third stage of 80 minutes from these weights "
+                    "the fusion of the time, this one 6.8 cm). A third stage of 80 minutes from these weights "
                     "(session 15) gained on the Bandai test split (6.92 → 6.61 cm after 5 m in the default fusion) "
                     "but not on the sources it never saw (the other rigs 3.33 → 3.44 %, the Xsens take 10.43 → "
                     "10.51 %; the same stage on the network held out from LAFAN1: 1.78 → 2.04 %), so it was not "
                     "shipped (docs/results.md, \"What makes a held-out network weak\", \"A third stage\"). "
-                    "The final stage (session 22, 25 minutes at stage 2's learning rate) trained without the two "
+                    "The third stage (session 22, 25 minutes at stage 2's learning rate) trained without the two "
                     "LAFAN1 training takes that stand on boxes (obstacles1_subject2, obstacles3_subject4; "
                     "`stride train` leaves such takes out by default since then, `--keep-raised` trains on them; "
                     "the cache of its hyper-parameters is `cache/all` with those two moved out of training). Against "
@@ -43,7 +43,12 @@ NOTES = {  # what a reader of a card must know about how a shipped model came to
                     "spread) (docs/results.md, \"A third stage without the takes that stand on something\"). Its "
                     "validation loss rose over the stage (0.33 → 0.36): the validation split holds two such "
                     "takes itself (LAFAN1 obstacles1_subject1, CMU 001_14; 9 % of its frames), which is the "
-                    "likeliest cause; it was not measured clip by clip.",
+                    "likeliest cause; it was not measured clip by clip. The final stage (session 23) is 25 more "
+                    "minutes from the third stage's weights, the same learning rate and takes, and a new seed (4) "
+                    "for fresh windows. The rule set before it ran (every source it never saw at least as good as "
+                    "with the third stage, the Bandai test split within 7 cm after 5 m) held: the other rigs "
+                    "2.91 → 2.87 %, the Xsens take 10.303 → 10.297 %, the Bandai test split 6.70 → 6.81 cm (the "
+                    "network alone 1.54 → 1.46 % of the path there) (docs/results.md, \"A fourth stage\").",
 }
 
 
@@ -54,7 +59,7 @@ def data_line(train: dict) -> str:
         return "- data: Bandai only (see above)"
     held = train.get("holdout") or []
     return ("- made by `bash scripts/train_sources.sh` (`no-xsens`, its stage 2 `no-xsens-2` and "
-            "stage 3 `no-xsens-3`), "
+            "stages 3 and 4 `no-xsens-3`, `no-xsens-4`), "
             "from the cache `stride prepare bandai=... lafan1=... lafan1=... cmu-iclone=... xsens=... -o cache/all` "
             "(split by take and subject)\n"
             "- data: " + "; ".join(f"{s} ({n} training clips): {LICENCES.get(s, '?')}" for s, n in sorted(sources.items()))

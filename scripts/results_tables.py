@@ -327,9 +327,12 @@ def render(save: bool = True) -> dict[str, str]:
     if (RESULTS / "loso-session6").is_dir() and (RESULTS / "loso-session21").is_dir():
         out["loso_retrain"] = compare_table(RESULTS / "loso-session6", RESULTS / "loso-session21", "session 6",
                                             "retrained", fusion=loso_table.NO_FEET_HANDOVER)
-    if (RESULTS / "loso-session21").is_dir() and (RESULTS / "loso").is_dir():  # session 22's third stage
-        out["loso_stage3"] = compare_table(RESULTS / "loso-session21", RESULTS / "loso", "two stages",
+    if (RESULTS / "loso-session21").is_dir() and (RESULTS / "loso-session22").is_dir():  # session 22's third stage
+        out["loso_stage3"] = compare_table(RESULTS / "loso-session21", RESULTS / "loso-session22", "two stages",
                                            "three", fusion=loso_table.DEFAULT)
+    if (RESULTS / "loso-session22").is_dir() and (RESULTS / "loso").is_dir():  # session 23's fourth stage
+        out["loso_stage4"] = compare_table(RESULTS / "loso-session22", RESULTS / "loso", "three stages",
+                                           "four", fusion=loso_table.DEFAULT)
     if (RESULTS / "unseen-sources").is_dir():
         out["unseen"] = "\n".join(loso_table.drift_rows(RESULTS / "unseen-sources"))
         out["unseen_bars"] = "\n".join(loso_table.bars(RESULTS / "unseen-sources")[0])

@@ -59,12 +59,12 @@ def test_calibrate_fits_on_straight_walks_only():
 
 def test_calibrate_on_the_bundled_walk_and_run(samples, capsys):
     """The shipped default on the two bundled Bandai clips (a source it trained on): each ends within
-    0.5 % of its path, so the factors are near 1 and one fitted on the other clip does not help."""
+    0.6 % of its path, so the factors are near 1 and one fitted on the other clip does not help."""
     clips = [calibration_clip(samples[n]) for n in ("bandai_walk", "bandai_run")]
     got = calibrate(clips)
-    assert got["per_clip"] == pytest.approx([1.0025, 0.9960], abs=1e-3)
-    assert got["speed_scale"] == pytest.approx(0.9984, abs=1e-3)
-    assert [r["end_pct"] for r in got["left_out"]] == pytest.approx([0.265, 0.441], abs=0.01)
+    assert got["per_clip"] == pytest.approx([1.0046, 0.9949], abs=1e-3)
+    assert got["speed_scale"] == pytest.approx(0.9985, abs=1e-3)
+    assert [r["end_pct"] for r in got["left_out"]] == pytest.approx([0.462, 0.528], abs=0.01)
     assert all(r["end_pct_scaled"] > r["end_pct"] for r in got["left_out"])
     # the distances walked, measured in the room, instead of the files' roots: 3 % further than predicted
     walked = [1.03 * np.linalg.norm(c.predicted) / 100 for c in clips]
@@ -74,7 +74,7 @@ def test_calibrate_on_the_bundled_walk_and_run(samples, capsys):
     assert doc["speed_scale"] == doc["recommended"] == pytest.approx(1.03, abs=1e-6)
     assert main(["calibrate", str(samples["bandai_walk"]), str(samples["bandai_run"])]) == 0
     out = capsys.readouterr().out
-    assert ("factor 0.998 from 2 walks, for --method fusion, but it does not carry over from walk to walk: stride's "
+    assert ("factor 0.999 from 2 walks, for --method fusion, but it does not carry over from walk to walk: stride's "
             "speed is as good as these walks can tell; keep --speed-scale 1") in out
     assert got["recommended"] == 1.0
     assert calibrate(clips[:1])["recommended"] is None
