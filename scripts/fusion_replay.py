@@ -3,6 +3,7 @@ without running the networks again (``scripts/loso_eval.py`` runs them and 96 se
 
     python scripts/fusion_replay.py build SOURCE MODEL INPUTS... --out RUN.pkl [--manifest M --split test]
     python scripts/fusion_replay.py run RUN.pkl... [--set KEY=VALUE ...]
+    python scripts/fusion_replay.py live RUN.pkl... [--delay D ...] [--set KEY=VALUE ...]
     python scripts/fusion_replay.py refresh RUN.pkl... --metrics METRICS.json...
 
 ``build`` predicts every clip once (window step 1, as ``loso_eval``: the same clips, the same
@@ -15,6 +16,11 @@ drift (% of path) over the clips ≥ 1 m, the clips more than 1 point beyond low
 the short clips ending more than 5 cm off, and the mean cumulative error at 5 m (a run of the Bandai
 test split); first, the network's own mean end drift and clips beyond lowest-joint + 1 point. The
 default's figures are those of ``scripts/loso_table.py`` on the same runs.
+
+``live`` streams every stored clip frame by frame through
+:class:`stride.prediction.streaming.StreamingPredictor` (the default method live, with the run's own
+network and its ``fusion_settings`` from ``--set``) at each delay D and prints the same figures,
+after the offline default's: how the live fusion does on sources its network never saw.
 
 ``refresh`` brings ``scripts/loso_eval.py``'s per-clip metrics up to date with today's code after a
 change to the fusion or a lock, without running the networks again: a clip whose default fusion or
@@ -35,8 +41,9 @@ import numpy as np
 from loso_eval import eval_clip, kept_metrics, method_tracks, select_files
 import loso_table as L
 from stride.evaluation import metrics as M
-from stride.prediction.core import Runner, predict_clip, predict_method
+from stride.prediction.core import Runner, Trajectory, predict_clip, predict_method
 from stride.prediction.fusion import FUSE_DEFAULTS, fuse
+from stride.prediction.streaming import DEFAULT_DELAY, STREAM_DECIDED, StreamingPredictor
 
 
 def build(source: str, model: str, inputs: list[str], out: Path, manifest: str | None, split: str) -> None:
@@ -91,7 +98,29 @@ def metric_rows(run: dict, label: str, method) -> list[dict]:
 
 def score(run: dict, settings: dict) -> dict:
     """The figures of one fusion setting on one stored run, by ``loso_table``'s rules."""
-    rows = metric_rows(run, "fused", lambda traj: fuse(traj, **settings))
+    return summary(metric_rows(run, "fused", lambda traj: fuse(traj, **settings)))
+
+
+def streamed(traj, runner: Runner, delay: int, settings: dict):
+    """The trajectory of ``traj``'s clip streamed frame by frame through the live fusion at delay
+    ``delay`` (:class:`stride.prediction.streaming.StreamingPredictor`, ``fusion_settings``), from the
+    reference's first CM."""
+    clip = traj.clip
+    sp = StreamingPredictor(runner, delay=delay, method="fusion", start=clip.com[0], fusion_settings=settings)
+    est = sp.push_all(clip.joints, clip.lumbar)
+    com, pelvis = np.array([e.com for e in est]), np.array([e.pelvis for e in est])
+    return Trajectory(com=com, pelvis=pelvis, uncertainty=np.zeros_like(com), fps=clip.fps, clip=clip, method="live")
+
+
+def live_score(run: dict, delay: int, settings: dict) -> dict:
+    """:func:`score`'s figures of the live fusion at ``delay`` on one stored run, with the run's network."""
+    runner = Runner(run["model"], threads=1)
+    return summary(metric_rows(run, "fused", lambda traj: streamed(traj, runner, delay, settings)))
+
+
+def summary(rows: list[dict]) -> dict:
+    """Mean end drift (% of path, clips ≥ 1 m), clips beyond lowest-joint + 1 point, short clips more
+    than 5 cm off and mean cumulative error at 5 m of the method ``fused`` in ``metric_rows``' rows."""
     long = [r for r in rows if r["path_cm"] >= L.LONG_CM]
     short = [r for r in rows if r["path_cm"] < L.LONG_CM]
     cum = [r["methods"]["fused"]["cum_err_5m"] for r in rows if not math.isnan(r["methods"]["fused"]["cum_err_5m"])]
@@ -108,18 +137,28 @@ def network_alone(run: dict) -> str:
             "beyond lj+1)" if rows else f"{run['source']} –")
 
 
+def line(source: str, s: dict) -> str:
+    """One run's figures (:func:`summary`) in one line."""
+    cum = "–" if math.isnan(s["cum_err_5m"]) else f"{s['cum_err_5m']:.2f} cm"
+    return (f"{source} {s['mean_pct']:.2f} % ({s['beyond_lj']}/{s['long']} beyond lj+1, "
+            f"{s['short_far']}/{s['short']} short > 5 cm, 5 m {cum})")
+
+
 def report(runs: list[dict], settings: dict) -> None:
     """Print the network alone and the default's figures on every run and, with ``settings``, theirs."""
     print("network alone:\n  " + "\n  ".join(network_alone(run) for run in runs))
     variants = [("default", {})] + ([(", ".join(f"{k}={v}" for k, v in settings.items()), settings)] if settings else [])
     for label, kw in variants:
-        cells = []
-        for run in runs:
-            s = score(run, kw)
-            cum = "–" if math.isnan(s["cum_err_5m"]) else f"{s['cum_err_5m']:.2f} cm"
-            cells.append(f"{run['source']} {s['mean_pct']:.2f} % ({s['beyond_lj']}/{s['long']} beyond lj+1, "
-                         f"{s['short_far']}/{s['short']} short > 5 cm, 5 m {cum})")
-        print(f"{label}:\n  " + "\n  ".join(cells))
+        print(f"{label}:\n  " + "\n  ".join(line(run["source"], score(run, kw)) for run in runs))
+
+
+def live_report(runs: list[dict], delays: list[int], settings: dict) -> None:
+    """Print the offline default's figures on every run, then the live fusion's at each delay."""
+    print("offline default:\n  " + "\n  ".join(line(run["source"], score(run, {})) for run in runs))
+    named = ", ".join(f"{k}={v}" for k, v in settings.items())
+    for d in delays:
+        print(f"live, D = {d}{', ' + named if named else ''}:\n  "
+              + "\n  ".join(line(run["source"], live_score(run, d, settings)) for run in runs), flush=True)
 
 
 def refresh(path: Path, runs: dict[str, dict]) -> None:
@@ -167,6 +206,10 @@ def main(argv: list[str] | None = None) -> int:
     r = sub.add_parser("run", help="fuse the stored runs with the defaults and with --set")
     r.add_argument("runs", nargs="+", type=Path)
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a fuse() setting")
+    v = sub.add_parser("live", help="stream the stored clips through the live fusion at each --delay")
+    v.add_argument("runs", nargs="+", type=Path)
+    v.add_argument("--delay", type=int, action="append", metavar="D", help=f"frames at 100 Hz (default {DEFAULT_DELAY}); repeatable")
+    v.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a fuse() setting")
     f = sub.add_parser("refresh", help="bring loso_eval.py's metrics up to date from the stored runs")
     f.add_argument("runs", nargs="+", type=Path)
     f.add_argument("--metrics", nargs="+", type=Path, required=True)
@@ -180,10 +223,14 @@ def main(argv: list[str] | None = None) -> int:
         build(args.source, args.model, args.inputs, args.out, args.manifest, args.split)
         return 0
     try:
-        settings = parse_settings(args.set)
+        settings = parse_settings(args.set, reserved=STREAM_DECIDED if args.command == "live" else ())
     except ValueError as e:
         ap.error(str(e))
-    report([pickle.loads(p.read_bytes()) for p in args.runs], settings)
+    runs = [pickle.loads(p.read_bytes()) for p in args.runs]
+    if args.command == "live":
+        live_report(runs, args.delay or [DEFAULT_DELAY], settings)
+    else:
+        report(runs, settings)
     return 0
 
 
