@@ -48,8 +48,9 @@ NOTES = {  # what a reader of a card must know about how a shipped model came to
                     "for fresh windows. The rule set before it ran (every source it never saw at least as good as "
                     "with the third stage, the Bandai test split within 7 cm after 5 m) held: the other rigs "
                     "2.91 → 2.87 %, the Xsens take 10.303 → 10.297 %, the Bandai test split 6.70 → 6.81 cm (the "
-                    "network alone 1.54 → 1.46 % of the path there, but 7.0 → 7.8 cm after 5 m) (docs/results.md, "
-                    "\"A fourth stage\").",
+                    "network alone 1.54 → 1.46 % of the path there, but 7.0 → 7.8 cm after 5 m); a second seed (5) of "
+                    "the stage gained on every one of them as well (the other rigs 2.79 %, the Xsens take 10.01 %, "
+                    "the Bandai test split 6.63 cm) (docs/results.md, \"A fourth stage\").",
 }
 
 
