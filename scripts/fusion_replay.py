@@ -101,15 +101,21 @@ def score(run: dict, settings: dict) -> dict:
     return summary(metric_rows(run, "fused", lambda traj: fuse(traj, **settings)))
 
 
-def streamed(traj, runner: Runner, delay: int, settings: dict):
-    """The trajectory of ``traj``'s clip streamed frame by frame through the live fusion at delay
-    ``delay`` (:class:`stride.prediction.streaming.StreamingPredictor`, ``fusion_settings``), from the
-    reference's first CM."""
-    clip = traj.clip
-    sp = StreamingPredictor(runner, delay=delay, method="fusion", start=clip.com[0], fusion_settings=settings)
+def live_com(runner, clip, delay: int, settings: dict, method: str | None = None) -> np.ndarray:
+    """``(F, 3)`` CM of ``clip`` streamed frame by frame at ``delay`` through
+    :class:`stride.prediction.streaming.StreamingPredictor` (``method``: its default when ``None``) with
+    the live fusion's ``settings`` (``fusion_settings``), from the reference's first CM."""
+    sp = StreamingPredictor(runner, delay=delay, method=method, start=clip.com[0], fusion_settings=settings)
     est = sp.push_all(clip.joints, clip.lumbar)
-    com, pelvis = np.array([e.com for e in est]), np.array([e.pelvis for e in est])
-    return Trajectory(com=com, pelvis=pelvis, uncertainty=np.zeros_like(com), fps=clip.fps, clip=clip, method="live")
+    return np.array([e.com for e in est])
+
+
+def streamed(traj, runner: Runner, delay: int, settings: dict):
+    """The trajectory of ``traj``'s clip streamed through the live fusion (:func:`live_com`)."""
+    clip = traj.clip
+    com = live_com(runner, clip, delay, settings, method="fusion")
+    return Trajectory(com=com, pelvis=com - clip.com_offset, uncertainty=np.zeros_like(com), fps=clip.fps,
+                      clip=clip, method="live")
 
 
 def live_score(run: dict, delay: int, settings: dict) -> dict:

@@ -18,20 +18,13 @@ import sys
 
 import numpy as np
 
-from fusion_replay import parse_settings
+from fusion_replay import live_com, parse_settings
 from loso_eval import eval_clip, select_files
 from loso_table import LONG_CM
 from stride.evaluation import metrics as M
 from stride.prediction.core import Runner, predict_clip
 from stride.prediction.fusion import fuse
-from stride.prediction.streaming import DEFAULT_DELAY, STREAM_DECIDED, StreamingPredictor
-
-
-def live_com(runner, clip, delay: int, settings: dict) -> np.ndarray:
-    """``(F, 3)`` CM of ``clip`` streamed at ``delay`` with the live fusion's ``settings``."""
-    sp = StreamingPredictor(runner, delay=delay, start=clip.com[0], fusion_settings=settings)
-    est = sp.push_all(clip.joints, clip.lumbar)
-    return np.array([e.com for e in est])
+from stride.prediction.streaming import DEFAULT_DELAY, STREAM_DECIDED
 
 
 def clip_row(runner, clip, delay: int, settings: dict) -> dict[str, float]:
