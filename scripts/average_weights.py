@@ -3,9 +3,9 @@
     python scripts/average_weights.py runs/s23/src4/last.pt runs/s23/src4-seed5/last.pt \
         -o runs/s24/src4-soup/last.pt --cache cache/all
 
-writes a checkpoint whose every float tensor (weights, normalisation, BatchNorm running
-statistics) is the mean of the inputs' and whose other entries (config, history, the BatchNorm
-step counts) are the first input's, then prints the validation loss of each input and of the
+writes a checkpoint whose every float tensor (weights, biases, the input and output
+normalisation; the CNN's BatchNorm running statistics) is the mean of the inputs' and whose other
+entries (config, history, integer buffers) are the first input's, then prints the validation loss of each input and of the
 average on the first input's own validation windows (its seed, holdout and window count: windows
 of no held-out source). Averaging only makes sense for fine-tunes of one start: their weights lie
 in one basin, so the mean of two seeds is a network too. ``stride export`` or
