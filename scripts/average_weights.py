@@ -5,13 +5,16 @@
 
 writes a checkpoint whose every float tensor (weights, biases, the input and output
 normalisation; the CNN's BatchNorm running statistics) is the mean of the inputs' and whose other
-entries (config, history, integer buffers) are the first input's, then prints the validation loss of each input and of the
-average on the first input's own validation windows (its seed, holdout and window count: windows
-of no held-out source). Averaging only makes sense for fine-tunes of one start: their weights lie
+entries (config, history, integer buffers) are the first input's. With ``--cache`` it then prints
+the validation loss of each input and of the average on the first input's own validation windows
+(its seed, holdout and window count: windows of no held-out source). A run stopped by its time
+limit saves ``last.pt`` inside an epoch, so its loss here differs a little from its last recorded
+epoch's. Averaging only makes sense for fine-tunes of one start: their weights lie
 in one basin, so the mean of two seeds is a network too. ``stride export`` or
 ``scripts/ship_model.py`` then turns the average into a model.
 """
 import argparse
+import sys
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -23,7 +26,7 @@ from stride.nn.train import evaluate, load_data, setup_process
 
 
 def average(paths: list[Path]) -> dict:
-    """The first checkpoint with each floating-point tensor of its ``state_dict`` replaced by the mean over ``paths``."""
+    """The first of ``paths``' checkpoints, each float tensor of its ``state_dict`` the mean over them all."""
     ckpts = [torch.load(p, map_location="cpu", weights_only=False) for p in paths]
     first = ckpts[0]
     for c, p in zip(ckpts[1:], paths[1:]):
@@ -31,7 +34,7 @@ def average(paths: list[Path]) -> dict:
             raise ValueError(f"{p}: another architecture than {paths[0]}; only runs of one network can be averaged")
         if c["config"]["train"].get("init") != first["config"]["train"].get("init"):  # copies of one file?
             print(f"warning: {p} started from {c['config']['train'].get('init')}, {paths[0]} from "
-                  f"{first['config']['train'].get('init')}: average only fine-tunes of one start")
+                  f"{first['config']['train'].get('init')}: average only fine-tunes of one start", file=sys.stderr)
     state = {}
     for key, value in first["state_dict"].items():
         if value.is_floating_point():
