@@ -14,7 +14,8 @@
 # seed 4 (fresh windows).  Each later stage replaced the earlier only where the default on the sources
 # its network never saw was at least as good (docs/results.md, "A fourth stage"): the fourth of
 # `no-cmu-no-xsens` was not (CMU-on-CC 6.969 → 6.973 %), so its network stays at stage 3.
-# `bandai-cmu`, whose training holds no LAFAN1 take, has no third stage.
+# `bandai-cmu`, whose training holds no LAFAN1 take, has no third stage (one with the fourth stage's
+# recipe, tried in session 24, made LAFAN1 worse: 1.90 → 1.98 %; nor did a fifth of `no-bandai-no-xsens` help).
 # Two runs at a time, one core each, each stopped by its time limit (the cosine anneal ends there); each
 # stage runs in the slot of the stage it starts from.
 #   M=/tmp/more-rigs/more-rigs   # more-rigs.tar.xz unpacked; DATA: Bandai unpacked
