@@ -204,30 +204,23 @@ def _fmt(v, nd=2) -> str:
     return "–" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.{nd}f}"
 
 
-def write_report(records: list[dict], methods, report: str | os.PathLike, title: str = "stride evaluation",
-                 command: str = "", figure_clips: int = 4, viewers: bool = True) -> dict:
-    """Write ``report.md``, ``metrics.json`` and figures into ``report``; returns the summary.
-    ``viewers``: also one ``stride view`` page per clip in ``report/viewer/`` (linked from report.md)."""
-    from stride.evaluation.plots import cumulative_error_figure, error_density_figure, trajectory_figure
-
-    report = Path(report)
-    report.mkdir(parents=True, exist_ok=True)
-    summary = summarise_records(records, methods)
-    summary["command"] = command
-    (report / "metrics.json").write_text(json.dumps(summary, indent=1, default=float))
-    good = [r for r in records if "error" not in r]
-    lines = [f"# {title}", "", f"{summary['clips']} clips; regenerate with:", "", "```", command, "```", ""]
-    lines += ["## Table 1 (per-frame errors, frames pooled over clips; 100 Hz)", "",
-              "| method | μ_f | μ_l | μ_v | σ_f | σ_l | σ_v |", "|---|---|---|---|---|---|---|"]
+def _table1_lines(summary: dict, methods) -> list[str]:
+    """The report's Table 1: per-frame errors, frames pooled over clips."""
+    lines = ["## Table 1 (per-frame errors, frames pooled over clips; 100 Hz)", "",
+             "| method | μ_f | μ_l | μ_v | σ_f | σ_l | σ_v |", "|---|---|---|---|---|---|---|"]
     for m in methods:
         t = summary["methods"][m]["overall"]["table1_pooled_frames"]
         lines.append(f"| {m} | " + " | ".join(_fmt(t.get(k), 3) for k in
                                                ("mu_f", "mu_l", "mu_v", "sigma_f", "sigma_l", "sigma_v")) + " |")
-    lines += ["", "forward/lateral in cm/frame, vertical (absolute height) in cm.", "",
-              "## Drift (per-clip means)", "",
-              "| method | cum. err 1 m | 2 m | 5 m | 7 m | err 2 s | 5 s | 10 s | end drift cm | end drift % | "
-              "foot sliding | jitter m/s³ | idle excursion cm |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    return lines + ["", "forward/lateral in cm/frame, vertical (absolute height) in cm.", ""]
+
+
+def _drift_lines(summary: dict, methods) -> list[str]:
+    """The drift table: per-clip means of the cumulative, timed and end errors, sliding and jitter."""
+    lines = ["## Drift (per-clip means)", "",
+             "| method | cum. err 1 m | 2 m | 5 m | 7 m | err 2 s | 5 s | 10 s | end drift cm | end drift % | "
+             "foot sliding | jitter m/s³ | idle excursion cm |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for m in methods:
         s = summary["methods"][m]
         c = s["overall"]["clip_mean"]
@@ -235,44 +228,72 @@ def write_report(records: list[dict], methods, report: str | os.PathLike, title:
             "cum_err_1m", "cum_err_2m", "cum_err_5m", "cum_err_7m", "disp_err_2s", "disp_err_5s", "disp_err_10s",
             "end_drift_cm", "end_drift_pct")) + f" | {_fmt(c.get('foot_sliding'), 3)} | {_fmt(c.get('jitter'), 0)}"
             f" | {_fmt(s['stationary_max_excursion_cm'], 1)} |")
-    lines += ["", "Cumulative error in cm after travelling d (TransPose protocol); error after t s in cm (3D, TIP "
-              "protocol); foot sliding in cm per 1/100 s on reference-planted frames; idle excursion: mean over "
-              "stationary clips of the largest horizontal distance of the predicted CM from its start.", "",
-              "## By motion class (per-clip means)", "", "| class | clips | " + " | ".join(
-                  f"{m} 5 m | {m} drift %" for m in methods) + " |", "|---|---|" + "---|---|" * len(methods)]
-    classes = sorted({r["content"] for r in good})
-    for cls in classes:
+    return lines + ["", "Cumulative error in cm after travelling d (TransPose protocol); error after t s in cm (3D, "
+                    "TIP protocol); foot sliding in cm per 1/100 s on reference-planted frames; idle excursion: mean "
+                    "over stationary clips of the largest horizontal distance of the predicted CM from its start.", ""]
+
+
+def _class_lines(summary: dict, good: list[dict], methods) -> list[str]:
+    """Cumulative error at 5 m and end drift per motion class (the file names' content labels)."""
+    lines = ["## By motion class (per-clip means)", "", "| class | clips | " + " | ".join(
+        f"{m} 5 m | {m} drift %" for m in methods) + " |", "|---|---|" + "---|---|" * len(methods)]
+    for cls in sorted({r["content"] for r in good}):
         row = [cls, str(sum(r["content"] == cls for r in good))]
         for m in methods:
             c = summary["methods"][m]["by_class"].get(cls, {}).get("clip_mean", {})
             row += [_fmt(c.get("cum_err_5m"), 1), _fmt(c.get("end_drift_pct"), 1)]
         lines.append("| " + " | ".join(row) + " |")
-    lines += across_rigs_section(good, methods)
-    lines += ["", "## Per clip: end-of-clip drift (% of path)", "",
-              "| clip | path m | " + " | ".join(methods) + " |", "|---|---|" + "---|" * len(methods)]
+    return lines
+
+
+def _per_clip_lines(summary: dict, good: list[dict], methods) -> list[str]:
+    """Each clip's path and end drift per method, then the clips that failed and why."""
+    lines = ["", "## Per clip: end-of-clip drift (% of path)", "",
+             "| clip | path m | " + " | ".join(methods) + " |", "|---|---|" + "---|" * len(methods)]
     for r in good:
         lines.append(f"| {r['file']} | {r['path_cm'] / 100:.2f} | " + " | ".join(
             _fmt(r["methods"][m].get("end_drift_pct"), 1) for m in methods) + " |")
     if summary["failed"]:
         lines += ["", "## Failed clips", ""] + [f"- {r['file']}: {r['error']}" for r in summary["failed"]]
-    # figures
+    return lines
+
+
+def _figure_lines(summary: dict, good: list[dict], methods, report: Path, figure_clips: int) -> list[str]:
+    """Write the error-density, cumulative-error and trajectory figures into ``report``; their lines."""
+    from stride.evaluation.plots import cumulative_error_figure, error_density_figure, trajectory_figure
+
     error_density_figure(report / "error_density.png",
                          {m: [r["methods"][m]["per_frame"] for r in good if r["methods"][m].get("per_frame")]
                           for m in methods})
     cumulative_error_figure(report / "cumulative_error.png", {m: summary["methods"][m]["overall"]["clip_mean"]
                                                               for m in methods})
-    lines += ["", "## Figures", "", "![error densities](error_density.png)", "",
-              "![cumulative error](cumulative_error.png)", ""]
-    chosen = sorted(good, key=lambda r: -r["path_cm"])[: figure_clips // 2]
-    chosen += [r for r in good if r["content"] in STATIONARY][:1]
+    lines = ["", "## Figures", "", "![error densities](error_density.png)", "",
+             "![cumulative error](cumulative_error.png)", ""]
+    chosen = sorted(good, key=lambda r: -r["path_cm"])[: figure_clips // 2]  # the longest paths,
+    chosen += [r for r in good if r["content"] in STATIONARY][:1]  # one clip standing, one running
     chosen += [r for r in good if r["content"] in ("run", "dash")][:1]
-    for r in dict.fromkeys(id(r) for r in chosen):
-        rec = next(x for x in chosen if id(x) == r)
+    for rec in {id(r): r for r in chosen}.values():  # each clip once
         name = Path(rec["file"]).stem + ".png"
-        trajectory_figure(report / name, DEFAULT_FPS, rec["heading"],
-                          rec["pred_com"],
+        trajectory_figure(report / name, DEFAULT_FPS, rec["heading"], rec["pred_com"],
                           reference=rec["reference_com"], title=rec["file"])
         lines += [f"![{rec['file']}]({name})", ""]
+    return lines
+
+
+def write_report(records: list[dict], methods, report: str | os.PathLike, title: str = "stride evaluation",
+                 command: str = "", figure_clips: int = 4, viewers: bool = True) -> dict:
+    """Write ``report.md``, ``metrics.json`` and figures into ``report``; returns the summary.
+    ``viewers``: also one ``stride view`` page per clip in ``report/viewer/`` (linked from report.md)."""
+    report = Path(report)
+    report.mkdir(parents=True, exist_ok=True)
+    summary = summarise_records(records, methods)
+    summary["command"] = command
+    (report / "metrics.json").write_text(json.dumps(summary, indent=1, default=float))
+    good = [r for r in records if "error" not in r]
+    lines = [f"# {title}", "", f"{summary['clips']} clips; regenerate with:", "", "```", command, "```", ""]
+    lines += _table1_lines(summary, methods) + _drift_lines(summary, methods) + _class_lines(summary, good, methods)
+    lines += across_rigs_section(good, methods) + _per_clip_lines(summary, good, methods)
+    lines += _figure_lines(summary, good, methods, report, figure_clips)
     if viewers:
         from stride.viewer import report_pages
 
