@@ -139,6 +139,71 @@ class _Blob:
         return len(self.gltf.accessors) - 1
 
 
+def _add_nodes(gltf, pg, motion, tr: dict) -> None:
+    """One node per joint (its first frame's local translation and rotation) and per end site."""
+    J, t, q = motion.n_joints, tr["translation"], tr["rotation"]
+    children: list[list[int]] = [[] for _ in range(J)]
+    for j, p in enumerate(int(p) for p in motion.parents):
+        if p >= 0:
+            children[p].append(j)
+    for e, p in enumerate(tr["end_parents"]):
+        children[p].append(J + e)
+    for j in range(J):
+        gltf.nodes.append(pg.Node(name=motion.joint_names[j], translation=[float(v) for v in t[0, j]],
+                                  rotation=[float(v) for v in q[0, j]], children=children[j] or None))
+    for p, end in zip(tr["end_parents"], tr["end_sites"]):
+        gltf.nodes.append(pg.Node(name=f"{motion.joint_names[p]}_end", translation=[float(v) for v in end]))
+
+
+def _add_skin_and_mesh(gltf, pg, blob, motion, tr: dict, name: str) -> list[int]:
+    """The skin and the stick-figure mesh, bound in the first frame's pose; returns the scene's root nodes."""
+    J, parents = motion.n_joints, [int(p) for p in motion.parents]
+    t, q = tr["translation"], tr["rotation"]
+    world = compose_world(np.concatenate([t[:1], q[:1], np.ones_like(t[:1])], axis=-1), parents)[0]
+    inverse_bind = np.linalg.inv(world).transpose(0, 2, 1).astype(np.float32)  # column-major
+    ibm = blob.add(inverse_bind.reshape(J, 16), "MAT4", _FLOAT)
+    gltf.skins.append(pg.Skin(name=f"{name}_skeleton", joints=list(range(J)), skeleton=0, inverseBindMatrices=ibm))
+    verts, tris, vjoints = _bone_mesh(world, parents, tr["end_sites"], tr["end_parents"])
+    if not len(tris):
+        return [0]
+    jtype, jdtype = (_UBYTE, np.uint8) if J <= 256 else (_USHORT, np.uint16)
+    joints4 = np.zeros((len(verts), 4), dtype=jdtype)
+    joints4[:, 0] = vjoints
+    weights4 = np.zeros((len(verts), 4), dtype=np.float32)
+    weights4[:, 0] = 1.0
+    attrs = pg.Attributes(POSITION=blob.add(verts, "VEC3", _FLOAT, _ARRAY, minmax=True),
+                          JOINTS_0=blob.add(joints4, "VEC4", jtype, _ARRAY),
+                          WEIGHTS_0=blob.add(weights4, "VEC4", _FLOAT, _ARRAY))
+    indices = blob.add(tris.reshape(-1), "SCALAR", _UINT, _ELEMENTS)
+    gltf.materials.append(pg.Material(name="bone", pbrMetallicRoughness=pg.PbrMetallicRoughness(
+        baseColorFactor=[0.85, 0.55, 0.2, 1.0], metallicFactor=0.0, roughnessFactor=0.8), doubleSided=True))
+    gltf.meshes.append(pg.Mesh(name=f"{name}_bones", primitives=[
+        pg.Primitive(attributes=attrs, indices=indices, material=0)]))
+    gltf.nodes.append(pg.Node(name=f"{name}_bones", mesh=0, skin=0))
+    return [0, len(gltf.nodes) - 1]
+
+
+def _add_animation(gltf, pg, blob, motion, tr: dict, name: str) -> None:
+    """Every joint's rotation track and, for the root and the joints with position channels, its
+    translation track (linear, one key per frame); nothing for a single frame."""
+    F = motion.n_frames
+    if F < 2:
+        return
+    time_acc = blob.add((np.arange(F) * motion.frame_time).astype(np.float32), "SCALAR", _FLOAT, minmax=True)
+    anim = pg.Animation(name=name)
+    moving = {0} | {j for j, c in enumerate(motion.channels) if any(x.endswith("position") for x in c)}
+    for j in range(motion.n_joints):
+        tracks = [("rotation", tr["rotation"][:, j].astype(np.float32), "VEC4")]
+        if j in moving:
+            tracks.append(("translation", tr["translation"][:, j].astype(np.float32), "VEC3"))
+        for path, values, kind in tracks:
+            out = blob.add(values, kind, _FLOAT)
+            anim.samplers.append(pg.AnimationSampler(input=time_acc, output=out, interpolation="LINEAR"))
+            anim.channels.append(pg.AnimationChannel(sampler=len(anim.samplers) - 1,
+                                                     target=pg.AnimationChannelTarget(node=j, path=path)))
+    gltf.animations.append(anim)
+
+
 def build_gltf(motion, scale_cm: float = 1.0, up: str = "y", name: str = "stride"):
     """The :class:`pygltflib.GLTF2` document of :func:`write_glb` (its binary blob set)."""
     import pygltflib as pg
@@ -146,65 +211,13 @@ def build_gltf(motion, scale_cm: float = 1.0, up: str = "y", name: str = "stride
     if motion.n_frames == 0:
         raise ValueError(f"{motion.path or 'motion'}: no frames to write")
     tr = motion_tracks(motion, scale_cm, up)
-    t, q = tr["translation"], tr["rotation"]
-    J = motion.n_joints
-    parents = [int(p) for p in motion.parents]
-    ends, end_parents = tr["end_sites"], tr["end_parents"]
     gltf = pg.GLTF2(asset=pg.Asset(generator="stride (pygltflib)", version="2.0"))
     blob = _Blob(gltf, pg)
-    children: list[list[int]] = [[] for _ in range(J)]
-    for j, p in enumerate(parents):
-        if p >= 0:
-            children[p].append(j)
-    for e, p in enumerate(end_parents):
-        children[p].append(J + e)
-    for j in range(J):
-        gltf.nodes.append(pg.Node(name=motion.joint_names[j], translation=[float(v) for v in t[0, j]],
-                                  rotation=[float(v) for v in q[0, j]], children=children[j] or None))
-    for e, p in enumerate(end_parents):
-        gltf.nodes.append(pg.Node(name=f"{motion.joint_names[p]}_end", translation=[float(v) for v in ends[e]]))
-    # skin and stick-figure mesh in the first frame's pose
-    world = compose_world(np.concatenate([t[:1], q[:1], np.ones_like(t[:1])], axis=-1), parents)[0]
-    inverse_bind = np.linalg.inv(world).transpose(0, 2, 1).astype(np.float32)  # column-major
-    ibm = blob.add(inverse_bind.reshape(J, 16), "MAT4", _FLOAT)
-    gltf.skins.append(pg.Skin(name=f"{name}_skeleton", joints=list(range(J)), skeleton=0, inverseBindMatrices=ibm))
-    verts, tris, vjoints = _bone_mesh(world, parents, ends, end_parents)
-    scene_nodes = [0]
-    if len(tris):
-        jtype, jdtype = (_UBYTE, np.uint8) if J <= 256 else (_USHORT, np.uint16)
-        joints4 = np.zeros((len(verts), 4), dtype=jdtype)
-        joints4[:, 0] = vjoints
-        weights4 = np.zeros((len(verts), 4), dtype=np.float32)
-        weights4[:, 0] = 1.0
-        attrs = pg.Attributes(POSITION=blob.add(verts, "VEC3", _FLOAT, _ARRAY, minmax=True),
-                              JOINTS_0=blob.add(joints4, "VEC4", jtype, _ARRAY),
-                              WEIGHTS_0=blob.add(weights4, "VEC4", _FLOAT, _ARRAY))
-        indices = blob.add(tris.reshape(-1), "SCALAR", _UINT, _ELEMENTS)
-        gltf.materials.append(pg.Material(name="bone", pbrMetallicRoughness=pg.PbrMetallicRoughness(
-            baseColorFactor=[0.85, 0.55, 0.2, 1.0], metallicFactor=0.0, roughnessFactor=0.8), doubleSided=True))
-        gltf.meshes.append(pg.Mesh(name=f"{name}_bones", primitives=[
-            pg.Primitive(attributes=attrs, indices=indices, material=0)]))
-        gltf.nodes.append(pg.Node(name=f"{name}_bones", mesh=0, skin=0))
-        scene_nodes.append(len(gltf.nodes) - 1)
+    _add_nodes(gltf, pg, motion, tr)
+    scene_nodes = _add_skin_and_mesh(gltf, pg, blob, motion, tr, name)
     gltf.scenes.append(pg.Scene(name=name, nodes=scene_nodes))
     gltf.scene = 0
-    # the animation
-    F = motion.n_frames
-    times = (np.arange(F) * motion.frame_time).astype(np.float32)
-    if F > 1:
-        time_acc = blob.add(times, "SCALAR", _FLOAT, minmax=True)
-        anim = pg.Animation(name=name)
-        moving = {0} | {j for j, c in enumerate(motion.channels) if any(x.endswith("position") for x in c)}
-        for j in range(J):
-            tracks = [("rotation", q[:, j].astype(np.float32), "VEC4")]
-            if j in moving:
-                tracks.append(("translation", t[:, j].astype(np.float32), "VEC3"))
-            for path, values, kind in tracks:
-                out = blob.add(values, kind, _FLOAT)
-                anim.samplers.append(pg.AnimationSampler(input=time_acc, output=out, interpolation="LINEAR"))
-                anim.channels.append(pg.AnimationChannel(sampler=len(anim.samplers) - 1,
-                                                         target=pg.AnimationChannelTarget(node=j, path=path)))
-        gltf.animations.append(anim)
+    _add_animation(gltf, pg, blob, motion, tr, name)
     gltf.buffers.append(pg.Buffer(byteLength=len(blob.data)))
     gltf.set_binary_blob(bytes(blob.data))
     return gltf
