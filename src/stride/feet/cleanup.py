@@ -377,6 +377,44 @@ def _chain(parents: np.ndarray, top: int, bottom: int) -> list[int]:
     return out
 
 
+def _rest_heights(rest_heights, joints, contacts, floor: float) -> tuple[float, float]:
+    """:func:`clean_feet`'s (ankle, toe) resting heights, cm above the floor: ``"clip"`` (or
+    ``None``: :func:`stance_heights` of the contacts), ``"pose"`` (:func:`~stride.feet.footlock.resting_heights`)
+    or the pair given; ``joints`` (F, 20, 3) canonical cm, ``contacts`` (F, 2) bool."""
+    from stride.feet.footlock import resting_heights
+
+    if rest_heights is None or (isinstance(rest_heights, str) and rest_heights == "clip"):
+        return stance_heights(joints, contacts, floor)
+    if isinstance(rest_heights, str) and rest_heights == "pose":
+        return resting_heights(joints - joints[:, :1])
+    if isinstance(rest_heights, str):
+        raise ValueError(f"rest_heights must be 'clip', 'pose' or (ankle, toe) in cm, got {rest_heights!r}")
+    return tuple(float(x) for x in rest_heights)
+
+
+def _leg_rotations(motion, leg: tuple[int, int, int], frames: np.ndarray, goal: np.ndarray, g_pos: np.ndarray,
+                   g_rot: np.ndarray, forward: np.ndarray, soft: float) -> dict[int, np.ndarray]:
+    """New local rotation matrices ``{joint: (n, 3, 3)}`` of one leg's hip, knee and ankle (``leg``,
+    the motion's joint indices) on ``frames`` that bring its ankle to ``goal`` (n, 3) in file units by
+    two-bone IK, the bend plane kept (:func:`bend_normals` with the body's ``forward`` (F, 3) as pole);
+    ``g_pos`` (F, J, 3) and ``g_rot`` (F, J, 3, 3) are the motion's global positions and rotations,
+    ``soft`` the soft-IK zone in file units.  The ankle keeps its global rotation."""
+    h, k, a = leg
+    normals = bend_normals(g_pos[:, h], g_pos[:, k], g_pos[:, a], pole=forward)  # whole clip
+    d_hip, d_knee, _, _ = leg_deltas(g_pos[frames, h], g_pos[frames, k], g_pos[frames, a], goal,
+                                     soft=soft, normals=normals[frames])
+    R = g_rot[frames]
+    p_hip, p_knee, p_ankle = int(motion.parents[h]), int(motion.parents[k]), int(motion.parents[a])
+    # parents' new global rotations
+    par_hip = R[:, p_hip] if p_hip >= 0 else np.broadcast_to(np.eye(3), (len(frames), 3, 3))
+    _chain(motion.parents, h, k), _chain(motion.parents, k, a)  # validates the chains
+    par_knee = d_hip @ R[:, p_knee]  # joints between hip and knee turn with the thigh
+    par_ankle = d_knee @ d_hip @ R[:, p_ankle]
+    return {h: np.swapaxes(par_hip, -1, -2) @ d_hip @ R[:, h],
+            k: np.swapaxes(par_knee, -1, -2) @ d_knee @ d_hip @ R[:, k],
+            a: np.swapaxes(par_ankle, -1, -2) @ R[:, a]}
+
+
 def clean_feet(motion, contacts=None, floor: float = 0.0, blend_frames: float = BLEND_FRAMES,
                rest_heights=None, soft_cm: float = SOFT_CM, mapping=None, units: str | None = None,
                up: str | None = None, return_info: bool = False):
@@ -402,7 +440,6 @@ def clean_feet(motion, contacts=None, floor: float = 0.0, blend_frames: float = 
         rotation channels of both legs changed; with ``return_info``, ``(motion, info)``.
     """
     from stride.features import load_clip
-    from stride.feet.footlock import resting_heights
 
     clip = load_clip(motion, fps=None, mapping=mapping, units=units, up=up, floor=floor)
     rig = clip.mapping
@@ -413,14 +450,7 @@ def clean_feet(motion, contacts=None, floor: float = 0.0, blend_frames: float = 
     contacts = np.asarray(contacts, bool)
     if contacts.shape != (motion.n_frames, 2):
         raise ValueError(f"contacts has shape {contacts.shape}, expected ({motion.n_frames}, 2)")
-    if rest_heights is None or (isinstance(rest_heights, str) and rest_heights == "clip"):
-        rest = stance_heights(joints, contacts, clip.floor)
-    elif isinstance(rest_heights, str) and rest_heights == "pose":
-        rest = resting_heights(joints - joints[:, :1])
-    elif isinstance(rest_heights, str):
-        raise ValueError(f"rest_heights must be 'clip', 'pose' or (ankle, toe) in cm, got {rest_heights!r}")
-    else:
-        rest = tuple(float(x) for x in rest_heights)
+    rest = _rest_heights(rest_heights, joints, contacts, clip.floor)
 
     g_pos = motion.global_positions()
     g_rot = geometry.quat_to_matrix(motion.global_rotations())  # (F, J, 3, 3)
@@ -439,23 +469,9 @@ def clean_feet(motion, contacts=None, floor: float = 0.0, blend_frames: float = 
         frames = np.flatnonzero(np.abs(corr).max(axis=1) > 0)
         if len(frames) == 0:
             continue
-        h, k, a = (rig.joints[n] for n in (hip_n, knee_n, ankle_n))
-        normals = bend_normals(g_pos[:, h], g_pos[:, k], g_pos[:, a], pole=forward)  # whole clip
-        goal = g_pos[frames, a] + sk.from_canonical(corr[frames], clip.scale_cm, clip.up)
-        d_hip, d_knee, _, _ = leg_deltas(g_pos[frames, h], g_pos[frames, k], g_pos[frames, a], goal,
-                                         soft=soft_cm / clip.scale_cm, normals=normals[frames])
-        R = g_rot[frames]
-        p_hip, p_knee, p_ankle = int(motion.parents[h]), int(motion.parents[k]), int(motion.parents[a])
-        # parents' new global rotations
-        par_hip = R[:, p_hip] if p_hip >= 0 else np.broadcast_to(np.eye(3), (len(frames), 3, 3))
-        _chain(motion.parents, h, k), _chain(motion.parents, k, a)  # validates the chains
-        par_knee = d_hip @ R[:, p_knee]  # joints between hip and knee turn with the thigh
-        par_ankle = d_knee @ d_hip @ R[:, p_ankle]
-        new_local = {
-            h: np.swapaxes(par_hip, -1, -2) @ d_hip @ R[:, h],
-            k: np.swapaxes(par_knee, -1, -2) @ d_knee @ d_hip @ R[:, k],
-            a: np.swapaxes(par_ankle, -1, -2) @ R[:, a],
-        }
+        leg = tuple(rig.joints[n] for n in (hip_n, knee_n, ankle_n))
+        goal = g_pos[frames, leg[2]] + sk.from_canonical(corr[frames], clip.scale_cm, clip.up)
+        new_local = _leg_rotations(motion, leg, frames, goal, g_pos, g_rot, forward, soft_cm / clip.scale_cm)
         for j, mat in new_local.items():
             order, cols = _rotation_columns(motion, j)
             values[frames[:, None], cols] = euler_near(mat, order, values[frames][:, cols])
