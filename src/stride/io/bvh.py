@@ -368,6 +368,42 @@ class _Skeleton:
     end_sites: dict[int, np.ndarray] = field(default_factory=dict)
 
 
+def _parse_channels(toks: _Tokens, name: str) -> tuple[str, ...]:
+    """The channel names of joint ``name``'s ``CHANNELS <count> <names...>`` line (the next token)."""
+    _, line = toks.next("CHANNELS")
+    words = toks.rest_of_line(line)
+    if not words or not words[0].isdecimal():
+        raise toks.error(line, f"expected 'CHANNELS <count> <names...>' in joint {name!r}, "
+                               f"found {' '.join(['CHANNELS'] + words)!r}")
+    # a count of over 18 digits (int() refuses over 4300) cannot match the names listed
+    count, chans = int(words[0]) if len(words[0]) <= 18 else _quote(words[0], 20), tuple(words[1:])
+    if count != len(chans):
+        raise toks.error(line, f"CHANNELS of joint {name!r} declares {count} channels but lists "
+                               f"{len(chans)} ({' '.join(chans) or 'none'})")
+    for c in chans:
+        if c not in CHANNEL_NAMES:
+            raise toks.error(line, f"unknown channel {c!r} in joint {name!r}; expected one of "
+                                   f"{', '.join(CHANNEL_NAMES)}")
+    if len(set(chans)) != len(chans):
+        raise toks.error(line, f"joint {name!r} lists a channel twice: {' '.join(chans)}")
+    return chans
+
+
+def _parse_end_site(toks: _Tokens, name: str) -> np.ndarray:
+    """The offset of joint ``name``'s End Site, whose ``End Site`` words were just read: ``{ OFFSET x y z }``."""
+    tok, line = toks.next(f"'{{' to open the End Site of {name!r}")
+    if tok != "{":
+        raise toks.error(line, f"expected '{{' to open the End Site of {name!r}, found {tok!r}")
+    tok, line = toks.next(f"'OFFSET x y z' in the End Site of {name!r}")
+    if tok != "OFFSET":
+        raise toks.error(line, f"expected 'OFFSET x y z' in the End Site of {name!r}, found {tok!r}")
+    offset = toks.numbers(line, f"the End Site of {name!r}")
+    tok, line = toks.next(f"'}}' to close the End Site of {name!r}")
+    if tok != "}":
+        raise toks.error(line, f"expected '}}' to close the End Site of {name!r}, found {tok!r}")
+    return offset
+
+
 def _parse_joint(toks: _Tokens, sk: _Skeleton, parent: int, keyword: str, line: int, depth: int = 0) -> None:
     name = " ".join(toks.rest_of_line(line, stop_at_brace=True))
     if not name:
@@ -386,25 +422,7 @@ def _parse_joint(toks: _Tokens, sk: _Skeleton, parent: int, keyword: str, line: 
     if tok != "OFFSET":
         raise toks.error(line, f"expected 'OFFSET x y z' in joint {name!r}, found {tok!r}")
     sk.offsets.append(toks.numbers(line, f"joint {name!r}"))
-    chans: tuple[str, ...] = ()
-    if toks.peek()[0] == "CHANNELS":
-        _, line = toks.next("CHANNELS")
-        words = toks.rest_of_line(line)
-        if not words or not words[0].isdecimal():
-            raise toks.error(line, f"expected 'CHANNELS <count> <names...>' in joint {name!r}, "
-                                   f"found {' '.join(['CHANNELS'] + words)!r}")
-        # a count of over 18 digits (int() refuses over 4300) cannot match the names listed
-        count, chans = int(words[0]) if len(words[0]) <= 18 else _quote(words[0], 20), tuple(words[1:])
-        if count != len(chans):
-            raise toks.error(line, f"CHANNELS of joint {name!r} declares {count} channels but lists "
-                                   f"{len(chans)} ({' '.join(chans) or 'none'})")
-        for c in chans:
-            if c not in CHANNEL_NAMES:
-                raise toks.error(line, f"unknown channel {c!r} in joint {name!r}; expected one of "
-                                       f"{', '.join(CHANNEL_NAMES)}")
-        if len(set(chans)) != len(chans):
-            raise toks.error(line, f"joint {name!r} lists a channel twice: {' '.join(chans)}")
-    sk.channels.append(chans)
+    sk.channels.append(_parse_channels(toks, name) if toks.peek()[0] == "CHANNELS" else ())
     while True:
         tok, line = toks.next(f"'}}' to close joint {name!r} (opened at line {opened})")
         if tok == "JOINT":
@@ -412,16 +430,7 @@ def _parse_joint(toks: _Tokens, sk: _Skeleton, parent: int, keyword: str, line: 
         elif tok == "End" and toks.rest_of_line(line, stop_at_brace=True) == ["Site"]:
             if j in sk.end_sites:
                 raise toks.error(line, f"joint {name!r} has a second End Site")
-            tok, line = toks.next(f"'{{' to open the End Site of {name!r}")
-            if tok != "{":
-                raise toks.error(line, f"expected '{{' to open the End Site of {name!r}, found {tok!r}")
-            tok, line = toks.next(f"'OFFSET x y z' in the End Site of {name!r}")
-            if tok != "OFFSET":
-                raise toks.error(line, f"expected 'OFFSET x y z' in the End Site of {name!r}, found {tok!r}")
-            sk.end_sites[j] = toks.numbers(line, f"the End Site of {name!r}")
-            tok, line = toks.next(f"'}}' to close the End Site of {name!r}")
-            if tok != "}":
-                raise toks.error(line, f"expected '}}' to close the End Site of {name!r}, found {tok!r}")
+            sk.end_sites[j] = _parse_end_site(toks, name)
         elif tok == "}":
             return
         else:
