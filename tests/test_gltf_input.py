@@ -248,6 +248,11 @@ def test_predict_refuses_to_overwrite_the_input_glb(walk_glb, capsys):
     assert main(["predict", str(walk_glb), "-o", str(walk_glb), "--formats", "bvh", "--method", "lowest-joint",
                  "--workers", "1"]) == 1
     assert walk_glb.read_bytes() == before
+    # a refused format stops the file before any of its outputs is written
+    assert main(["predict", str(walk_glb), "-o", str(walk_glb.parent), "--formats", "bvh,csv,glb",
+                 "--method", "lowest-joint", "--workers", "1"]) == 1
+    assert not (walk_glb.parent / "walk.bvh").exists() and not (walk_glb.parent / "walk.csv").exists()
+    assert walk_glb.read_bytes() == before
 
 
 def test_bad_gltf_files_give_one_clear_error(walk_glb, tmp_path, capsys):

@@ -524,55 +524,70 @@ def predict_file(path: Path, out: Path, formats: tuple[str, ...], model=None, st
     naming the speed scale when there is one (``load["speed_scale"]``, passed on to :func:`predict`),
     and a line per sign that the rig's mapping is wrong (:func:`stride.skeleton.mapping_warnings`,
     the checks that do not read the pose)."""
-    from stride.io import read_motion, write_bvh
+    from stride.io import read_motion
     from stride.evaluation.plots import trajectory_figure
 
     motion = read_motion(path)
     traj = predict(motion, model=model, method=method, step=step, **load)
     if notes is not None:
-        from stride.evaluation.metrics import path_length
-        from stride.prediction.fusion import describe_decisions
-
-        lines = [describe_decisions(traj.fusion, float(path_length(traj.com)[-1]))]
-        if traj.speed_scale != 1.0:
-            lines.append(f"every horizontal root step × {traj.speed_scale:.3f} (--speed-scale)")
-        warnings = sk.mapping_warnings(traj.clip.joints, pose=False)
-        lines += [f"warning: {w} (`stride inspect` shows the mapping)" for w in warnings]
-        notes[str(path)] = "\n".join(line for line in lines if line)
+        notes[str(path)] = _decision_notes(traj)
     if flight:
         from stride.feet.cleanup import apply_flight
 
         traj = apply_flight(traj)
     stem_path = out if output_file_format(out) else out / path.stem
-    stem_path.parent.mkdir(parents=True, exist_ok=True)
-    written = []
-    for fmt in formats:
-        target = stem_path.with_suffix(f".{fmt}")
+    targets = [stem_path.with_suffix(f".{fmt}") for fmt in formats]
+    for target in targets:  # before anything is written
         if target.resolve() == Path(path).resolve():
             raise FileExistsError(f"{target}: refusing to overwrite the input file; choose another -o")
+    stem_path.parent.mkdir(parents=True, exist_ok=True)
+    for fmt, target in zip(formats, targets):
         if fmt in ("bvh", "glb"):  # glb: stride.io.gltf, the whole skeleton and animation with the new root
-            result = apply_to_motion(traj, motion)
-            if clean_feet:
-                from stride.feet.cleanup import clean_feet as plant
-
-                result = plant(result, floor=load.get("floor", 0.0), mapping=load.get("mapping"),
-                               units=load.get("units"), up=load.get("up"))
-            if fmt == "glb":
-                from stride.io.gltf import GLTFMotion, write_glb, write_into_source
-
-                if isinstance(result, GLTFMotion):  # the user's own glTF, its root (and feet) replaced
-                    write_into_source(result, target)
-                else:
-                    write_glb(result, target, scale_cm=traj.clip.scale_cm, up=traj.clip.up)
-            else:
-                write_bvh(result, target)
+            _write_motion(traj, motion, target, fmt, clean_feet, load)
         elif fmt == "png":
             trajectory_figure(target, traj.fps, traj.clip.heading, {traj.method: traj.com},
                               reference=traj.reference_com, title=f"{path.name} — {traj.method}")
         else:
             save_trajectory(traj, target)
-        written.append(target)
-    return written
+    return targets
+
+
+def _decision_notes(traj: Trajectory) -> str:
+    """:func:`predict_file`'s lines for one file: what the default decided
+    (:func:`stride.prediction.fusion.describe_decisions`), the speed scale if any, and each sign that
+    the rig's mapping is wrong (:func:`stride.skeleton.mapping_warnings` without the pose checks)."""
+    from stride.evaluation.metrics import path_length
+    from stride.prediction.fusion import describe_decisions
+
+    lines = [describe_decisions(traj.fusion, float(path_length(traj.com)[-1]))]
+    if traj.speed_scale != 1.0:
+        lines.append(f"every horizontal root step × {traj.speed_scale:.3f} (--speed-scale)")
+    warnings = sk.mapping_warnings(traj.clip.joints, pose=False)
+    lines += [f"warning: {w} (`stride inspect` shows the mapping)" for w in warnings]
+    return "\n".join(line for line in lines if line)
+
+
+def _write_motion(traj: Trajectory, motion, target: Path, fmt: str, clean_feet: bool, load: dict) -> None:
+    """Write ``motion`` with ``traj``'s root (:func:`apply_to_motion`), its feet planted with
+    ``clean_feet``, as BVH or glb (``fmt``) to ``target``; a glTF input is written back into its own
+    document (:func:`stride.io.gltf.write_into_source`)."""
+    from stride.io import write_bvh
+
+    result = apply_to_motion(traj, motion)
+    if clean_feet:
+        from stride.feet.cleanup import clean_feet as plant
+
+        result = plant(result, floor=load.get("floor", 0.0), mapping=load.get("mapping"),
+                       units=load.get("units"), up=load.get("up"))
+    if fmt == "bvh":
+        write_bvh(result, target)
+        return
+    from stride.io.gltf import GLTFMotion, write_glb, write_into_source
+
+    if isinstance(result, GLTFMotion):  # the user's own glTF, its root (and feet) replaced
+        write_into_source(result, target)
+    else:
+        write_glb(result, target, scale_cm=traj.clip.scale_cm, up=traj.clip.up)
 
 
 def _worker_init(model, backend):
