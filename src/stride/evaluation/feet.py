@@ -87,7 +87,63 @@ def penetration(feet, rest) -> tuple[float, float]:
     return float(depth.mean()), float((depth > 1.0).mean())
 
 
+def _flight_rows(clip, traj) -> dict:
+    """The flight-phase rows of one clip: airborne frames (reference, prediction, both) and, per
+    flight variant of :func:`~stride.feet.cleanup.apply_flight`, its height and horizontal errors in
+    the air and its cumulative error at 5 m."""
+    ref_com = clip.com
+    air = ~foot_contacts(clip.joints, clip.fps).any(axis=1)
+    pred_air = ~trajectory_contacts(traj).any(axis=1)  # height test on the prediction
+    out = {"airborne_frames": int(air.sum()), "pred_airborne_frames": int(pred_air.sum()),
+           "airborne_overlap": int((air & pred_air).sum())}
+    variants = {"raw": traj, "flight": apply_flight(traj),
+                "flight+horizontal": apply_flight(traj, horizontal=True),
+                "flight, least-squares arc": apply_flight(traj, fit="lsq"),
+                "flight, height+speed labels": apply_flight(traj, detect="contacts"),
+                "flight, reference support": apply_flight(traj, contacts=support_from_heights(clip.joints))}
+    d_ref = np.diff(ref_com[:, [0, 2]], axis=0)
+    for name, tr in variants.items():
+        cm = M.align_start(tr.com, ref_com)
+        err = np.abs(cm[:, 1] - ref_com[:, 1])
+        dd = np.linalg.norm(np.diff(cm[:, [0, 2]], axis=0) - d_ref, axis=1)
+        out[f"{name}/height_err_air_sum"] = float(err[air].sum())
+        out[f"{name}/height_err_all"] = float(err.mean())
+        out[f"{name}/horiz_err_air_sum"] = float(dd[air[1:]].sum())
+        out[f"{name}/cum_err_5m"] = M.cumulative_error_vs_distance(cm, ref_com, (5,))[5]
+    return out
+
+
+def _cleanup_rows(motion, clip, traj) -> dict:
+    """The foot clean-up rows of one clip: sliding, contact sliding, penetration and cumulative error
+    at 5 m of the raw prediction, of :func:`~stride.feet.cleanup.clean_feet` (with the clip's and the
+    pose's rest heights) and of the reference itself."""
+    out = {}
+    ref_com = clip.com
+    pred_motion = apply_to_motion(traj, motion)
+    cleaned = clean_feet(pred_motion)
+    cleaned_pose = clean_feet(pred_motion, rest_heights="pose")
+    fps = motion.fps
+    ref_j = load_clip(motion, fps=None).joints
+    rest = foot_rest_heights(ref_j[:, FEET, 1], np.array([0, 1, 0, 1]))
+    ref_contact = detect_contacts(ref_j[:, FEET], fps)  # per joint, height + speed (F, 4)
+    ref_contact = ref_contact[1:] & ref_contact[:-1]
+    for name, m in (("raw", pred_motion), ("clean", cleaned), ("clean, pose rest heights", cleaned_pose)):
+        j = load_clip(m, fps=None).joints
+        out[f"{name}/foot_sliding"] = M.foot_sliding(j[:, FEET], ref_j[:, FEET], fps)
+        out[f"{name}/contact_sliding"] = contact_sliding(j[:, FEET], ref_contact, fps)
+        out[f"{name}/penetration_cm"], out[f"{name}/penetration_gt1cm"] = penetration(j[:, FEET], rest)
+        cm100 = load_clip(m, fps=DEFAULT_FPS).com
+        n = min(len(cm100), len(ref_com))
+        out[f"{name}/cum_err_5m"] = M.cumulative_error_vs_distance(cm100[:n], ref_com[:n], (5,))[5]
+    out["reference/foot_sliding"] = M.foot_sliding(ref_j[:, FEET], ref_j[:, FEET], fps)
+    out["reference/contact_sliding"] = contact_sliding(ref_j[:, FEET], ref_contact, fps)
+    out["reference/penetration_cm"], out["reference/penetration_gt1cm"] = penetration(ref_j[:, FEET], rest)
+    return out
+
+
 def evaluate(job) -> dict:
+    """One clip's rows (``job``: path, model, window step, whether to measure flights and the
+    clean-up), or its ``error``; ``seconds`` it took."""
     path, model, step, do_flight, do_clean = job
     t = time.time()
     try:
@@ -97,48 +153,10 @@ def evaluate(job) -> dict:
     except Exception as e:  # one bad clip must not stop the others
         return {"file": Path(path).name, "error": f"{type(e).__name__}: {e}"}
     out = {"file": Path(path).name}
-    ref_com = clip.com
     if do_flight:
-        ref_contacts = foot_contacts(clip.joints, clip.fps)
-        air = ~ref_contacts.any(axis=1)
-        pred_air = ~trajectory_contacts(traj).any(axis=1)
-        out["airborne_frames"] = int(air.sum())
-        out["pred_airborne_frames"] = int(pred_air.sum())  # height test on the prediction
-        out["airborne_overlap"] = int((air & pred_air).sum())
-        variants = {"raw": traj, "flight": apply_flight(traj),
-                    "flight+horizontal": apply_flight(traj, horizontal=True),
-                    "flight, least-squares arc": apply_flight(traj, fit="lsq"),
-                    "flight, height+speed labels": apply_flight(traj, detect="contacts"),
-                    "flight, reference support": apply_flight(traj, contacts=support_from_heights(clip.joints))}
-        d_ref = np.diff(ref_com[:, [0, 2]], axis=0)
-        for name, tr in variants.items():
-            cm = M.align_start(tr.com, ref_com)
-            err = np.abs(cm[:, 1] - ref_com[:, 1])
-            dd = np.linalg.norm(np.diff(cm[:, [0, 2]], axis=0) - d_ref, axis=1)
-            out[f"{name}/height_err_air_sum"] = float(err[air].sum())
-            out[f"{name}/height_err_all"] = float(err.mean())
-            out[f"{name}/horiz_err_air_sum"] = float(dd[air[1:]].sum())
-            out[f"{name}/cum_err_5m"] = M.cumulative_error_vs_distance(cm, ref_com, (5,))[5]
+        out.update(_flight_rows(clip, traj))
     if do_clean:
-        pred_motion = apply_to_motion(traj, motion)
-        cleaned = clean_feet(pred_motion)
-        cleaned_pose = clean_feet(pred_motion, rest_heights="pose")
-        fps = motion.fps
-        ref_j = load_clip(motion, fps=None).joints
-        rest = foot_rest_heights(ref_j[:, FEET, 1], np.array([0, 1, 0, 1]))
-        ref_contact = detect_contacts(ref_j[:, FEET], fps)  # per joint, height + speed (F, 4)
-        ref_contact = ref_contact[1:] & ref_contact[:-1]
-        for name, m in (("raw", pred_motion), ("clean", cleaned), ("clean, pose rest heights", cleaned_pose)):
-            j = load_clip(m, fps=None).joints
-            out[f"{name}/foot_sliding"] = M.foot_sliding(j[:, FEET], ref_j[:, FEET], fps)
-            out[f"{name}/contact_sliding"] = contact_sliding(j[:, FEET], ref_contact, fps)
-            out[f"{name}/penetration_cm"], out[f"{name}/penetration_gt1cm"] = penetration(j[:, FEET], rest)
-            cm100 = load_clip(m, fps=DEFAULT_FPS).com
-            n = min(len(cm100), len(ref_com))
-            out[f"{name}/cum_err_5m"] = M.cumulative_error_vs_distance(cm100[:n], ref_com[:n], (5,))[5]
-        out["reference/foot_sliding"] = M.foot_sliding(ref_j[:, FEET], ref_j[:, FEET], fps)
-        out["reference/contact_sliding"] = contact_sliding(ref_j[:, FEET], ref_contact, fps)
-        out["reference/penetration_cm"], out["reference/penetration_gt1cm"] = penetration(ref_j[:, FEET], rest)
+        out.update(_cleanup_rows(motion, clip, traj))
     out["seconds"] = time.time() - t
     return out
 
