@@ -472,6 +472,18 @@ def read_bvh(path: str | os.PathLike) -> Motion:
     text = text.replace("\r\n", "\n").replace("\r", "\n")
 
     motion = re.search(r"^[ \t]*MOTION[ \t]*$", text, re.MULTILINE)
+    sk, line_no = _parse_hierarchy(name, text, motion)
+    n_frames, frames_at, frame_time, line_no, pos = _parse_motion_header(name, text, motion.end() + 1, line_no)
+    n_channels = sum(map(len, sk.channels))
+    values = _parse_frames(name, text[pos:], line_no + 1, n_frames, n_channels, frames_at)
+    return Motion(joint_names=sk.names, parents=np.array(sk.parents, dtype=np.int64),
+                  offsets=np.array(sk.offsets, dtype=np.float64).reshape(-1, 3), channels=sk.channels,
+                  channel_values=values, frame_time=frame_time, end_sites=sk.end_sites, path=name)
+
+
+def _parse_hierarchy(name: str, text: str, motion) -> tuple[_Skeleton, int]:
+    """The skeleton of ``text`` (the whole file, ``motion`` the match of its MOTION line or ``None``)
+    and the line number of the MOTION line."""
     head = text[:motion.start()] if motion else text
     toks = _Tokens(name, head, "'MOTION'" if motion else "end of file")
     tok, line = toks.next("'HIERARCHY'" if head.strip() else "'HIERARCHY' (the file is empty)")
@@ -488,9 +500,14 @@ def read_bvh(path: str | os.PathLike) -> Motion:
                                f"(a missing MOTION line, an extra '}}' or a second ROOT?)")
     if not motion:
         raise toks.error(toks.end_line, "missing MOTION section: expected a 'MOTION' line after the hierarchy")
+    return sk, toks.end_line
 
-    line_no = toks.end_line
-    frames_line, line_no, pos = _next_line(text, motion.end() + 1, line_no + 1)
+
+def _parse_motion_header(name: str, text: str, pos: int, line_no: int) -> tuple[int, int, float, int, int]:
+    """The ``Frames:`` and ``Frame Time:`` lines after the MOTION line (line ``line_no``, ``text[pos:]``
+    the rest of the file): ``(frames, the Frames line's number, frame time s, the Frame Time line's
+    number, where the data starts)``."""
+    frames_line, line_no, pos = _next_line(text, pos, line_no + 1)
     m = re.fullmatch(r"Frames\s*:\s*(\S+)", frames_line or "")
     if not m:
         raise BVHError(name, "expected 'Frames: <count>' after MOTION, found "
@@ -511,12 +528,7 @@ def read_bvh(path: str | os.PathLike) -> Motion:
         frame_time = math.nan
     if not (math.isfinite(frame_time) and frame_time > 0):
         raise BVHError(name, f"Frame Time must be a positive number of seconds, found {m[1]!r}", line_no)
-
-    n_channels = sum(map(len, sk.channels))
-    values = _parse_frames(name, text[pos:], line_no + 1, n_frames, n_channels, frames_at)
-    return Motion(joint_names=sk.names, parents=np.array(sk.parents, dtype=np.int64),
-                  offsets=np.array(sk.offsets, dtype=np.float64).reshape(-1, 3), channels=sk.channels,
-                  channel_values=values, frame_time=frame_time, end_sites=sk.end_sites, path=name)
+    return n_frames, frames_at, frame_time, line_no, pos
 
 
 def _parse_frames(name: str, block: str, first_line: int, n_frames: int, n_channels: int,
