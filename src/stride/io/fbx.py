@@ -246,6 +246,40 @@ def _axis(a) -> str:
     return _AXIS_NAMES[int(a)] if 0 <= int(a) < len(_AXIS_NAMES) else "unknown"
 
 
+def _check_world(name: str, world: np.ndarray, checks: dict) -> None:
+    """Refuse a file whose world transforms (``world`` (F, N, 4, 4), composed from the local ones)
+    differ from ufbx's own on the frames of ``checks`` (``{frame: (N, 3, 4)}``)."""
+    for k, ref in checks.items():
+        k = int(k)
+        err = float(np.abs(world[k, :, :3, :] - np.array(ref)).max())
+        scale = max(1.0, float(np.abs(world[k, :, :3, 3]).max()))
+        if not err <= 1e-9 * scale:
+            raise FBXError(name, f"stride cannot reproduce ufbx's world transforms of this file (frame {k}: "
+                                 f"off by {err:g}); an inherit mode or constraint it does not model?")
+
+
+def _skeleton_nodes(bones: list[int], parents: list[int], children: list[list[int]], is_root: list[bool]) -> list[int]:
+    """The skeleton's nodes, each after its parent: the bones and their ancestors below the scene root
+    (``is_root``), the tree holding most bones if there are several."""
+    keep = set()
+    for b in bones:
+        j = b
+        while j >= 0 and not is_root[j]:
+            keep.add(j)
+            j = parents[j]
+    bone_set = set(bones)
+
+    def subtree(j):
+        out = [j]
+        for c in children[j]:
+            if c in keep:
+                out += subtree(c)
+        return out
+
+    trees = [subtree(t) for t in sorted(keep) if parents[t] not in keep]
+    return max(trees, key=lambda t: sum(j in bone_set for j in t))
+
+
 def read_fbx(path: str | os.PathLike) -> FBXMotion:
     """Read the skeleton and its animation from a binary or ASCII FBX file.
 
@@ -259,34 +293,11 @@ def read_fbx(path: str | os.PathLike) -> FBXMotion:
     if any(p >= i for i, p in enumerate(parents)):
         raise FBXError(name, "ufbx listed a node before its parent")  # pragma: no cover
     world = compose_world(trs, parents)
-    for k, ref in info["checks"].items():
-        k = int(k)
-        err = float(np.abs(world[k, :, :3, :] - np.array(ref)).max())
-        scale = max(1.0, float(np.abs(world[k, :, :3, 3]).max()))
-        if not err <= 1e-9 * scale:
-            raise FBXError(name, f"stride cannot reproduce ufbx's world transforms of this file (frame {k}: "
-                                 f"off by {err:g}); an inherit mode or constraint it does not model?")
+    _check_world(name, world, info["checks"])
     bones = [i for i, b in enumerate(info["bone"]) if b]
     if not bones:
         raise FBXError(name, "no skeleton: the file has no bone (LimbNode) nodes")
-    # The skeleton: bones and their ancestors below the scene root; the largest tree if several.
-    keep = set()
-    for b in bones:
-        j = b
-        while j >= 0 and not info["root"][j]:
-            keep.add(j)
-            j = parents[j]
-    bone_set = set(bones)
-
-    def subtree(j):
-        out = [j]
-        for c in children[j]:
-            if c in keep:
-                out += subtree(c)
-        return out
-
-    trees = [subtree(t) for t in sorted(keep) if parents[t] not in keep]
-    order = max(trees, key=lambda t: sum(j in bone_set for j in t))
+    order = _skeleton_nodes(bones, parents, children, info["root"])
     pos_in = {j: r for r, j in enumerate(order)}
     settings = {"fps": info["fps"], "unit_meters": info["unit_meters"], "up": _axis(info["up"]),
                 "front": _axis(info["front"]), "creator": info["creator"], "version": info["version"],
