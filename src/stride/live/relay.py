@@ -344,26 +344,43 @@ class RelayCore:
             self._process(heapq.heappop(self._heap)[2], recv)
 
     def _process(self, f: _Frame, recv: float | None) -> None:
-        s = self._session
         self._recent_times.append(f.time)
-        if s is not None and s.prev is not None:
-            dt = f.time - s.prev.time
-            gap = dt > self.max_gap / self.fps  # a hole too long to bridge: counted as one gap
-            if len(self._dts) >= 4 and not gap:  # frames lost upstream, from the typical frame interval
-                missed = round(dt / float(np.median(self._dts))) - 1
-                if missed > 0:
-                    self.stats["missing"] += int(missed)
-            if 0 < dt and not gap:
-                self._dts.append(dt)
-            if gap:
-                self._event("gaps", f"{dt * 1e3:.0f} ms without frames: predictor reset")
-                self._end_session()
-                s = None
+        s = self._session_after_gap(f)
         self._processed_time = f.time
         if s is None:
             s = self._start_session(f.time)
-        # push every model frame up to this frame's time (linear interpolation of the pose)
-        p = self.predictor
+        self._push_model_frames(s, f)
+        s.prev = f
+        x = (f.time - s.t0) * self.fps
+        f.session, f.x = s, x
+        f.need = int(round(x)) if abs(x - round(x)) <= SNAP else int(math.floor(x)) + 1
+        self._pending.append(f)
+        self.stats["held"] += 1
+        self._drain(recv)
+
+    def _session_after_gap(self, f: _Frame) -> _Session | None:
+        """The session frame ``f`` continues, or ``None`` after a gap too long to bridge (which ends
+        the session); counts the frames lost upstream from the typical frame interval."""
+        s = self._session
+        if s is None or s.prev is None:
+            return s
+        dt = f.time - s.prev.time
+        gap = dt > self.max_gap / self.fps  # a hole too long to bridge: counted as one gap
+        if len(self._dts) >= 4 and not gap:  # frames lost upstream, from the typical frame interval
+            missed = round(dt / float(np.median(self._dts))) - 1
+            if missed > 0:
+                self.stats["missing"] += int(missed)
+        if 0 < dt and not gap:
+            self._dts.append(dt)
+        if not gap:
+            return s
+        self._event("gaps", f"{dt * 1e3:.0f} ms without frames: predictor reset")
+        self._end_session()
+        return None
+
+    def _push_model_frames(self, s: _Session, f: _Frame) -> None:
+        """Push every model frame (at the model's rate) up to frame ``f``'s time into the predictor,
+        the pose linearly interpolated between the session's previous frame and ``f``."""
         snap_s = SNAP / self.fps
         while True:
             tk = s.t0 + s.next_k / self.fps
@@ -375,16 +392,9 @@ class RelayCore:
                 w = (tk - s.prev.time) / (f.time - s.prev.time)
                 j = s.prev.joints + w * (f.joints - s.prev.joints)
                 lum = s.prev.lumbar + w * (f.lumbar - s.prev.lumbar)
-            self._store(s, p.push(j, lum))
+            self._store(s, self.predictor.push(j, lum))
             s.next_k += 1
             self.stats["model_frames"] += 1
-        s.prev = f
-        x = (f.time - s.t0) * self.fps
-        f.session, f.x = s, x
-        f.need = int(round(x)) if abs(x - round(x)) <= SNAP else int(math.floor(x)) + 1
-        self._pending.append(f)
-        self.stats["held"] += 1
-        self._drain(recv)
 
     def _start_session(self, t0: float) -> _Session:
         p = self.predictor
