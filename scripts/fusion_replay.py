@@ -58,7 +58,8 @@ def build(source: str, model: str, inputs: list[str], out: Path, manifest: str |
             print(f"{f}: {e}", file=sys.stderr)
             continue
         rows.append({"file": f.name, "traj": traj, "path_cm": float(M.path_length(clip.com)[-1]), "lowest-joint": lj})
-    out.write_bytes(pickle.dumps({"source": source, "model": model, "clips": rows}))
+    stored = str(Path(model).resolve()) if Path(model).is_file() else model  # `live` may run from elsewhere
+    out.write_bytes(pickle.dumps({"source": source, "model": stored, "clips": rows}))
     print(f"{source}: {len(rows)} clips -> {out}")
 
 
