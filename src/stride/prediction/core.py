@@ -541,9 +541,11 @@ def predict_file(path: Path, out: Path, formats: tuple[str, ...], model=None, st
         if target.resolve() == Path(path).resolve():
             raise FileExistsError(f"{target}: refusing to overwrite the input file; choose another -o")
     stem_path.parent.mkdir(parents=True, exist_ok=True)
+    result = None  # the motion with the new root (and planted feet), made once for BVH and glb alike
     for fmt, target in zip(formats, targets):
         if fmt in ("bvh", "glb"):  # glb: stride.io.gltf, the whole skeleton and animation with the new root
-            _write_motion(traj, motion, target, fmt, clean_feet, load)
+            result = _result_motion(traj, motion, clean_feet, load) if result is None else result
+            _write_motion(result, target, fmt, traj.clip)
         elif fmt == "png":
             trajectory_figure(target, traj.fps, traj.clip.heading, {traj.method: traj.com},
                               reference=traj.reference_com, title=f"{path.name} — {traj.method}")
@@ -567,19 +569,25 @@ def _decision_notes(traj: Trajectory) -> str:
     return "\n".join(line for line in lines if line)
 
 
-def _write_motion(traj: Trajectory, motion, target: Path, fmt: str, clean_feet: bool, load: dict) -> None:
-    """Write ``motion`` with ``traj``'s root (:func:`apply_to_motion`), its feet planted with
-    ``clean_feet``, as BVH or glb (``fmt``) to ``target``; a glTF input is written back into its own
-    document (:func:`stride.io.gltf.write_into_source`)."""
-    from stride.io import write_bvh
-
+def _result_motion(traj: Trajectory, motion, clean_feet: bool, load: dict):
+    """``motion`` with ``traj``'s root (:func:`apply_to_motion`) and, with ``clean_feet``, its feet
+    planted (:func:`stride.feet.cleanup.clean_feet`, with the file's ``load`` options)."""
     result = apply_to_motion(traj, motion)
     if clean_feet:
         from stride.feet.cleanup import clean_feet as plant
 
         result = plant(result, floor=load.get("floor", 0.0), mapping=load.get("mapping"),
                        units=load.get("units"), up=load.get("up"))
+    return result
+
+
+def _write_motion(result, target: Path, fmt: str, clip) -> None:
+    """Write ``result`` (:func:`_result_motion`) as BVH or glb (``fmt``) to ``target``, the glb in
+    ``clip``'s units and up axis; a glTF input is written back into its own document
+    (:func:`stride.io.gltf.write_into_source`)."""
     if fmt == "bvh":
+        from stride.io import write_bvh
+
         write_bvh(result, target)
         return
     from stride.io.gltf import GLTFMotion, write_glb, write_into_source
@@ -587,7 +595,7 @@ def _write_motion(traj: Trajectory, motion, target: Path, fmt: str, clean_feet: 
     if isinstance(result, GLTFMotion):  # the user's own glTF, its root (and feet) replaced
         write_into_source(result, target)
     else:
-        write_glb(result, target, scale_cm=traj.clip.scale_cm, up=traj.clip.up)
+        write_glb(result, target, scale_cm=clip.scale_cm, up=clip.up)
 
 
 def _worker_init(model, backend):
