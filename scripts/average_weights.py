@@ -25,15 +25,19 @@ from stride.nn.model import Network, save_checkpoint
 from stride.nn.train import evaluate, load_data, setup_process
 
 
-def average(paths: list[Path]) -> dict:
-    """The first of ``paths``' checkpoints, each float tensor of its ``state_dict`` the mean over them all."""
-    ckpts = [torch.load(p, map_location="cpu", weights_only=False) for p in paths]
+def load(path: Path) -> dict:
+    return torch.load(path, map_location="cpu", weights_only=False)
+
+
+def average(ckpts: list[dict], names: list[str]) -> dict:
+    """The first of the checkpoints ``ckpts`` (read from ``names``), each float tensor of its
+    ``state_dict`` the mean over them all."""
     first = ckpts[0]
-    for c, p in zip(ckpts[1:], paths[1:]):
+    for c, p in zip(ckpts[1:], names[1:]):
         if c["arch"] != first["arch"] or c["state_dict"].keys() != first["state_dict"].keys():
-            raise ValueError(f"{p}: another architecture than {paths[0]}; only runs of one network can be averaged")
+            raise ValueError(f"{p}: another architecture than {names[0]}; only runs of one network can be averaged")
         if c["config"]["train"].get("init") != first["config"]["train"].get("init"):  # copies of one file?
-            print(f"warning: {p} started from {c['config']['train'].get('init')}, {paths[0]} from "
+            print(f"warning: {p} started from {c['config']['train'].get('init')}, {names[0]} from "
                   f"{first['config']['train'].get('init')}: average only fine-tunes of one start", file=sys.stderr)
     state = {}
     for key, value in first["state_dict"].items():
@@ -69,22 +73,17 @@ def main() -> None:
     args = ap.parse_args()
     if len(args.runs) < 2:
         ap.error("give at least two checkpoints to average")
-    soup = average(args.runs)
-    soup["averaged_from"] = [str(p) for p in args.runs]
-    for key in ("optimizer", "rng", "step", "partial"):
-        soup.pop(key, None)
+    ckpts = [load(p) for p in args.runs]
+    soup = average(ckpts, [str(p) for p in args.runs])
     net = Network(soup["arch"], soup["config"])
     net.load_state_dict(soup["state_dict"])
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    save_checkpoint(args.out, net, soup["epoch"], soup.get("history"), averaged_from=soup["averaged_from"])
+    save_checkpoint(args.out, net, soup["epoch"], soup.get("history"), averaged_from=[str(p) for p in args.runs])
     print(f"wrote {args.out}: the mean of {len(args.runs)} runs")
     if args.cache:
-        like = torch.load(args.runs[0], map_location="cpu", weights_only=False)
         names = [str(p) for p in args.runs] + [f"{args.out} (average)"]
-        ckpts = [torch.load(p, map_location="cpu", weights_only=False) for p in args.runs] + [soup]
-        for name, losses in zip(names, validation_losses(ckpts, like, args.cache)):
+        for name, losses in zip(names, validation_losses(ckpts + [soup], ckpts[0], args.cache)):
             print(f"{name}: " + ", ".join(f"{k} {v:.5f}" for k, v in losses.items()))
-
 
 if __name__ == "__main__":
     main()

@@ -498,7 +498,7 @@ def test_shipped_model_matches_reference(name):
     np.testing.assert_allclose(x, ref["x"], atol=1e-5, rtol=0)
 
 
-def test_a_soup_of_two_runs_is_their_midpoint_and_validates_as_the_run_does(cache, tiny_run, tmp_path):
+def test_a_soup_of_two_runs_is_their_midpoint_and_validates_as_the_run_does(cache, tiny_run):
     """scripts/average_weights.py: every float tensor (weights, biases, normalisation) is the mean,
     and the validation loss of a run on its own windows is the one its training recorded."""
     sys.path.insert(0, str(ROOT / "scripts"))
@@ -507,15 +507,12 @@ def test_a_soup_of_two_runs_is_their_midpoint_and_validates_as_the_run_does(cach
     out, _ = tiny_run
     a = torch.load(out / "last.pt", map_location="cpu", weights_only=False)
     b = {**a, "state_dict": {k: (v + 1.0 if v.is_floating_point() else v + 7) for k, v in a["state_dict"].items()}}
-    torch.save(b, tmp_path / "b.pt")
-    soup = average([out / "last.pt", tmp_path / "b.pt"])
+    soup = average([a, b], ["a", "b"])
     for k, v in a["state_dict"].items():
         want = v + 0.5 if v.is_floating_point() else v
         torch.testing.assert_close(soup["state_dict"][k], want)
     assert "x_mean" in soup["state_dict"] and "net.down.0.conv1.weight" in soup["state_dict"]
     own, = validation_losses([a], a, cache)
     assert own["val_loss"] == pytest.approx(a["history"][-1]["val_loss"], rel=1e-4)
-    other = {**a, "arch": "cnn"}
-    torch.save(other, tmp_path / "c.pt")
     with pytest.raises(ValueError, match="another architecture"):
-        average([out / "last.pt", tmp_path / "c.pt"])
+        average([a, {**a, "arch": "cnn"}], ["a", "c"])
