@@ -119,9 +119,8 @@ def streamed(traj, runner: Runner, delay: int, settings: dict):
                       clip=clip, method="live")
 
 
-def live_score(run: dict, delay: int, settings: dict) -> dict:
-    """:func:`score`'s figures of the live fusion at ``delay`` on one stored run, with the run's network."""
-    runner = Runner(run["model"], threads=1)
+def live_score(run: dict, runner: Runner, delay: int, settings: dict) -> dict:
+    """:func:`score`'s figures of the live fusion at ``delay`` on one stored run, with its network ``runner``."""
     return summary(metric_rows(run, "fused", lambda traj: streamed(traj, runner, delay, settings)))
 
 
@@ -151,10 +150,15 @@ def line(source: str, s: dict) -> str:
             f"{s['short_far']}/{s['short']} short > 5 cm, 5 m {cum})")
 
 
+def settings_label(settings: dict) -> str:
+    """``--set`` settings as they are printed: ``key=value, ...``."""
+    return ", ".join(f"{k}={v}" for k, v in settings.items())
+
+
 def report(runs: list[dict], settings: dict) -> None:
     """Print the network alone and the default's figures on every run and, with ``settings``, theirs."""
     print("network alone:\n  " + "\n  ".join(network_alone(run) for run in runs))
-    variants = [("default", {})] + ([(", ".join(f"{k}={v}" for k, v in settings.items()), settings)] if settings else [])
+    variants = [("default", {})] + ([(settings_label(settings), settings)] if settings else [])
     for label, kw in variants:
         print(f"{label}:\n  " + "\n  ".join(line(run["source"], score(run, kw)) for run in runs))
 
@@ -162,10 +166,11 @@ def report(runs: list[dict], settings: dict) -> None:
 def live_report(runs: list[dict], delays: list[int], settings: dict) -> None:
     """Print the offline default's figures on every run, then the live fusion's at each delay."""
     print("offline default:\n  " + "\n  ".join(line(run["source"], score(run, {})) for run in runs))
-    named = ", ".join(f"{k}={v}" for k, v in settings.items())
+    runners = [Runner(run["model"], threads=1) for run in runs]  # each network loaded once, for every delay
+    named = settings_label(settings)
     for d in delays:
-        print(f"live, D = {d}{', ' + named if named else ''}:\n  "
-              + "\n  ".join(line(run["source"], live_score(run, d, settings)) for run in runs), flush=True)
+        print(f"live, D = {d}{', ' + named if named else ''}:\n  " + "\n  ".join(
+            line(run["source"], live_score(run, runner, d, settings)) for run, runner in zip(runs, runners)), flush=True)
 
 
 def refresh(path: Path, runs: dict[str, dict]) -> None:
