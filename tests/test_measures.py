@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from stride.features import load_clip
 
@@ -81,3 +82,30 @@ def test_path_ratios_are_one_for_the_reference_itself(samples):
     ratios = path_ratios({"traj": ref})
     assert abs(ratios["network"] - 1.0) < 1e-9
     assert 0.9 < ratios["lowest-joint"] < 1.1
+
+
+def test_the_learned_blend_starts_at_the_fusion_and_fits_clips_it_knows(samples):
+    """``learned_blend``: before fitting, the weights are F's nearly alone (0.909, 0.045, 0.045); fitted
+    on two bundled clips, the two end nearer the reference than under the default fusion (in sample: 10.7 → 6.7 cm)."""
+    pytest.importorskip("torch")
+    import torch
+    from learned_blend import _model, _weights, blended, candidates, fit
+    from loso_eval import kept_metrics
+    from stride.prediction.core import predict, predict_method
+
+    w = _weights(_model(20, 0), torch.zeros(3, 20))
+    assert np.allclose(w.detach().numpy(), [0.9094, 0.0453, 0.0453], atol=1e-4)
+    rows = []
+    for name in ("bandai_walk", "bandai_run"):
+        traj = predict(samples[name], method="unet")
+        clip = traj.clip
+        rows.append({"traj": traj, "path_cm": float(np.linalg.norm(np.diff(clip.com[:, [0, 2]], axis=0), axis=1).sum()),
+                     "lowest-joint": kept_metrics(predict_method(clip, "lowest-joint", step=1), clip)})
+    clips = candidates({"clips": rows})
+    model = fit([clips], hidden=0, chunk=0.5)
+
+    def end_cm(com, ref):
+        return np.linalg.norm((com[-1] - com[0] - ref[-1] + ref[0])[[0, 2]])
+
+    fused = sum(end_cm(c["F"], c["ref"]) for c in clips)  # 10.7 cm
+    assert sum(end_cm(blended(c, model), c["ref"]) for c in clips) < 0.8 * fused  # 6.7 cm
