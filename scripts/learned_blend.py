@@ -1,7 +1,7 @@
 """A learned per-frame blend of three root tracks, fitted leave one source out: an experiment
 (docs/results.md, "A learned per-frame blend"; not adopted, not in stride).
 
-    python scripts/learned_blend.py RUN.pkl... [--hidden H] [--chunk C] [--train S,S,...] [--in-sample]
+    python scripts/learned_blend.py RUN.pkl... [--hidden H] [--chunk C] [--train S,S,...] [--worst] [--in-sample]
 
 The runs are ``scripts/fusion_replay.py build``'s.  Per frame the horizontal CM step is
 Σ_i w_i · step_i over the default fusion (F), the network alone (N) and lowest-joint locking (LJ), with
@@ -14,7 +14,9 @@ pose and the three tracks only (never the reference):
   network's spread over its speed (log, ±0.5 s), and the clip's R and log k (the default's own).
 g starts at F alone (w ≈ 0.9, 0.05, 0.05).  It is fitted (Adam, 400 full-batch steps, L2 1e-3 on the
 weights) to the reference of the ``--train`` sources, each source weighted alike and each clip by
-1 / max(path, 1 m): the loss is the clip's end error plus ``--chunk`` times the sum of its 1-s errors.
+1 / max(path, 1 m): the loss is the clip's end error plus ``--chunk`` times the sum of its 1-s errors
+(``--worst``: the largest over the sources of each source's loss over the default's, a minimax fit
+that may not trade one source for another).
 Each training source is scored with the blend fitted on the others (leave one source out); every
 other run with the blend fitted on all of them.  Printed per run, the default's figures and the
 blend's, as ``fusion_replay.py run`` prints them; with ``--in-sample``, each training source also
@@ -94,32 +96,42 @@ def features(steps: np.ndarray, traj, decisions: dict) -> np.ndarray:
     return np.stack(x, 1).astype(np.float32)
 
 
-def fit(sources: list[list[dict]], hidden: int, chunk: float, seed: int = 0):
-    """The blend fitted to ``sources`` (each a list of :func:`candidates`): ``(g, mean, std)``."""
+def fit(sources: list[list[dict]], hidden: int, chunk: float, worst: bool = False, seed: int = 0):
+    """The blend fitted to ``sources`` (each a list of :func:`candidates`): ``(g, mean, std)``.  With
+    ``worst``, the loss is the largest over the sources of each source's loss over F's own (the worst
+    source's loss relative to the default's) instead of their mean."""
     import torch
 
     torch.manual_seed(seed)
-    clips = [(c, 1.0 / (len(s) * len(sources))) for s in sources for c in s]
-    x = torch.tensor(np.concatenate([c["x"] for c, _ in clips]))
+    clips = [(c, 1.0 / (len(s) * len(sources)), k) for k, s in enumerate(sources) for c in s]
+    x = torch.tensor(np.concatenate([c["x"] for c, _, _ in clips]))
     mean, std = x.mean(0), x.std(0) + 1e-6
     x = (x - mean) / std
-    steps = torch.tensor(np.concatenate([c["steps"] for c, _ in clips]), dtype=torch.float32)
-    ref = torch.tensor(np.concatenate([c["ref_steps"] for c, _ in clips]), dtype=torch.float32)
-    clip_of = torch.tensor(np.concatenate([np.full(len(c["x"]), i) for i, (c, _) in enumerate(clips)]))
-    chunk_of = torch.tensor(np.concatenate(_chunk_ids([len(c["x"]) for c, _ in clips])))
+    steps = torch.tensor(np.concatenate([c["steps"] for c, _, _ in clips]), dtype=torch.float32)
+    ref = torch.tensor(np.concatenate([c["ref_steps"] for c, _, _ in clips]), dtype=torch.float32)
+    clip_of = torch.tensor(np.concatenate([np.full(len(c["x"]), i) for i, (c, _, _) in enumerate(clips)]))
+    chunk_of = torch.tensor(np.concatenate(_chunk_ids([len(c["x"]) for c, _, _ in clips])))
     chunk_clip = torch.zeros(int(chunk_of.max()) + 1, dtype=torch.long).scatter_(0, chunk_of, clip_of)
-    weight = torch.tensor([w / max(c["path_cm"], L.LONG_CM) for c, w in clips])
+    weight = torch.tensor([w / max(c["path_cm"], L.LONG_CM) for c, w, _ in clips])
+    source_of = torch.tensor([k for _, _, k in clips])
+
+    def clip_losses(err):
+        end = _norms(torch.zeros(len(clips), 2).index_add_(0, clip_of, err))
+        chunks = _norms(torch.zeros(len(chunk_clip), 2).index_add_(0, chunk_of, err))
+        return 100 * weight * (end + chunk * torch.zeros(len(clips)).index_add_(0, chunk_clip, chunks))
+
+    def per_source(losses):
+        return torch.zeros(len(sources)).index_add_(0, source_of, losses)
+
+    default = per_source(clip_losses(steps[:, 0] - ref))
     g = _model(x.shape[1], hidden)
     opt = torch.optim.Adam(g.parameters(), lr=0.03)
     for _ in range(400):
-        err = (_weights(g, x)[:, :, None] * steps).sum(1) - ref
-        end = _norms(torch.zeros(len(clips), 2).index_add_(0, clip_of, err))
-        chunks = _norms(torch.zeros(len(chunk_clip), 2).index_add_(0, chunk_of, err))
-        per_clip = end + chunk * torch.zeros(len(clips)).index_add_(0, chunk_clip, chunks)
+        losses = clip_losses((_weights(g, x)[:, :, None] * steps).sum(1) - ref)
+        fit_loss = (per_source(losses) / default).max() if worst else losses.sum()
         l2 = sum((p ** 2).sum() for n, p in g.named_parameters() if n.endswith("weight"))
-        loss = 100 * (weight * per_clip).sum() + 1e-3 * l2
         opt.zero_grad()
-        loss.backward()
+        (fit_loss + 1e-3 * l2).backward()
         opt.step()
     return g, mean, std
 
@@ -188,6 +200,7 @@ def main() -> None:
     ap.add_argument("--hidden", type=int, default=0, help="units of the tanh layer (0: linear)")
     ap.add_argument("--chunk", type=float, default=0.5, help="weight of the 1-s errors in the loss")
     ap.add_argument("--train", default=",".join(TRAIN), help="sources fitted on, each scored held out")
+    ap.add_argument("--worst", action="store_true", help="fit the worst source's loss over the default's, not the mean")
     ap.add_argument("--in-sample", action="store_true", help="also score each training source with the blend fitted on all")
     a = ap.parse_args()
     train = a.train.split(",")
@@ -196,9 +209,9 @@ def main() -> None:
         run = pickle.loads(p.read_bytes())
         runs[run["source"]] = candidates(run)
     fitted = [s for s in train if s in runs]
-    everything = fit([runs[s] for s in fitted], a.hidden, a.chunk)
+    everything = fit([runs[s] for s in fitted], a.hidden, a.chunk, a.worst)
     for source, clips in runs.items():
-        model = fit([runs[s] for s in fitted if s != source], a.hidden, a.chunk) if source in fitted else everything
+        model = fit([runs[s] for s in fitted if s != source], a.hidden, a.chunk, a.worst) if source in fitted else everything
         how = "held out" if source in fitted else "fitted on all"
         print(f"{source}: default {figures(clips, [c['F'] for c in clips])}\n"
               f"  blend ({how}) {figures(clips, [blended(c, model) for c in clips])}", flush=True)
