@@ -109,3 +109,20 @@ def test_the_learned_blend_starts_at_the_fusion_and_fits_clips_it_knows(samples)
 
     fused = sum(end_cm(c["F"], c["ref"]) for c in clips)  # 10.7 cm
     assert sum(end_cm(blended(c, model), c["ref"]) for c in clips) < 0.8 * fused  # 6.7 cm
+
+
+def test_pooled_decisions_are_the_clips_own_at_prior_0_and_the_groups_alone(samples):
+    """``pooled_decisions.pooled``: with no prior each clip keeps its own R and log k (the default's
+    per-clip decisions); pooled alone, both clips get the group's, which lies between theirs."""
+    from pooled_decisions import evidence, pooled
+    from stride.prediction.core import predict
+    from stride.prediction.fusion import clip_disagreement, clip_speed_ratio
+
+    trajs = [predict(samples[name], method="unet") for name in ("bandai_walk", "bandai_run")]
+    group = [evidence(t) for t in trajs]
+    own = [(clip_disagreement(t), clip_speed_ratio(t)) for t in trajs]
+    assert np.allclose(pooled(group, 0.0), own)
+    both = pooled(group, None)
+    assert both[0] == both[1]
+    for k in range(2):
+        assert min(o[k] for o in own) < both[0][k] < max(o[k] for o in own)
