@@ -20,7 +20,8 @@ that may not trade one source for another).
 Each training source is scored with the blend fitted on the others (leave one source out); every
 other run with the blend fitted on all of them.  Printed per run, the default's figures and the
 blend's, as ``fusion_replay.py run`` prints them; with ``--in-sample``, each training source also
-with the blend fitted on all of them, itself included (what the blend can do on a source it knows).  Needs torch (``pip install -e '.[train]'``).
+with the blend fitted on all of them, itself included (what the blend can do on a source it knows).
+Needs torch (``pip install -e '.[train]'``).
 """
 from __future__ import annotations
 
@@ -86,12 +87,13 @@ def features(steps: np.ndarray, traj, decisions: dict) -> np.ndarray:
     clip = traj.clip
     fps = clip.fps
     x = track_features(steps, round(0.5 * fps), fps, clip.leg) + track_features(steps, round(1.5 * fps), fps, clip.leg)
+    turn, touch, spread_half = round(0.25 * fps), round(0.1 * fps), round(0.5 * fps)
     heading = np.unwrap(clip.heading)
-    x.append(window_sums(np.abs(np.diff(heading, prepend=heading[:1])) * fps, 25) / 51)
+    x.append(window_sums(np.abs(np.diff(heading, prepend=heading[:1])) * fps, turn) / (2 * turn + 1))
     prob = traj.contact_prob if traj.contact_prob is not None else np.full((clip.n_frames, 2), 0.5)
-    x += [window_sums(prob.max(1), 10) / 21, window_sums(prob.min(1), 10) / 21]
-    spread = np.linalg.norm(traj.uncertainty[:, :2], axis=1)
-    x.append(np.log((window_sums(spread, 50) + 0.1) / (window_sums(np.linalg.norm(steps[:, 1], axis=1), 50) + 0.1)))
+    x += [window_sums(prob.max(1), touch) / (2 * touch + 1), window_sums(prob.min(1), touch) / (2 * touch + 1)]
+    spread = window_sums(np.linalg.norm(traj.uncertainty[:, :2], axis=1), spread_half)
+    x.append(np.log((spread + 0.1) / (window_sums(np.linalg.norm(steps[:, 1], axis=1), spread_half) + 0.1)))
     x += [np.full(clip.n_frames, decisions[k] or 0.0) for k in ("disagreement", "feet_speed")]
     return np.stack(x, 1).astype(np.float32)
 
