@@ -126,3 +126,33 @@ def test_pooled_decisions_are_the_clips_own_at_prior_0_and_the_groups_alone(samp
     assert both[0] == both[1]
     for k in range(2):
         assert min(o[k] for o in own) < both[0][k] < max(o[k] for o in own)
+
+
+def test_fusion_replay_scores_the_default_as_fuse_does(samples, tmp_path):
+    """``fusion_replay``: a stored run of the bundled clips gives the default's mean end drift (clips
+    ≥ 1 m) that ``fuse`` on a fresh prediction gives; a ``--set`` setting changes it; a setting that
+    ``fuse`` does not have is refused with the list of those it has."""
+    import pickle
+
+    from fusion_replay import build, parse_settings, score
+    from stride.evaluation import metrics as M
+    from stride.prediction.core import Runner, predict_clip
+    from stride.prediction.fusion import fuse
+
+    out = tmp_path / "run.pkl"
+    build("bundled", "unet-sources", [str(samples[n]) for n in ("bandai_walk", "bandai_run", "bandai_wave")],
+          out, None, "test")
+    run = pickle.loads(out.read_bytes())
+    assert [r["file"] for r in run["clips"]] == ["bandai_walk.bvh", "bandai_run.bvh", "bandai_wave.bvh"]
+    runner = Runner("unet-sources", threads=1)
+    pcts = []
+    for r in run["clips"]:
+        clip = r["traj"].clip
+        if r["path_cm"] >= 100:
+            pcts.append(M.end_drift(fuse(predict_clip(clip, runner, step=1)).com, clip.com)[1])
+    default = score(run, {})
+    assert default["long"] == len(pcts) == 2 and default["short"] == 1
+    assert abs(default["mean_pct"] - np.mean(pcts)) < 1e-3  # the stored metrics are rounded to 1e-4
+    assert abs(score(run, parse_settings(["smooth_frames=15"]))["mean_pct"] - default["mean_pct"]) > 1e-3
+    with pytest.raises(ValueError, match="with KEY one of .*smooth_frames"):
+        parse_settings(["smooth=15"])
