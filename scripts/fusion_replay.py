@@ -3,7 +3,7 @@ without running the networks again (``scripts/loso_eval.py`` runs them and 96 se
 
     python scripts/fusion_replay.py build SOURCE MODEL INPUTS... --out RUN.pkl [--manifest M --split test]
     python scripts/fusion_replay.py run RUN.pkl... [--set KEY=VALUE ...]
-    python scripts/fusion_replay.py live RUN.pkl... [--delay D ...] [--set KEY=VALUE ...]
+    python scripts/fusion_replay.py live RUN.pkl... [--delay D ...] [--set KEY=VALUE ...] [--takes [NAME,...]]
     python scripts/fusion_replay.py refresh RUN.pkl... --metrics METRICS.json...
 
 ``build`` predicts every clip once (window step 1, as ``loso_eval``: the same clips, the same
@@ -20,7 +20,10 @@ default's figures are those of ``scripts/loso_table.py`` on the same runs.
 ``live`` streams every stored clip frame by frame through
 :class:`stride.prediction.streaming.StreamingPredictor` (the default method live, with the run's own
 network and its ``fusion_settings`` from ``--set``) at each delay D and prints the same figures,
-after the offline default's: how the live fusion does on sources its network never saw.
+after the offline default's: how the live fusion does on sources its network never saw.  With
+``--takes``, for clips that are consecutive pieces of longer takes (names ending ``_NNN``, as
+``scripts/cut_pieces.py`` writes them), each take is one stream, its pieces pushed back to back and
+scored piece by piece: a relay left running through a take (``--takes A,B``: only those takes).
 
 ``refresh`` brings ``scripts/loso_eval.py``'s per-clip metrics up to date with today's code after a
 change to the fusion or a lock, without running the networks again: a clip whose default fusion or
@@ -33,6 +36,7 @@ import argparse
 import json
 import math
 import pickle
+import re
 import sys
 from pathlib import Path
 
@@ -124,6 +128,43 @@ def live_score(run: dict, runner: Runner, delay: int, settings: dict) -> dict:
     return summary(metric_rows(run, "fused", lambda traj: streamed(traj, runner, delay, settings)))
 
 
+def take_of(name: str) -> str:
+    """The take a piece ``NAME_NNN.bvh`` was cut from (its name without the piece number)."""
+    return re.sub(r"_\d+$", "", Path(name).stem)
+
+
+def take_streams(run: dict, runner: Runner, delay: int, settings: dict, takes: list[str] | None) -> dict:
+    """``run`` with only the pieces of ``takes`` (all when ``None``), and each piece's ``(F, 3)`` CM when
+    its whole take is streamed as one through the live fusion, pieces in name order (by ``id`` of the
+    piece's trajectory)."""
+    groups: dict[str, list[dict]] = {}
+    for r in sorted(run["clips"], key=lambda r: r["file"]):
+        if takes is None or take_of(r["file"]) in takes:
+            groups.setdefault(take_of(r["file"]), []).append(r)
+    coms = {}
+    for rows in groups.values():
+        clips = [r["traj"].clip for r in rows]
+        sp = StreamingPredictor(runner, delay=delay, method="fusion", start=clips[0].com[0], fusion_settings=settings)
+        est = sp.push_all(np.concatenate([c.joints for c in clips]), np.concatenate([c.lumbar for c in clips]))
+        com = np.array([e.com for e in est])
+        ends = np.cumsum([c.n_frames for c in clips])
+        for r, stop, clip in zip(rows, ends, clips):
+            coms[id(r["traj"])] = com[stop - clip.n_frames:stop]
+    return {**run, "clips": [r for rows in groups.values() for r in rows]}, coms
+
+
+def take_score(run: dict, runner: Runner, delay: int, settings: dict, takes: list[str] | None) -> dict:
+    """:func:`score`'s figures of the pieces of ``run`` when each take is one live stream (:func:`take_streams`)."""
+    kept, coms = take_streams(run, runner, delay, settings, takes)
+
+    def as_streamed(traj):
+        com = coms[id(traj)]
+        return Trajectory(com=com, pelvis=com - traj.clip.com_offset, uncertainty=np.zeros_like(com),
+                          fps=traj.clip.fps, clip=traj.clip, method="live")
+
+    return summary(metric_rows(kept, "fused", as_streamed))
+
+
 def summary(rows: list[dict]) -> dict:
     """Mean end drift (% of path, clips ≥ 1 m), clips beyond lowest-joint + 1 point, short clips more
     than 5 cm off and mean cumulative error at 5 m of the method ``fused`` in ``metric_rows``' rows."""
@@ -163,14 +204,18 @@ def report(runs: list[dict], settings: dict) -> None:
         print(f"{label}:\n  " + "\n  ".join(line(run["source"], score(run, kw)) for run in runs))
 
 
-def live_report(runs: list[dict], delays: list[int], settings: dict) -> None:
-    """Print the offline default's figures on every run, then the live fusion's at each delay."""
+def live_report(runs: list[dict], delays: list[int], settings: dict, takes: list[str] | None | bool = False) -> None:
+    """Print the offline default's figures on every run, then the live fusion's at each delay: each
+    clip its own stream, or with ``takes`` (a list, or ``None`` for every take) each take one stream."""
     print("offline default:\n  " + "\n  ".join(line(run["source"], score(run, {})) for run in runs))
     runners = [Runner(run["model"], threads=1) for run in runs]  # each network loaded once, for every delay
     named = settings_label(settings)
     for d in delays:
-        print(f"live, D = {d}{', ' + named if named else ''}:\n  " + "\n  ".join(
-            line(run["source"], live_score(run, runner, d, settings)) for run, runner in zip(runs, runners)), flush=True)
+        def one(run, runner):
+            return live_score(run, runner, d, settings) if takes is False else take_score(run, runner, d, settings, takes)
+        how = "" if takes is False else ", each take one stream"
+        print(f"live, D = {d}{how}{', ' + named if named else ''}:\n  " + "\n  ".join(
+            line(run["source"], one(run, runner)) for run, runner in zip(runs, runners)), flush=True)
 
 
 def refresh(path: Path, runs: dict[str, dict]) -> None:
@@ -222,6 +267,8 @@ def main(argv: list[str] | None = None) -> int:
     v.add_argument("runs", nargs="+", type=Path)
     v.add_argument("--delay", type=int, action="append", metavar="D", help=f"frames at 100 Hz (default {DEFAULT_DELAY}); repeatable")
     v.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a fuse() setting")
+    v.add_argument("--takes", nargs="?", const="", default=None, metavar="NAME,...",
+                   help="each take (pieces NAME_NNN) one stream; only the takes named, if any")
     f = sub.add_parser("refresh", help="bring loso_eval.py's metrics up to date from the stored runs")
     f.add_argument("runs", nargs="+", type=Path)
     f.add_argument("--metrics", nargs="+", type=Path, required=True)
@@ -240,7 +287,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(str(e))
     runs = [pickle.loads(p.read_bytes()) for p in args.runs]
     if args.command == "live":
-        live_report(runs, args.delay or [DEFAULT_DELAY], settings)
+        takes = False if args.takes is None else (args.takes.split(",") if args.takes else None)
+        live_report(runs, args.delay or [DEFAULT_DELAY], settings, takes)
     else:
         report(runs, settings)
     return 0

@@ -156,3 +156,23 @@ def test_fusion_replay_scores_the_default_as_fuse_does(samples, tmp_path):
     assert abs(score(run, parse_settings(["smooth_frames=15"]))["mean_pct"] - default["mean_pct"]) > 1e-3
     with pytest.raises(ValueError, match="with KEY one of .*smooth_frames"):
         parse_settings(["smooth=15"])
+
+
+def test_a_take_streamed_as_one_starts_as_its_first_piece_alone(samples):
+    """``fusion_replay --takes``: pieces ``NAME_NNN`` of one take are pushed back to back into one
+    stream, each scored on its own frames; until the second piece enters its windows, the first
+    piece's estimates are those of the first piece streamed alone."""
+    from fusion_replay import live_com, take_of, take_streams
+    from stride.prediction.core import Runner, predict
+
+    assert take_of("dance1_subject1_003.bvh") == "dance1_subject1"
+    runner = Runner("unet-sources", threads=1)
+    trajs = [predict(samples[n], method="unet") for n in ("bandai_walk", "bandai_run")]
+    run = {"clips": [{"file": f"walk_00{i}.bvh", "traj": t} for i, t in enumerate(trajs)]}
+    kept, coms = take_streams(run, runner, 16, {}, None)
+    assert [r["file"] for r in kept["clips"]] == ["walk_000.bvh", "walk_001.bvh"]
+    first = trajs[0].clip
+    assert [len(coms[id(t)]) for t in trajs] == [first.n_frames, trajs[1].clip.n_frames]
+    settled = first.n_frames - 100  # well before the second piece's frames reach a window or the fusion
+    assert np.allclose(coms[id(trajs[0])][:settled], live_com(runner, first, 16, {})[:settled])
+    assert not np.allclose(coms[id(trajs[1])][:50], live_com(runner, trajs[1].clip, 16, {})[:50])
