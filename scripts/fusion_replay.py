@@ -133,14 +133,19 @@ def take_of(name: str) -> str:
     return re.sub(r"_\d+$", "", Path(name).stem)
 
 
-def take_streams(run: dict, runner: Runner, delay: int, settings: dict, takes: list[str] | None) -> dict:
+def take_streams(run: dict, runner: Runner, delay: int, settings: dict,
+                 takes: list[str] | None) -> tuple[dict, dict]:
     """``run`` with only the pieces of ``takes`` (all when ``None``), and each piece's ``(F, 3)`` CM when
     its whole take is streamed as one through the live fusion, pieces in name order (by ``id`` of the
-    piece's trajectory)."""
+    piece's trajectory).  A ValueError names a take of ``takes`` that the run does not have."""
     groups: dict[str, list[dict]] = {}
     for r in sorted(run["clips"], key=lambda r: r["file"]):
-        if takes is None or take_of(r["file"]) in takes:
-            groups.setdefault(take_of(r["file"]), []).append(r)
+        groups.setdefault(take_of(r["file"]), []).append(r)
+    if takes is not None:
+        if missing := sorted(set(takes) - set(groups)):
+            raise ValueError(f"--takes: {', '.join(missing)} not in the run of {run['source']}; its takes: "
+                             f"{', '.join(sorted(groups))}")
+        groups = {t: rows for t, rows in groups.items() if t in takes}
     coms = {}
     for rows in groups.values():
         clips = [r["traj"].clip for r in rows]
@@ -210,12 +215,16 @@ def live_report(runs: list[dict], delays: list[int], settings: dict, takes: list
     print("offline default:\n  " + "\n  ".join(line(run["source"], score(run, {})) for run in runs))
     runners = [Runner(run["model"], threads=1) for run in runs]  # each network loaded once, for every delay
     named = settings_label(settings)
+    how = "" if takes is False else ", each take one stream"
     for d in delays:
-        def one(run, runner):
-            return live_score(run, runner, d, settings) if takes is False else take_score(run, runner, d, settings, takes)
-        how = "" if takes is False else ", each take one stream"
         print(f"live, D = {d}{how}{', ' + named if named else ''}:\n  " + "\n  ".join(
-            line(run["source"], one(run, runner)) for run, runner in zip(runs, runners)), flush=True)
+            line(run["source"], live_figures(run, runner, d, settings, takes)) for run, runner in zip(runs, runners)),
+            flush=True)
+
+
+def live_figures(run: dict, runner: Runner, delay: int, settings: dict, takes: list[str] | None | bool) -> dict:
+    """The live figures of one run: each clip its own stream (``takes`` False) or each take one."""
+    return live_score(run, runner, delay, settings) if takes is False else take_score(run, runner, delay, settings, takes)
 
 
 def refresh(path: Path, runs: dict[str, dict]) -> None:
@@ -288,7 +297,10 @@ def main(argv: list[str] | None = None) -> int:
     runs = [pickle.loads(p.read_bytes()) for p in args.runs]
     if args.command == "live":
         takes = False if args.takes is None else (args.takes.split(",") if args.takes else None)
-        live_report(runs, args.delay or [DEFAULT_DELAY], settings, takes)
+        try:
+            live_report(runs, args.delay or [DEFAULT_DELAY], settings, takes)
+        except ValueError as e:
+            ap.error(str(e))
     else:
         report(runs, settings)
     return 0

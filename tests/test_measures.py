@@ -176,3 +176,5 @@ def test_a_take_streamed_as_one_starts_as_its_first_piece_alone(samples):
     settled = first.n_frames - 100  # well before the second piece's frames reach a window or the fusion
     assert np.allclose(coms[id(trajs[0])][:settled], live_com(runner, first, 16, {})[:settled])
     assert not np.allclose(coms[id(trajs[1])][:50], live_com(runner, trajs[1].clip, 16, {})[:50])
+    with pytest.raises(ValueError, match="--takes: run not in the run of bundled; its takes: walk"):
+        take_streams({**run, "source": "bundled"}, runner, 16, {}, ["run"])
