@@ -37,18 +37,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import loso_table as L  # noqa: E402
 from stride.evaluation import metrics as M  # noqa: E402
 from stride.prediction.core import predict_method  # noqa: E402
-from stride.prediction.fusion import fuse  # noqa: E402
+from stride.prediction.fusion import fuse, window_sums  # noqa: E402
 
 TRAIN = ("bandai60", "lafan1", "cmu-iclone", "xsens")
 PRIOR_CM = 5.0  # added to the windowed paths before their ratios
 CHUNK_FRAMES = 100
-
-
-def window_sums(x: np.ndarray, half: int) -> np.ndarray:
-    """Sums of ``x`` (frames first) over the frames within ±``half`` of each frame."""
-    c = np.concatenate([np.zeros((1,) + x.shape[1:]), np.cumsum(x, axis=0)])
-    t = np.arange(len(x))
-    return c[np.clip(t + half + 1, 0, len(x))] - c[np.clip(t - half, 0, len(x))]
 
 
 def xz_steps(xz: np.ndarray) -> np.ndarray:

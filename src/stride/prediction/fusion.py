@@ -184,7 +184,7 @@ SHORT_PATH_CM = 100.0  # a clip travelling less has too little path for R to jud
 DIRECTION_MIN_CM = 5.0  # the feet must move this far within the window for their direction to count
 
 
-def _window_sums(x: np.ndarray, half: int) -> np.ndarray:
+def window_sums(x: np.ndarray, half: int) -> np.ndarray:
     """Sum of ``x`` ``(F,)`` or ``(F, k)`` over frames t - half .. t + half (cut at the ends)."""
     c = np.concatenate([np.zeros((1,) + x.shape[1:]), np.cumsum(x, axis=0)])
     t = np.arange(len(x))
@@ -221,7 +221,7 @@ def speed_scale(lock_step: np.ndarray, net_step: np.ndarray, weight: np.ndarray,
         num, den = np.full(len(num), num.sum()), np.full(len(den), den.sum())
     else:
         k = max(1, round(window_s * fps))
-        num, den = _window_sums(num, k), _window_sums(den, k)
+        num, den = window_sums(num, k), window_sums(den, k)
     log_k = np.log(np.clip((num + prior_cm) / (den + prior_cm), *limits))
     return np.exp(np.sign(log_k) * np.maximum(np.abs(log_k) - tolerance, 0.0))
 
@@ -322,11 +322,11 @@ def direction_confidence(lock_step: np.ndarray, support: np.ndarray, net_step: n
     _check_direction((window_s, deg0, deg1, straight0, straight1))
     half = max(1, round(window_s * fps))
     stance = (support >= 0).astype(float)
-    a = _window_sums(stance[:, None] * lock_step, half)
-    b = _window_sums(stance[:, None] * net_step, half)
+    a = window_sums(stance[:, None] * lock_step, half)
+    b = window_sums(stance[:, None] * net_step, half)
     angle = np.degrees(np.abs(np.arctan2(b[:, 0] * a[:, 1] - b[:, 1] * a[:, 0], (a * b).sum(axis=1))))
     moved = np.linalg.norm(a, axis=1)
-    straight = moved / np.maximum(_window_sums(stance * np.linalg.norm(lock_step, axis=1), half), 1e-9)
+    straight = moved / np.maximum(window_sums(stance * np.linalg.norm(lock_step, axis=1), half), 1e-9)
     return np.where(moved > DIRECTION_MIN_CM, _ramp(angle, deg0, deg1) * _ramp(straight, straight0, straight1), 0.0)
 
 
@@ -379,8 +379,8 @@ def disagreement_confidence(net_step: np.ndarray, lock_step: np.ndarray, stance:
         net_step, lock_step: ``(F, 2)`` horizontal root steps, cm/frame.  stance: ``(F,)`` bool.
     """
     k = max(1, round(window_s * fps))
-    off = _window_sums(np.linalg.norm(net_step - lock_step, axis=1) * stance, k)
-    ref = _window_sums(np.linalg.norm(lock_step, axis=1) * stance, k)
+    off = window_sums(np.linalg.norm(net_step - lock_step, axis=1) * stance, k)
+    ref = window_sums(np.linalg.norm(lock_step, axis=1) * stance, k)
     return _ramp(off / (ref + prior_cm), r0, r1)
 
 
