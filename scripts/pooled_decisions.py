@@ -58,12 +58,12 @@ def pooled(group: list[tuple], prior: float | None) -> list[tuple[float, float]]
             for o, p, f, n, _ in group]
 
 
-def decisions(run: dict, by: str, prior: float | None) -> dict[int, tuple]:
-    """Per clip (by ``id`` of its trajectory) the ``fuse`` keywords of the pooled decisions."""
+def decisions(run: dict, ev: list[tuple], by: str, prior: float | None) -> dict[int, dict]:
+    """Per clip (by ``id`` of its trajectory) the ``fuse`` keywords of the pooled decisions, from the
+    clips' :func:`evidence` ``ev`` (in the run's order)."""
     groups: dict[str, list[int]] = {}
     for i, r in enumerate(run["clips"]):
         groups.setdefault(performer(run["source"], r["file"]) if by == "performer" else "all", []).append(i)
-    ev = [evidence(r["traj"]) for r in run["clips"]]
     out = {}
     for idx in groups.values():
         for i, (rr, logk) in zip(idx, pooled([ev[i] for i in idx], prior)):
@@ -81,8 +81,9 @@ def main() -> None:
     for p in a.runs:
         run = pickle.loads(p.read_bytes())
         print(f"default: {line(run['source'], summary(metric_rows(run, 'fused', fuse)))}", flush=True)
+        ev = [evidence(r["traj"]) for r in run["clips"]]  # once for every prior
         for prior in priors:
-            kw = decisions(run, a.by, prior)
+            kw = decisions(run, ev, a.by, prior)
             s = summary(metric_rows(run, "fused", lambda traj: fuse(traj, **kw[id(traj)])))
             print(f"  by {a.by}, prior {prior or 'none'}: {line(run['source'], s)}", flush=True)
 
