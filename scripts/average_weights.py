@@ -85,5 +85,6 @@ def main() -> None:
         for name, losses in zip(names, validation_losses(ckpts + [soup], ckpts[0], args.cache)):
             print(f"{name}: " + ", ".join(f"{k} {v:.5f}" for k, v in losses.items()))
 
+
 if __name__ == "__main__":
     main()
