@@ -115,12 +115,15 @@ def live_com(runner, clip, delay: int, settings: dict, method: str | None = None
     return np.array([e.com for e in est])
 
 
+def com_track(clip, com: np.ndarray, method: str = "live") -> Trajectory:
+    """A trajectory of ``clip`` with CM ``com`` ``(F, 3)`` (its pelvis from the pose's CM offset), to score."""
+    return Trajectory(com=com, pelvis=com - clip.com_offset, uncertainty=np.zeros_like(com), fps=clip.fps,
+                      clip=clip, method=method)
+
+
 def streamed(traj, runner: Runner, delay: int, settings: dict):
     """The trajectory of ``traj``'s clip streamed through the live fusion (:func:`live_com`)."""
-    clip = traj.clip
-    com = live_com(runner, clip, delay, settings, method="fusion")
-    return Trajectory(com=com, pelvis=com - clip.com_offset, uncertainty=np.zeros_like(com), fps=clip.fps,
-                      clip=clip, method="live")
+    return com_track(traj.clip, live_com(runner, traj.clip, delay, settings, method="fusion"))
 
 
 def live_score(run: dict, runner: Runner, delay: int, settings: dict) -> dict:
@@ -161,13 +164,7 @@ def take_streams(run: dict, runner: Runner, delay: int, settings: dict,
 def take_score(run: dict, runner: Runner, delay: int, settings: dict, takes: list[str] | None) -> dict:
     """:func:`score`'s figures of the pieces of ``run`` when each take is one live stream (:func:`take_streams`)."""
     kept, coms = take_streams(run, runner, delay, settings, takes)
-
-    def as_streamed(traj):
-        com = coms[id(traj)]
-        return Trajectory(com=com, pelvis=com - traj.clip.com_offset, uncertainty=np.zeros_like(com),
-                          fps=traj.clip.fps, clip=traj.clip, method="live")
-
-    return summary(metric_rows(kept, "fused", as_streamed))
+    return summary(metric_rows(kept, "fused", lambda traj: com_track(traj.clip, coms[id(traj)])))
 
 
 def summary(rows: list[dict]) -> dict:
@@ -190,9 +187,14 @@ def network_alone(run: dict) -> str:
 
 
 def line(source: str, s: dict) -> str:
-    """One run's figures (:func:`summary`) in one line."""
+    """One run's figures (:func:`summary`) in one line, after its source."""
+    return f"{source} {figures_text(s)}"
+
+
+def figures_text(s: dict) -> str:
+    """The figures of :func:`summary`, as :func:`line` prints them."""
     cum = "–" if math.isnan(s["cum_err_5m"]) else f"{s['cum_err_5m']:.2f} cm"
-    return (f"{source} {s['mean_pct']:.2f} % ({s['beyond_lj']}/{s['long']} beyond lj+1, "
+    return (f"{s['mean_pct']:.2f} % ({s['beyond_lj']}/{s['long']} beyond lj+1, "
             f"{s['short_far']}/{s['short']} short > 5 cm, 5 m {cum})")
 
 

@@ -26,7 +26,6 @@ Needs torch (``pip install -e '.[train]'``).
 from __future__ import annotations
 
 import argparse
-import math
 import pickle
 import sys
 from pathlib import Path
@@ -35,7 +34,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import loso_table as L  # noqa: E402
-from stride.evaluation import metrics as M  # noqa: E402
+from fusion_replay import com_track, figures_text, metric_rows, summary  # noqa: E402
 from stride.prediction.core import predict_method  # noqa: E402
 from stride.prediction.fusion import fuse, window_sums  # noqa: E402
 
@@ -50,8 +49,8 @@ def xz_steps(xz: np.ndarray) -> np.ndarray:
 
 
 def candidates(run: dict) -> list[dict]:
-    """Per clip of a stored run: the reference CM, F's CM ``(F, 3)``, the three tracks' steps
-    ``(F, 3, 2)`` (F, N, LJ), the reference's steps ``(F, 2)``, the features and lowest-joint's metrics."""
+    """Per clip of a stored run, in its order: its path (cm), F's CM ``(F, 3)``, the three tracks' steps
+    ``(F, 3, 2)`` (F, N, LJ), the reference's steps ``(F, 2)`` and the features."""
     out = []
     for r in run["clips"]:
         traj = r["traj"]
@@ -59,8 +58,7 @@ def candidates(run: dict) -> list[dict]:
         fused = fuse(traj)
         lj = predict_method(clip, "lowest-joint", step=1)
         steps = np.stack([xz_steps(t.com[:, [0, 2]].astype(float)) for t in (fused, traj, lj)], 1)
-        out.append({"path_cm": r["path_cm"], "lj": r["lowest-joint"], "ref": clip.com, "F": fused.com,
-                    "steps": steps, "ref_steps": xz_steps(clip.com[:, [0, 2]]),
+        out.append({"path_cm": r["path_cm"], "F": fused.com, "steps": steps, "ref_steps": xz_steps(clip.com[:, [0, 2]]),
                     "x": features(steps, traj, fused.fusion)})
     return out
 
@@ -119,10 +117,10 @@ def fit(sources: list[list[dict]], hidden: int, chunk: float, worst: bool = Fals
         return torch.zeros(len(sources)).index_add_(0, source_of, losses)
 
     default = per_source(clip_losses(steps[:, 0] - ref))
-    g = _model(x.shape[1], hidden)
+    g = start_model(x.shape[1], hidden)
     opt = torch.optim.Adam(g.parameters(), lr=0.03)
     for _ in range(400):
-        losses = clip_losses((_weights(g, x)[:, :, None] * steps).sum(1) - ref)
+        losses = clip_losses((blend_weights(g, x)[:, :, None] * steps).sum(1) - ref)
         fit_loss = (per_source(losses) / default).max() if worst else losses.sum()
         l2 = sum((p ** 2).sum() for n, p in g.named_parameters() if n.endswith("weight"))
         opt.zero_grad()
@@ -143,7 +141,8 @@ def _norms(v):
     return ((v ** 2).sum(1) + 1.0).sqrt()
 
 
-def _model(dim: int, hidden: int):
+def start_model(dim: int, hidden: int):
+    """g before fitting: linear (``hidden`` 0) or one tanh layer, its output layer giving F alone, nearly."""
     import torch
 
     last = torch.nn.Linear(hidden or dim, 2)
@@ -152,7 +151,8 @@ def _model(dim: int, hidden: int):
     return last if hidden == 0 else torch.nn.Sequential(torch.nn.Linear(dim, hidden), torch.nn.Tanh(), last)
 
 
-def _weights(g, x):
+def blend_weights(g, x):
+    """``(F, 3)`` weights of F, N and LJ per frame: softmax(0, g(x)) of the standardised features ``x``."""
     import torch
 
     z = g(x)
@@ -165,28 +165,16 @@ def blended(c: dict, model) -> np.ndarray:
 
     g, mean, std = model
     with torch.no_grad():
-        w = _weights(g, (torch.tensor(c["x"]) - mean) / std).numpy().astype(float)
+        w = blend_weights(g, (torch.tensor(c["x"]) - mean) / std).numpy().astype(float)
     com = np.array(c["F"], dtype=float)
     com[:, [0, 2]] = com[0, [0, 2]] + np.cumsum((w[:, :, None] * c["steps"]).sum(1), axis=0)
     return com
 
 
-def figures(clips: list[dict], coms: list[np.ndarray]) -> str:
-    """``fusion_replay.py``'s line of figures for ``coms``, one CM track per clip."""
-    long = short = beyond = far = 0
-    pcts, cums = [], []
-    for c, com in zip(clips, coms):
-        cm, pct = M.end_drift(com, c["ref"])
-        cum = M.cumulative_error_vs_distance(com, c["ref"], (5,))[5]
-        cums += [] if math.isnan(cum) else [cum]
-        if c["path_cm"] >= L.LONG_CM:
-            long, pcts = long + 1, pcts + [pct]
-            beyond += pct > c["lj"]["end_drift_pct"] + L.PCT_MARGIN
-        else:
-            short, far = short + 1, far + (cm > L.SHORT_CM)
-    mean = f"{np.mean(pcts):.2f} %" if pcts else "–"
-    cum = f"{np.mean(cums):.2f} cm" if cums else "–"
-    return f"{mean} ({beyond}/{long} beyond lj+1, {far}/{short} short > 5 cm, 5 m {cum})"
+def figures(run: dict, coms: list[np.ndarray]) -> str:
+    """``fusion_replay.py``'s figures of the run's clips with CM tracks ``coms``, one per clip."""
+    by_clip = {id(r["traj"]): com for r, com in zip(run["clips"], coms)}
+    return figures_text(summary(metric_rows(run, "fused", lambda traj: com_track(traj.clip, by_clip[id(traj)]))))
 
 
 def main() -> None:
@@ -199,20 +187,20 @@ def main() -> None:
     ap.add_argument("--in-sample", action="store_true", help="also score each training source with the blend fitted on all")
     a = ap.parse_args()
     train = a.train.split(",")
-    runs = {}
+    runs, stored = {}, {}
     for p in a.runs:
         run = pickle.loads(p.read_bytes())
-        runs[run["source"]] = candidates(run)
+        runs[run["source"]], stored[run["source"]] = candidates(run), run
     fitted = [s for s in train if s in runs]
     everything = fit([runs[s] for s in fitted], a.hidden, a.chunk, a.worst)
     for source, clips in runs.items():
         model = fit([runs[s] for s in fitted if s != source], a.hidden, a.chunk, a.worst) if source in fitted else everything
         how = "held out" if source in fitted else "fitted on all"
-        print(f"{source}: default {figures(clips, [c['F'] for c in clips])}\n"
-              f"  blend ({how}) {figures(clips, [blended(c, model) for c in clips])}", flush=True)
+        run = stored[source]
+        print(f"{source}: default {figures(run, [c['F'] for c in clips])}\n"
+              f"  blend ({how}) {figures(run, [blended(c, model) for c in clips])}", flush=True)
         if a.in_sample and source in fitted:
-            print(f"  blend (in sample) {figures(clips, [blended(c, everything) for c in clips])}", flush=True)
-
+            print(f"  blend (in sample) {figures(run, [blended(c, everything) for c in clips])}", flush=True)
 
 if __name__ == "__main__":
     main()

@@ -89,26 +89,25 @@ def test_the_learned_blend_starts_at_the_fusion_and_fits_clips_it_knows(samples)
     on two bundled clips, the two end nearer the reference than under the default fusion (in sample: 10.7 → 6.7 cm)."""
     pytest.importorskip("torch")
     import torch
-    from learned_blend import _model, _weights, blended, candidates, fit
-    from loso_eval import kept_metrics
-    from stride.prediction.core import predict, predict_method
+    from learned_blend import blend_weights, blended, candidates, fit, start_model
+    from stride.prediction.core import predict
 
-    w = _weights(_model(20, 0), torch.zeros(3, 20))
+    w = blend_weights(start_model(20, 0), torch.zeros(3, 20))
     assert np.allclose(w.detach().numpy(), [0.9094, 0.0453, 0.0453], atol=1e-4)
     rows = []
     for name in ("bandai_walk", "bandai_run"):
         traj = predict(samples[name], method="unet")
         clip = traj.clip
-        rows.append({"traj": traj, "path_cm": float(np.linalg.norm(np.diff(clip.com[:, [0, 2]], axis=0), axis=1).sum()),
-                     "lowest-joint": kept_metrics(predict_method(clip, "lowest-joint", step=1), clip)})
+        rows.append({"traj": traj, "path_cm": float(np.linalg.norm(np.diff(clip.com[:, [0, 2]], axis=0), axis=1).sum())})
     clips = candidates({"clips": rows})
     model = fit([clips], hidden=0, chunk=0.5)
 
     def end_cm(com, ref):
         return np.linalg.norm((com[-1] - com[0] - ref[-1] + ref[0])[[0, 2]])
 
-    fused = sum(end_cm(c["F"], c["ref"]) for c in clips)  # 10.7 cm
-    assert sum(end_cm(blended(c, model), c["ref"]) for c in clips) < 0.8 * fused  # 6.7 cm
+    refs = [r["traj"].clip.com for r in rows]
+    fused = sum(end_cm(c["F"], ref) for c, ref in zip(clips, refs))  # 10.7 cm
+    assert sum(end_cm(blended(c, model), ref) for c, ref in zip(clips, refs)) < 0.8 * fused  # 6.7 cm
 
 
 def test_pooled_decisions_are_the_clips_own_at_prior_0_and_the_groups_alone(samples):
