@@ -211,22 +211,23 @@ def report(runs: list[dict], settings: dict) -> None:
         print(f"{label}:\n  " + "\n  ".join(line(run["source"], score(run, kw)) for run in runs))
 
 
-def live_report(runs: list[dict], delays: list[int], settings: dict, takes: list[str] | None | bool = False) -> None:
+def live_report(runs: list[dict], delays: list[int], settings: dict, by_take: bool = False,
+                takes: list[str] | None = None) -> None:
     """Print the offline default's figures on every run, then the live fusion's at each delay: each
-    clip its own stream, or with ``takes`` (a list, or ``None`` for every take) each take one stream."""
+    clip its own stream, or with ``by_take`` each take one stream (only ``takes``, if given)."""
     print("offline default:\n  " + "\n  ".join(line(run["source"], score(run, {})) for run in runs))
     runners = [Runner(run["model"], threads=1) for run in runs]  # each network loaded once, for every delay
     named = settings_label(settings)
-    how = "" if takes is False else ", each take one stream"
+    how = ", each take one stream" if by_take else ""
     for d in delays:
         print(f"live, D = {d}{how}{', ' + named if named else ''}:\n  " + "\n  ".join(
-            line(run["source"], live_figures(run, runner, d, settings, takes)) for run, runner in zip(runs, runners)),
+            line(run["source"], live_figures(run, runner, d, settings, by_take, takes)) for run, runner in zip(runs, runners)),
             flush=True)
 
 
-def live_figures(run: dict, runner: Runner, delay: int, settings: dict, takes: list[str] | None | bool) -> dict:
-    """The live figures of one run: each clip its own stream (``takes`` False) or each take one."""
-    return live_score(run, runner, delay, settings) if takes is False else take_score(run, runner, delay, settings, takes)
+def live_figures(run: dict, runner: Runner, delay: int, settings: dict, by_take: bool, takes: list[str] | None) -> dict:
+    """The live figures of one run: each clip its own stream, or with ``by_take`` each take one."""
+    return take_score(run, runner, delay, settings, takes) if by_take else live_score(run, runner, delay, settings)
 
 
 def refresh(path: Path, runs: dict[str, dict]) -> None:
@@ -298,9 +299,9 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(str(e))
     runs = [pickle.loads(p.read_bytes()) for p in args.runs]
     if args.command == "live":
-        takes = False if args.takes is None else (args.takes.split(",") if args.takes else None)
+        takes = args.takes.split(",") if args.takes else None
         try:
-            live_report(runs, args.delay or [DEFAULT_DELAY], settings, takes)
+            live_report(runs, args.delay or [DEFAULT_DELAY], settings, args.takes is not None, takes)
         except ValueError as e:
             ap.error(str(e))
     else:
