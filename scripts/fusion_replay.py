@@ -136,19 +136,26 @@ def take_of(name: str) -> str:
     return re.sub(r"_\d+$", "", Path(name).stem)
 
 
+def run_takes(run: dict, takes: list[str] | None) -> dict[str, list[dict]]:
+    """The pieces of each take of ``run`` (only ``takes``, if given), in name order; a ValueError
+    names a take of ``takes`` that the run does not have."""
+    groups: dict[str, list[dict]] = {}
+    for r in sorted(run["clips"], key=lambda r: r["file"]):
+        groups.setdefault(take_of(r["file"]), []).append(r)
+    if takes is None:
+        return groups
+    if missing := sorted(set(takes) - set(groups)):
+        raise ValueError(f"--takes: {', '.join(missing)} not in the run of {run['source']}; its takes: "
+                         f"{', '.join(sorted(groups))}")
+    return {t: rows for t, rows in groups.items() if t in takes}
+
+
 def take_streams(run: dict, runner: Runner, delay: int, settings: dict,
                  takes: list[str] | None) -> tuple[dict, dict]:
     """``run`` with only the pieces of ``takes`` (all when ``None``), and each piece's ``(F, 3)`` CM when
     its whole take is streamed as one through the live fusion, pieces in name order (by ``id`` of the
     piece's trajectory).  A ValueError names a take of ``takes`` that the run does not have."""
-    groups: dict[str, list[dict]] = {}
-    for r in sorted(run["clips"], key=lambda r: r["file"]):
-        groups.setdefault(take_of(r["file"]), []).append(r)
-    if takes is not None:
-        if missing := sorted(set(takes) - set(groups)):
-            raise ValueError(f"--takes: {', '.join(missing)} not in the run of {run['source']}; its takes: "
-                             f"{', '.join(sorted(groups))}")
-        groups = {t: rows for t, rows in groups.items() if t in takes}
+    groups = run_takes(run, takes)
     coms = {}
     for rows in groups.values():
         clips = [r["traj"].clip for r in rows]
@@ -301,9 +308,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "live":
         takes = args.takes.split(",") if args.takes else None
         try:
-            live_report(runs, args.delay or [DEFAULT_DELAY], settings, args.takes is not None, takes)
+            for run in runs if takes else []:  # before the minutes of the offline figures
+                run_takes(run, takes)
         except ValueError as e:
             ap.error(str(e))
+        live_report(runs, args.delay or [DEFAULT_DELAY], settings, args.takes is not None, takes)
     else:
         report(runs, settings)
     return 0
