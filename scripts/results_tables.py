@@ -195,7 +195,7 @@ def cleanup(d: dict) -> str:
     c = d["summary"]["clean"]
     rows = [[label, f(c[k]["foot_sliding"], 3), f(c[k]["contact_sliding"], 3), f(c[k]["penetration_cm"], 3),
              f(c[k]["cum_err_5m"])] for label, k in (("reference (mocap)", "reference"), ("raw u-net", "raw"),
-                                                      ("`--clean-feet`", "clean"))]
+                                                      ("`--clean-feet` (the default)", "clean"))]
     out = table(["motion", "foot sliding (peers.md)", "sliding during reference contacts", "penetration cm",
                  "cum. err 5 m cm"], rows)
     fl = d["summary"]["flight"]
@@ -345,6 +345,8 @@ def render(save: bool = True) -> dict[str, str]:
             out["ground_network"] = ground_network(ground, RESULTS / "ground-shipped")
     if load("suit_feet.json"):
         out["suit_feet"] = suit_feet(load("suit_feet.json"))
+    if load("clean_feet.json"):
+        out["clean_feet"] = clean_feet(load("clean_feet.json"))
     if load("reference_slip.json") and (RESULTS / "loso").is_dir():
         out["reference_slip"] = reference_slip(RESULTS / "loso", load("reference_slip.json"))
     if load("loso_switch.json"):
@@ -691,8 +693,22 @@ def suit_feet(d: dict) -> str:
     m = d["mean"]
     rows.append(["**mean**", f(m["suit"], 3), f"{f(m['stride'], 3)} ({m['stride'] / m['suit']:.2f}×)",
                  f"{f(m['stride --clean-feet'], 3)} ({m['stride --clean-feet'] / m['suit']:.2f}×)", ""])
-    return table(["clip", "suit's own root", "stride (default)", "stride --clean-feet",
-                  "end drift % of path: default / --clean-feet"], rows)
+    return table(["clip", "suit's own root", "stride, root only (`--no-clean-feet`)", "stride (default: feet planted)",
+                  "end drift % of path: root only / default"], rows)
+
+
+def clean_feet(d: dict) -> str:
+    """The feet planted or not, per source (``scripts/clean_feet_eval.py``): root only → planted."""
+    def pair(s, key, nd):
+        return f"{f(s[key], nd)} → {f(s[key + '_clean'], nd)}"
+    rows = [[f"{s['source']} ({s['clips']})", f(s["slip_file_root"], 1), pair(s, "slip", 1),
+             f(s["sliding_file_root"], 3), pair(s, "sliding", 3), pair(s, "drift_pct", 2),
+             pair(s, "jerk_mean", 0), pair(s, "jerk_p99", 0), f"{s['clean_s'] / s['predict_s']:.0%}"]
+            for s in d["sources"]]
+    return table(["source (clips)", "support slip, file's root", "support slip: root only → planted",
+                  "planted sliding, file's root", "planted sliding: root only → planted",
+                  "end drift % (≥ 1 m)", "foot jerk mean, m/s³", "foot jerk p99, m/s³", "clean-up time / prediction"],
+                 rows)
 
 
 def main() -> int:

@@ -4,8 +4,9 @@ the feet more than the suit's own root?
     python scripts/suit_feet.py CLIPS... [--model M] [--json OUT]     (default: the default network)
 
 For each clip, at the file's own rate: the foot joints (ankles, toes) of the suit's own motion,
-of stride's default output written into the file (:func:`stride.prediction.core.apply_to_motion`,
-the fusion) and of that output after ``--clean-feet`` (:func:`stride.feet.cleanup.clean_feet`),
+of stride's default method written into the file with its root alone (``--no-clean-feet``,
+:func:`stride.prediction.core.apply_to_motion`) and of the same output with the feet planted
+(:func:`stride.feet.cleanup.clean_feet`, ``stride predict``'s default since session 26),
 scored by :func:`stride.evaluation.metrics.planted_sliding` (a joint within 3 cm of its lowest
 height is planted; mean horizontal speed there, cm per 1/100 s), with the end drift (% of the
 suit root's path) of each output against the suit's root.
@@ -57,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json")
     args = ap.parse_args(argv)
     rows = [evaluate(f, args.model) for f in expand_inputs(args.inputs)]
-    print("| clip | suit's root | stride | stride --clean-feet | end drift %: stride / --clean-feet |")
+    print("| clip | suit's root | stride, root only (--no-clean-feet) | stride (default: feet planted) | end drift %: root only / default |")
     print("|---|---|---|---|---|")
     for r in rows:
         s = [r[k]["planted_sliding"] for k in ("suit", "stride", "stride --clean-feet")]

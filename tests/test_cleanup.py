@@ -391,3 +391,39 @@ def test_predict_cli_clean_feet_and_flight(tmp_path):
     assert "Hips" in changed and changed <= {"Hips", "UpperLeg_L", "LowerLeg_L", "Foot_L",
                                              "UpperLeg_R", "LowerLeg_R", "Foot_R"}
     assert np.all(np.isfinite(out.channel_values))
+
+
+def _changed_joints(a, b) -> set[str]:
+    """The joints of motion ``a`` whose channel values differ in ``b``."""
+    bounds = np.cumsum([0] + [len(c) for c in a.channels])
+    return {a.joint_names[j] for j in range(a.n_joints)
+            if not np.array_equal(a.channel_values[:, bounds[j]:bounds[j + 1]], b.channel_values[:, bounds[j]:bounds[j + 1]])}
+
+
+def test_predict_plants_the_feet_by_default(tmp_path, capsys):
+    """Plain `stride predict` plants the feet: the legs change and the root is the same as with
+    --no-clean-feet, which changes the root alone; on a rig whose knee has two rotation channels it
+    writes the root alone and says why under the file's line."""
+    from stride.cli import main
+
+    src = sample_path("bandai_walk")
+    assert main(["predict", str(src), "-o", str(tmp_path / "default"), "--formats", "bvh"]) == 0
+    assert main(["predict", str(src), "-o", str(tmp_path / "root"), "--formats", "bvh", "--no-clean-feet"]) == 0
+    m = read_bvh(src)
+    planted, root_only = read_bvh(tmp_path / "default" / "bandai_walk.bvh"), read_bvh(tmp_path / "root" / "bandai_walk.bvh")
+    assert _changed_joints(m, root_only) == {"Hips"}
+    assert _changed_joints(root_only, planted) == {"UpperLeg_L", "LowerLeg_L", "Foot_L", "UpperLeg_R", "LowerLeg_R",
+                                                   "Foot_R"}
+    np.testing.assert_array_equal(planted.root_positions, root_only.root_positions)
+    np.testing.assert_array_equal(planted.channel_values, clean_feet(root_only).channel_values)
+
+    j = m.joint_names.index("LowerLeg_L")
+    yaw = sum(len(c) for c in m.channels[:j]) + m.channels[j].index("Yrotation")
+    channels = [tuple(c for c in ch if not (k == j and c == "Yrotation")) for k, ch in enumerate(m.channels)]
+    odd = dataclasses.replace(m, channels=channels, channel_values=np.delete(m.channel_values, yaw, axis=1), path=None)
+    write_bvh(odd, tmp_path / "odd.bvh")
+    capsys.readouterr()
+    assert main(["predict", str(tmp_path / "odd.bvh"), "-o", str(tmp_path / "odd"), "--formats", "bvh"]) == 0
+    text = capsys.readouterr().out
+    assert "feet not planted, only the root written" in text and "'LowerLeg_L'" in text
+    assert _changed_joints(read_bvh(tmp_path / "odd.bvh"), read_bvh(tmp_path / "odd" / "odd.bvh")) == {"Hips"}

@@ -94,6 +94,7 @@ def test_cli_reports_a_truncated_fbx_in_one_line(fbx_files, tmp_path, capsys):
 
 
 def test_predict_writes_bvh_glb_and_csv_for_an_fbx_input(fbx_files, tmp_path):
+    from stride.feet.cleanup import clean_feet
     from stride.io.gltf import read_glb_animation
     from stride.prediction.core import apply_to_motion, predict, predict_files
 
@@ -102,7 +103,7 @@ def test_predict_writes_bvh_glb_and_csv_for_an_fbx_input(fbx_files, tmp_path):
                                     progress=False)
     assert not failed and len(written[str(f)]) == 3
     m = read_fbx(f)
-    expected = apply_to_motion(predict(m, method="unet"), m)
+    expected = clean_feet(apply_to_motion(predict(m, method="unet"), m))  # the root replaced, the feet planted
     out = read_bvh(tmp_path / f"{f.stem}.bvh")  # the FBX converted properly: Y up, file units, 120 fps
     assert out.joint_names == m.joint_names and out.frame_time == pytest.approx(m.frame_time)
     # the same prediction (up to float32 rounding of the network on differently split batches), file units (mm)

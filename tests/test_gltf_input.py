@@ -337,17 +337,19 @@ def _in_a_scaled_armature(glb, out):
 
 @pytest.mark.parametrize("armature", [False, True])
 def test_predict_writes_the_root_back_into_the_users_gltf(walk_glb, tmp_path, armature):
-    """`stride predict take.glb --formats glb` writes the user's own file with its root replaced: read
-    back, its pelvis is the prediction's (to 0.01 cm, also under a scaled, turned armature node), every
-    other joint's local rotation is the file's own, and the mesh, skin and material are kept."""
+    """`stride predict take.glb --formats glb` writes the user's own file with its root replaced and its
+    feet planted: read back, its pelvis is the prediction's (to 0.01 cm, also under a scaled, turned
+    armature node), the legs' local rotations are the foot clean-up's, every other joint's is the
+    file's own, and the mesh, skin and material are kept."""
     import pygltflib as pg
 
+    from stride.feet.cleanup import clean_feet
     from stride.prediction.core import apply_to_motion, predict, predict_file
 
     src = _in_a_scaled_armature(walk_glb, tmp_path / "armature.glb") if armature else walk_glb
     out = tmp_path / "out"
     before = read_gltf(src)
-    want = apply_to_motion(predict(before, method="lowest-joint"), before)  # at the file's own frames
+    want = clean_feet(apply_to_motion(predict(before, method="lowest-joint"), before))  # at the file's own frames
     (written,) = predict_file(src, out, ("glb",), method="lowest-joint")
     back = read_gltf(written)
     np.testing.assert_allclose(load_clip(back, fps=None).joints[:, 0], load_clip(want, fps=None).joints[:, 0],
@@ -355,8 +357,12 @@ def test_predict_writes_the_root_back_into_the_users_gltf(walk_glb, tmp_path, ar
     pelvis = load_clip(back, fps=None).joints[:, 0]
     assert np.linalg.norm(pelvis[-1, [0, 2]] - pelvis[0, [0, 2]]) > 100.0  # it travels (cm)
     moved = back.channels.index(next(c for c in back.channels if "Xposition" in c))
-    rot = [j for j in range(back.n_joints) if j != moved]
+    mapping = load_clip(before, fps=None).mapping.joints
+    legs = [mapping[f"{side}_{j}"] for side in ("left", "right") for j in ("hip", "knee", "ankle")]
+    rot = [j for j in range(back.n_joints) if j != moved and j not in legs]
     np.testing.assert_allclose(back.local_rotations[:, rot], before.local_rotations[:, rot], atol=1e-6)
+    np.testing.assert_allclose(back.local_rotations[:, legs], want.local_rotations[:, legs], atol=1e-5)
+    assert not np.allclose(back.local_rotations[:, legs], before.local_rotations[:, legs], atol=1e-6)
     a, b = pg.GLTF2().load(str(src)), pg.GLTF2().load(str(written))
     assert (len(b.meshes), len(b.skins), len(b.materials), len(b.nodes)) == (len(a.meshes), len(a.skins),
                                                                               len(a.materials), len(a.nodes))

@@ -19,6 +19,7 @@ trajectory starts there.
 """
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import functools
 import json
@@ -513,11 +514,13 @@ def expand_inputs(inputs: list[str], skip: Path | None = None) -> list[Path]:
 
 
 def predict_file(path: Path, out: Path, formats: tuple[str, ...], model=None, step: int = DEFAULT_STEP,
-                 clean_feet: bool = False, method: str = DEFAULT_METHOD, flight: bool = False,
+                 clean_feet: bool = True, method: str = DEFAULT_METHOD, flight: bool = False,
                  notes: dict | None = None, **load) -> list[Path]:
     """Predict one file and write the requested outputs ``out/<stem>.<format>`` (or ``out.<format>``
-    when ``out`` names a file, :func:`output_file_format`).  ``clean_feet``: plant the feet of the
-    output BVH with :func:`stride.feet.cleanup.clean_feet` (leg rotations only); ``flight``: ballistic
+    when ``out`` names a file, :func:`output_file_format`).  ``clean_feet`` (the default): plant the feet
+    of the output BVH and glb with :func:`stride.feet.cleanup.clean_feet` (the rotations of the hips,
+    knees and ankles only; where a rig's legs cannot take it, the root alone, and a line in
+    ``notes`` says why); ``flight``: ballistic
     flight phases (:func:`stride.feet.cleanup.apply_flight`); ``notes``: a dict that gets, by the
     file's path, what the default method decided, in words
     (:func:`stride.prediction.fusion.describe_decisions`; nothing for the other methods), a line
@@ -544,7 +547,10 @@ def predict_file(path: Path, out: Path, formats: tuple[str, ...], model=None, st
     result = None  # the motion with the new root (and planted feet), made once for BVH and glb alike
     for fmt, target in zip(formats, targets):
         if fmt in ("bvh", "glb"):  # glb: stride.io.gltf, the whole skeleton and animation with the new root
-            result = _result_motion(traj, motion, clean_feet, load) if result is None else result
+            if result is None:
+                result, unplanted = _result_motion(traj, motion, clean_feet, load)
+                if unplanted and notes is not None:
+                    notes[str(path)] = "\n".join(filter(None, (notes.get(str(path)), unplanted)))
             _write_motion(result, target, fmt, traj.clip)
         elif fmt == "png":
             trajectory_figure(target, traj.fps, traj.clip.heading, {traj.method: traj.com},
@@ -569,16 +575,21 @@ def _decision_notes(traj: Trajectory) -> str:
     return "\n".join(line for line in lines if line)
 
 
-def _result_motion(traj: Trajectory, motion, clean_feet: bool, load: dict):
-    """``motion`` with ``traj``'s root (:func:`apply_to_motion`) and, with ``clean_feet``, its feet
-    planted (:func:`stride.feet.cleanup.clean_feet`, with the file's ``load`` options)."""
+def _result_motion(traj: Trajectory, motion, clean_feet: bool, load: dict) -> tuple:
+    """``(result, unplanted)``: ``motion`` with ``traj``'s root (:func:`apply_to_motion`) and, with
+    ``clean_feet``, its feet planted (:func:`stride.feet.cleanup.clean_feet`, with the file's ``load``
+    options); ``unplanted`` is ``""``, or where the rig's legs cannot be planted (a leg joint without
+    rotation channels, legs that are not a chain) the line that says so, and the root alone is kept."""
     result = apply_to_motion(traj, motion)
-    if clean_feet:
-        from stride.feet.cleanup import clean_feet as plant
+    if not clean_feet:
+        return result, ""
+    from stride.feet.cleanup import clean_feet as plant
 
-        result = plant(result, floor=load.get("floor", 0.0), mapping=load.get("mapping"),
-                       units=load.get("units"), up=load.get("up"))
-    return result
+    try:
+        return plant(result, floor=load.get("floor", 0.0), mapping=load.get("mapping"),
+                     units=load.get("units"), up=load.get("up")), ""
+    except ValueError as e:
+        return result, f"feet not planted, only the root written: {e}"
 
 
 def _write_motion(result, target: Path, fmt: str, clip) -> None:
@@ -614,7 +625,7 @@ def _worker_run(job):
 
 def predict_files(inputs: list[str], out: str | os.PathLike, formats=("bvh", "csv", "png"), model=None,
                   step: int = DEFAULT_STEP, workers: int | None = None, backend: str = "auto",
-                  progress: bool = True, clean_feet: bool = False, method: str = DEFAULT_METHOD,
+                  progress: bool = True, clean_feet: bool = True, method: str = DEFAULT_METHOD,
                   flight: bool = False, notes: dict | None = None,
                   **load) -> tuple[dict[str, list[str]], dict[str, str]]:
     """Predict many files in parallel; returns ``(written, failed)`` keyed by input path.  ``notes``:
@@ -681,7 +692,9 @@ def register_cli(sub) -> None:
     p.add_argument("--units", choices=list(sk.UNITS_CM), help="override the detected length unit")
     p.add_argument("--up", choices=["y", "z"], help="override the detected up axis")
     p.add_argument("--floor", type=float, default=0.0, help="floor height in file units (default 0)")
-    p.add_argument("--clean-feet", action="store_true", help="plant the feet in the output BVH (leg IK)")
+    p.add_argument("--clean-feet", action=argparse.BooleanOptionalAction, default=True,
+                   help="plant the feet in the written BVH and glb: leg IK on the hips, knees and ankles where a foot "
+                        "is down (default; --no-clean-feet writes the input with only its root replaced)")
     p.add_argument("--speed-scale", type=float, default=1.0,
                    help="multiply every horizontal root step by this: the factor `stride calibrate` fits for a rig")
     p.add_argument("--flight", action="store_true",

@@ -1,0 +1,176 @@
+"""What `--clean-feet` does to stride's output on every source (docs/results.md, "Planting the feet by
+default"): the feet's sliding, the end drift, new pops in the feet, which channels change, and its cost.
+
+    python scripts/clean_feet_eval.py NAME=INPUTS... [--model M] [--json OUT]
+
+For each clip, at the file's own rate, the default method (step 1) written into the file
+(:func:`stride.prediction.core.apply_to_motion`) without and with
+:func:`stride.feet.cleanup.clean_feet`:
+
+* the support slip: the foot lock on the input's pose alone (:func:`stride.feet.footlock.lock_relative`,
+  as ``scripts/reference_slip.py``) picks the supporting joint of every frame, the same frames and
+  joints for every output, and the slip is how far that joint moves horizontally in the output's
+  world, summed over the supported frames, in % of the CM path (and under the file's own root);
+* planted sliding of the foot joints (:func:`stride.evaluation.metrics.planted_sliding`, cm per
+  1/100 s where a joint is within 3 cm of its lowest height; the figure of "Feet on suits"): a
+  height band that a swing foot passing 3 cm above its lowest point also falls in;
+* the end drift of the CM (% of the file root's path) of both outputs;
+* the foot joints' jerk, |d³x/dt³| of the global ankles and toes (m/s³), pooled over the source's
+  frames: its mean and 99th percentile, which an IK pop would raise;
+* the joints whose channels clean-up changed (only the hips, knees and ankles may);
+* the seconds clean-up took against the prediction.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from stride import skeleton as sk
+from stride.feet.cleanup import clean_feet
+from stride.features import DEFAULT_FPS, load_clip
+from stride.feet.footlock import lock_relative
+from stride.io import read_motion
+from stride.nn.files import DEFAULT_MODEL
+from stride.prediction.core import apply_to_motion, expand_inputs, predict_method, shared_runner
+from suit_feet import score
+
+FEET = list(sk.FEET)
+LEGS = ("left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle")
+
+
+def foot_jerk(motion) -> np.ndarray:
+    """``(n,)`` m/s³: |third difference| of each global foot joint per frame, at the file's rate."""
+    clip = load_clip(motion, fps=None)
+    x = clip.joints[:, FEET] / 100.0
+    return np.linalg.norm(np.diff(x, n=3, axis=0), axis=-1).ravel() * clip.fps ** 3
+
+
+def support_of(clip) -> np.ndarray:
+    """``(F,)`` the supporting canonical joint of each frame of a 100 Hz clip, -1 in flight, from its pose alone."""
+    return lock_relative(clip.joints - clip.joints[:, :1], clip.fps, leg=clip.leg)[0]
+
+
+def support_slip(motion, support: np.ndarray) -> float:
+    """% of the CM path: horizontal travel of the supporting joint (``support``, :func:`support_of` of
+    the input) in ``motion``'s world at 100 Hz, summed over the frames it supports in."""
+    clip = load_clip(motion, fps=DEFAULT_FPS)
+    t = np.flatnonzero(support[1:] >= 0) + 1
+    j = support[t]
+    step = clip.joints[t, j][:, [0, 2]] - clip.joints[t - 1, j][:, [0, 2]]
+    path = np.linalg.norm(np.diff(clip.com[:, [0, 2]], axis=0), axis=1).sum()
+    return float(100.0 * np.linalg.norm(step, axis=1).sum() / max(path, 1e-6))
+
+
+def changed_joints(a, b) -> set[str]:
+    """Names of the joints whose channel values differ between motions ``a`` and ``b``."""
+    names, start = set(), 0
+    for name, ch in zip(a.joint_names, a.channels):
+        if not np.array_equal(a.channel_values[:, start:start + len(ch)], b.channel_values[:, start:start + len(ch)]):
+            names.add(name)
+        start += len(ch)
+    return names
+
+
+def evaluate(path: Path, model: str) -> tuple[dict, np.ndarray, np.ndarray]:
+    """One clip's row, and its foot jerk without and with clean-up."""
+    motion = read_motion(path)
+    clip = load_clip(motion, fps=DEFAULT_FPS)
+    t0 = time.perf_counter()
+    traj = predict_method(clip, "fusion", shared_runner(model), step=1)
+    out = apply_to_motion(traj, motion)
+    t1 = time.perf_counter()
+    cleaned = clean_feet(out)
+    t2 = time.perf_counter()
+    legs = {motion.joint_names[load_clip(motion, fps=None).mapping.joints[j]] for j in LEGS}
+    extra = sorted(changed_joints(out, cleaned) - legs)
+    jerk = foot_jerk(out), foot_jerk(cleaned)
+    finite = bool(np.isfinite(cleaned.channel_values).all())
+    support = support_of(clip)
+    slip = {k: support_slip(m, support) for k, m in (("file_root", motion), ("stride", out), ("clean", cleaned))}
+    row = {"file": path.name, "slip_pct": slip, "path_cm": float(np.linalg.norm(np.diff(clip.com[:, [0, 2]], axis=0), axis=1).sum()),
+           "file_root": score(motion, clip.com), "stride": score(out, clip.com),
+           "stride --clean-feet": score(cleaned, clip.com), "other_joints_changed": extra, "finite": finite,
+           "predict_s": t1 - t0, "clean_s": t2 - t1}
+    return row, *jerk
+
+
+def source_summary(name: str, rows: list[dict], jerks: list[tuple[np.ndarray, np.ndarray]]) -> dict:
+    """The means over a source's clips and its pooled jerk figures."""
+    raw, clean = np.concatenate([j[0] for j in jerks]), np.concatenate([j[1] for j in jerks])
+    long = [r for r in rows if r["path_cm"] >= 100.0]
+    # planted sliding is NaN where no frame lies within 3 cm of the lowest (a bind pose keyed far below)
+    mean = lambda key, field: float(np.nanmean([r[key][field] for r in rows]))  # noqa: E731
+    drift = lambda key: float(np.mean([r[key]["end_drift_pct"] for r in long])) if long else float("nan")  # noqa: E731
+    slip = lambda key: float(np.median([r["slip_pct"][key] for r in long])) if long else float("nan")  # noqa: E731
+    return {"source": name, "clips": len(rows), "clips_long": len(long),
+            "slip_file_root": slip("file_root"), "slip": slip("stride"), "slip_clean": slip("clean"),
+            "sliding_file_root": mean("file_root", "planted_sliding"), "sliding": mean("stride", "planted_sliding"),
+            "sliding_clean": mean("stride --clean-feet", "planted_sliding"),
+            "drift_pct": drift("stride"), "drift_pct_clean": drift("stride --clean-feet"),
+            "jerk_mean": float(raw.mean()), "jerk_mean_clean": float(clean.mean()),
+            "jerk_p99": float(np.percentile(raw, 99)), "jerk_p99_clean": float(np.percentile(clean, 99)),
+            "other_joints_changed": sorted({n for r in rows for n in r["other_joints_changed"]}),
+            "not_finite": [r["file"] for r in rows if not r["finite"]],
+            "predict_s": float(sum(r["predict_s"] for r in rows)), "clean_s": float(sum(r["clean_s"] for r in rows))}
+
+
+def clip_record(row: dict) -> dict:
+    """The figures of one clip's row kept in the JSON file: its path, slips, planted sliding and drifts."""
+    outputs = ("file_root", "stride", "stride --clean-feet")
+    return {"file": row["file"], "path_cm": row["path_cm"], "slip_pct": row["slip_pct"],
+            "planted_sliding": {k: row[k]["planted_sliding"] for k in outputs},
+            "end_drift_pct": {k: row[k]["end_drift_pct"] for k in outputs}}
+
+
+def rounded(x, digits: int = 4):
+    """``x`` (nested dicts and lists) with every float rounded to ``digits`` decimals, for the JSON file."""
+    if isinstance(x, float):
+        return round(x, digits)
+    if isinstance(x, dict):
+        return {k: rounded(v, digits) for k, v in x.items()}
+    if isinstance(x, list):
+        return [rounded(v, digits) for v in x]
+    return x
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("sources", nargs="+", help="NAME=FILE_OR_FOLDER (a name may repeat)")
+    ap.add_argument("--model", default=DEFAULT_MODEL)
+    ap.add_argument("--json")
+    args = ap.parse_args(argv)
+    groups: dict[str, list[str]] = {}
+    for item in args.sources:
+        name, sep, inputs = item.partition("=")
+        if not sep:
+            ap.error(f"{item!r}: expected NAME=FILE_OR_FOLDER")
+        groups.setdefault(name, []).append(inputs)
+    summaries, rows_all = [], {}
+    for name, inputs in groups.items():
+        rows, jerks = [], []
+        for f in expand_inputs(inputs):
+            row, *jerk = evaluate(f, args.model)
+            rows.append(row)
+            jerks.append(jerk)
+        summaries.append(source_summary(name, rows, jerks))
+        rows_all[name] = rows
+        s = summaries[-1]
+        print(f"{name} ({s['clips']} clips, {s['clips_long']} >= 1 m): support slip (median, % of path) file root "
+              f"{s['slip_file_root']:.2f}, stride {s['slip']:.2f} -> {s['slip_clean']:.2f}; planted sliding file root {s['sliding_file_root']:.3f}, "
+              f"stride {s['sliding']:.3f} -> {s['sliding_clean']:.3f}; drift {s['drift_pct']:.2f} -> "
+              f"{s['drift_pct_clean']:.2f} %; foot jerk mean {s['jerk_mean']:.1f} -> {s['jerk_mean_clean']:.1f}, "
+              f"p99 {s['jerk_p99']:.1f} -> {s['jerk_p99_clean']:.1f} m/s3; other joints changed "
+              f"{s['other_joints_changed'] or 'none'}; not finite {s['not_finite'] or 'none'}; "
+              f"predict {s['predict_s']:.1f} s, clean-up {s['clean_s']:.1f} s", flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(rounded({"sources": summaries, "clips": {
+            name: [clip_record(r) for r in rows] for name, rows in rows_all.items()}})))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
