@@ -630,7 +630,8 @@ def predict_files(inputs: list[str], out: str | os.PathLike, formats=("bvh", "cs
                   **load) -> tuple[dict[str, list[str]], dict[str, str]]:
     """Predict many files in parallel; returns ``(written, failed)`` keyed by input path.  ``notes``:
     a dict that gets, by input path, what the default method decided on each file, in words
-    (:func:`stride.prediction.fusion.describe_decisions`; the other methods leave it empty).  An
+    (:func:`stride.prediction.fusion.describe_decisions`; the other methods leave it empty), and a
+    line where the feet could not be planted (``clean_feet``, as :func:`predict_file`).  An
     ``out`` that names a file (``take_global.glb``, :func:`output_file_format`) takes one input, and
     its format is written whether or not ``formats`` has it."""
     import multiprocessing
