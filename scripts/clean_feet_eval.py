@@ -16,7 +16,8 @@ For each clip, at the file's own rate, the default method (step 1) written into 
   height band that a swing foot passing 3 cm above its lowest point also falls in;
 * the end drift of the CM (% of the file root's path) of both outputs;
 * the foot joints' jerk, |d³x/dt³| of the global ankles and toes (m/s³), pooled over the source's
-  frames: its mean and 99th percentile, which an IK pop would raise;
+  frames: its mean and 99th percentile, which an IK pop would raise; the same for the knees, which
+  the IK bends;
 * the joints whose channels clean-up changed (only the hips, knees and ankles may);
 * the seconds clean-up took against the prediction.
 """
@@ -39,13 +40,14 @@ from stride.prediction.core import apply_to_motion, expand_inputs, predict_metho
 from suit_feet import score
 
 FEET = list(sk.FEET)
+KNEES = [sk.JOINT_INDEX["left_knee"], sk.JOINT_INDEX["right_knee"]]
 LEGS = ("left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle")
 
 
-def foot_jerk(motion) -> np.ndarray:
-    """``(n,)`` m/s³: |third difference| of each global foot joint per frame, at the file's rate."""
+def jerk(motion, joints: list[int]) -> np.ndarray:
+    """``(n,)`` m/s³: |third difference| of each of the global canonical ``joints`` per frame, at the file's rate."""
     clip = load_clip(motion, fps=None)
-    x = clip.joints[:, FEET] / 100.0
+    x = clip.joints[:, joints] / 100.0
     return np.linalg.norm(np.diff(x, n=3, axis=0), axis=-1).ravel() * clip.fps ** 3
 
 
@@ -75,8 +77,8 @@ def changed_joints(a, b) -> set[str]:
     return names
 
 
-def evaluate(path: Path, model: str) -> tuple[dict, np.ndarray, np.ndarray]:
-    """One clip's row, and its foot jerk without and with clean-up."""
+def evaluate(path: Path, model: str) -> tuple[dict, dict]:
+    """One clip's row, and its foot and knee jerk (``{"feet" | "knees": (without, with clean-up)}``)."""
     motion = read_motion(path)
     clip = load_clip(motion, fps=DEFAULT_FPS)
     t0 = time.perf_counter()
@@ -87,7 +89,7 @@ def evaluate(path: Path, model: str) -> tuple[dict, np.ndarray, np.ndarray]:
     t2 = time.perf_counter()
     legs = {motion.joint_names[load_clip(motion, fps=None).mapping.joints[j]] for j in LEGS}
     extra = sorted(changed_joints(out, cleaned) - legs)
-    jerk = foot_jerk(out), foot_jerk(cleaned)
+    jerks = {part: (jerk(out, idx), jerk(cleaned, idx)) for part, idx in (("feet", FEET), ("knees", KNEES))}
     finite = bool(np.isfinite(cleaned.channel_values).all())
     support = support_of(clip)
     slip = {k: support_slip(m, support) for k, m in (("file_root", motion), ("stride", out), ("clean", cleaned))}
@@ -95,12 +97,13 @@ def evaluate(path: Path, model: str) -> tuple[dict, np.ndarray, np.ndarray]:
            "file_root": score(motion, clip.com), "stride": score(out, clip.com),
            "stride --clean-feet": score(cleaned, clip.com), "other_joints_changed": extra, "finite": finite,
            "predict_s": t1 - t0, "clean_s": t2 - t1}
-    return row, *jerk
+    return row, jerks
 
 
-def source_summary(name: str, rows: list[dict], jerks: list[tuple[np.ndarray, np.ndarray]]) -> dict:
-    """The means over a source's clips and its pooled jerk figures."""
-    raw, clean = np.concatenate([j[0] for j in jerks]), np.concatenate([j[1] for j in jerks])
+def source_summary(name: str, rows: list[dict], jerks: list[dict]) -> dict:
+    """The means over a source's clips and its pooled jerk figures (feet; knees as ``knee_jerk_*``)."""
+    pooled = {part: [np.concatenate([j[part][k] for j in jerks]) for k in (0, 1)] for part in ("feet", "knees")}
+    (raw, clean), (knee, knee_clean) = pooled["feet"], pooled["knees"]
     long = [r for r in rows if r["path_cm"] >= 100.0]
     # planted sliding is NaN where no frame lies within 3 cm of the lowest (a bind pose keyed far below)
     mean = lambda key, field: float(np.nanmean([r[key][field] for r in rows]))  # noqa: E731
@@ -113,6 +116,8 @@ def source_summary(name: str, rows: list[dict], jerks: list[tuple[np.ndarray, np
             "drift_pct": drift("stride"), "drift_pct_clean": drift("stride --clean-feet"),
             "jerk_mean": float(raw.mean()), "jerk_mean_clean": float(clean.mean()),
             "jerk_p99": float(np.percentile(raw, 99)), "jerk_p99_clean": float(np.percentile(clean, 99)),
+            "knee_jerk_mean": float(knee.mean()), "knee_jerk_mean_clean": float(knee_clean.mean()),
+            "knee_jerk_p99": float(np.percentile(knee, 99)), "knee_jerk_p99_clean": float(np.percentile(knee_clean, 99)),
             "other_joints_changed": sorted({n for r in rows for n in r["other_joints_changed"]}),
             "not_finite": [r["file"] for r in rows if not r["finite"]],
             "predict_s": float(sum(r["predict_s"] for r in rows)), "clean_s": float(sum(r["clean_s"] for r in rows))}
@@ -153,9 +158,9 @@ def main(argv: list[str] | None = None) -> int:
     for name, inputs in groups.items():
         rows, jerks = [], []
         for f in expand_inputs(inputs):
-            row, *jerk = evaluate(f, args.model)
+            row, jerk_of = evaluate(f, args.model)
             rows.append(row)
-            jerks.append(jerk)
+            jerks.append(jerk_of)
         summaries.append(source_summary(name, rows, jerks))
         rows_all[name] = rows
         s = summaries[-1]
@@ -163,7 +168,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{s['slip_file_root']:.2f}, stride {s['slip']:.2f} -> {s['slip_clean']:.2f}; planted sliding file root {s['sliding_file_root']:.3f}, "
               f"stride {s['sliding']:.3f} -> {s['sliding_clean']:.3f}; drift {s['drift_pct']:.2f} -> "
               f"{s['drift_pct_clean']:.2f} %; foot jerk mean {s['jerk_mean']:.1f} -> {s['jerk_mean_clean']:.1f}, "
-              f"p99 {s['jerk_p99']:.1f} -> {s['jerk_p99_clean']:.1f} m/s3; other joints changed "
+              f"p99 {s['jerk_p99']:.1f} -> {s['jerk_p99_clean']:.1f} m/s3; knee jerk mean {s['knee_jerk_mean']:.1f} -> "
+              f"{s['knee_jerk_mean_clean']:.1f}, p99 {s['knee_jerk_p99']:.1f} -> {s['knee_jerk_p99_clean']:.1f}; other joints changed "
               f"{s['other_joints_changed'] or 'none'}; not finite {s['not_finite'] or 'none'}; "
               f"predict {s['predict_s']:.1f} s, clean-up {s['clean_s']:.1f} s", flush=True)
     if args.json:

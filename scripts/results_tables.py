@@ -703,12 +703,12 @@ def clean_feet(d: dict) -> str:
         return f"{f(s[key], nd)} → {f(s[key + '_clean'], nd)}"
     rows = [[f"{s['source']} ({s['clips']})", f(s["slip_file_root"], 1), pair(s, "slip", 1),
              f(s["sliding_file_root"], 3), pair(s, "sliding", 3), pair(s, "drift_pct", 2),
-             pair(s, "jerk_mean", 0), pair(s, "jerk_p99", 0), f"{s['clean_s'] / s['predict_s']:.0%}"]
-            for s in d["sources"]]
+             pair(s, "jerk_mean", 0), pair(s, "jerk_p99", 0), pair(s, "knee_jerk_mean", 0), pair(s, "knee_jerk_p99", 0),
+             f"{s['clean_s'] / s['predict_s']:.0%}"] for s in d["sources"]]
     return table(["source (clips)", "support slip, file's root", "support slip: root only → planted",
                   "planted sliding, file's root", "planted sliding: root only → planted",
-                  "end drift % (≥ 1 m)", "foot jerk mean, m/s³", "foot jerk p99, m/s³", "clean-up time / prediction"],
-                 rows)
+                  "end drift % (≥ 1 m)", "foot jerk mean, m/s³", "foot jerk p99, m/s³", "knee jerk mean, m/s³",
+                  "knee jerk p99, m/s³", "clean-up time / prediction"], rows)
 
 
 def main() -> int:
