@@ -56,15 +56,14 @@ def support_of(clip) -> np.ndarray:
     return lock_relative(clip.joints - clip.joints[:, :1], clip.fps, leg=clip.leg)[0]
 
 
-def support_slip(motion, support: np.ndarray) -> float:
-    """% of the CM path: horizontal travel of the supporting joint (``support``, :func:`support_of` of
-    the input) in ``motion``'s world at 100 Hz, summed over the frames it supports in."""
+def support_slip(motion, support: np.ndarray, path_cm: float) -> float:
+    """% of ``path_cm`` (the input's CM path): horizontal travel of the supporting joint (``support``,
+    :func:`support_of` of the input) in ``motion``'s world at 100 Hz, summed over the frames it supports in."""
     clip = load_clip(motion, fps=DEFAULT_FPS)
     t = np.flatnonzero(support[1:] >= 0) + 1
     j = support[t]
     step = clip.joints[t, j][:, [0, 2]] - clip.joints[t - 1, j][:, [0, 2]]
-    path = np.linalg.norm(np.diff(clip.com[:, [0, 2]], axis=0), axis=1).sum()
-    return float(100.0 * np.linalg.norm(step, axis=1).sum() / max(path, 1e-6))
+    return float(100.0 * np.linalg.norm(step, axis=1).sum() / max(path_cm, 1e-6))
 
 
 def changed_joints(a, b) -> set[str]:
@@ -91,9 +90,9 @@ def evaluate(path: Path, model: str) -> tuple[dict, dict]:
     extra = sorted(changed_joints(out, cleaned) - legs)
     jerks = {part: (jerk(out, idx), jerk(cleaned, idx)) for part, idx in (("feet", FEET), ("knees", KNEES))}
     finite = bool(np.isfinite(cleaned.channel_values).all())
-    support = support_of(clip)
-    slip = {k: support_slip(m, support) for k, m in (("file_root", motion), ("stride", out), ("clean", cleaned))}
-    row = {"file": path.name, "slip_pct": slip, "path_cm": float(np.linalg.norm(np.diff(clip.com[:, [0, 2]], axis=0), axis=1).sum()),
+    support, path_cm = support_of(clip), float(np.linalg.norm(np.diff(clip.com[:, [0, 2]], axis=0), axis=1).sum())
+    slip = {k: support_slip(m, support, path_cm) for k, m in (("file_root", motion), ("stride", out), ("clean", cleaned))}
+    row = {"file": path.name, "slip_pct": slip, "path_cm": path_cm,
            "file_root": score(motion, clip.com), "stride": score(out, clip.com),
            "stride --clean-feet": score(cleaned, clip.com), "other_joints_changed": extra, "finite": finite,
            "predict_s": t1 - t0, "clean_s": t2 - t1}

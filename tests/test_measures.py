@@ -177,3 +177,26 @@ def test_a_take_streamed_as_one_starts_as_its_first_piece_alone(samples):
     assert not np.allclose(coms[id(trajs[1])][:50], live_com(runner, trajs[1].clip, 16, {})[:50])
     with pytest.raises(ValueError, match="--takes: run not in the run of bundled; its takes: walk"):
         take_streams({**run, "source": "bundled"}, runner, 16, {}, ["run"])
+
+
+def test_clean_feet_eval_sees_the_feet_planted(samples):
+    """`scripts/clean_feet_eval.py` on the bundled walk: with the feet planted the supporting joint
+    slips less than with the root alone (measured 9.4 → 8.5 % of the path), the end drift stays
+    within 0.1 point, only the legs change and every value is finite; dragging the whole body forward
+    by 1 cm per frame on top of the file's own root makes the supporting joint slip that much more
+    (measured 10 → 29 % of the path)."""
+    import clean_feet_eval as C
+    from stride.io import read_motion
+
+    row, jerks = C.evaluate(samples["bandai_walk"], C.DEFAULT_MODEL)
+    slip = row["slip_pct"]
+    assert slip["clean"] < slip["stride"] - 0.5 and 3.0 < slip["clean"] < 20.0
+    assert abs(row["stride --clean-feet"]["end_drift_pct"] - row["stride"]["end_drift_pct"]) < 0.1
+    assert row["other_joints_changed"] == [] and row["finite"]
+    assert set(jerks) == {"feet", "knees"} and all(len(a) == len(b) for a, b in jerks.values())
+    m = read_motion(samples["bandai_walk"])
+    support, path = C.support_of(load_clip(m)), row["path_cm"]
+    drag = np.zeros_like(m.root_positions)
+    drag[:, 0] = 1.0 * np.arange(m.n_frames)  # file units (cm), along x: 30 cm/s
+    own, dragged = C.support_slip(m, support, path), C.support_slip(m.with_root_positions(m.root_positions + drag), support, path)
+    assert abs(own - slip["file_root"]) < 1e-9 and dragged > own + 10.0
