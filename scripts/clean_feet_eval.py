@@ -10,7 +10,8 @@ For each clip, at the file's own rate, the default method (step 1) written into 
 * the support slip: the foot lock on the input's pose alone (:func:`stride.feet.footlock.lock_relative`,
   as ``scripts/reference_slip.py``) picks the supporting joint of every frame, the same frames and
   joints for every output, and the slip is how far that joint moves horizontally in the output's
-  world, summed over the supported frames, in % of the CM path (and under the file's own root);
+  world, summed over the supported frames, in % of the input's horizontal CM path (and under the
+  file's own root);
 * planted sliding of the foot joints (:func:`stride.evaluation.metrics.planted_sliding`, cm per
   1/100 s where a joint is within 3 cm of its lowest height; the figure of "Feet on suits"): a
   height band that a swing foot passing 3 cm above its lowest point also falls in;
@@ -122,6 +123,18 @@ def source_summary(name: str, rows: list[dict], jerks: list[dict]) -> dict:
             "predict_s": float(sum(r["predict_s"] for r in rows)), "clean_s": float(sum(r["clean_s"] for r in rows))}
 
 
+def summary_line(s: dict) -> str:
+    """One source's summary (:func:`source_summary`) in one line: root only -> feet planted."""
+    def pair(key, nd):
+        return f"{s[key]:.{nd}f} -> {s[key + '_clean']:.{nd}f}"
+    return (f"{s['source']} ({s['clips']} clips, {s['clips_long']} >= 1 m): support slip (median, % of path) file root "
+            f"{s['slip_file_root']:.2f}, stride {pair('slip', 2)}; planted sliding file root "
+            f"{s['sliding_file_root']:.3f}, stride {pair('sliding', 3)}; drift {pair('drift_pct', 2)} %; foot jerk mean "
+            f"{pair('jerk_mean', 1)}, p99 {pair('jerk_p99', 1)} m/s3; knee jerk mean {pair('knee_jerk_mean', 1)}, "
+            f"p99 {pair('knee_jerk_p99', 1)}; other joints changed {s['other_joints_changed'] or 'none'}; not finite "
+            f"{s['not_finite'] or 'none'}; predict {s['predict_s']:.1f} s, clean-up {s['clean_s']:.1f} s")
+
+
 def clip_record(row: dict) -> dict:
     """The figures of one clip's row kept in the JSON file: its path, slips, planted sliding and drifts."""
     outputs = ("file_root", "stride", "stride --clean-feet")
@@ -162,15 +175,7 @@ def main(argv: list[str] | None = None) -> int:
             jerks.append(jerk_of)
         summaries.append(source_summary(name, rows, jerks))
         rows_all[name] = rows
-        s = summaries[-1]
-        print(f"{name} ({s['clips']} clips, {s['clips_long']} >= 1 m): support slip (median, % of path) file root "
-              f"{s['slip_file_root']:.2f}, stride {s['slip']:.2f} -> {s['slip_clean']:.2f}; planted sliding file root {s['sliding_file_root']:.3f}, "
-              f"stride {s['sliding']:.3f} -> {s['sliding_clean']:.3f}; drift {s['drift_pct']:.2f} -> "
-              f"{s['drift_pct_clean']:.2f} %; foot jerk mean {s['jerk_mean']:.1f} -> {s['jerk_mean_clean']:.1f}, "
-              f"p99 {s['jerk_p99']:.1f} -> {s['jerk_p99_clean']:.1f} m/s3; knee jerk mean {s['knee_jerk_mean']:.1f} -> "
-              f"{s['knee_jerk_mean_clean']:.1f}, p99 {s['knee_jerk_p99']:.1f} -> {s['knee_jerk_p99_clean']:.1f}; other joints changed "
-              f"{s['other_joints_changed'] or 'none'}; not finite {s['not_finite'] or 'none'}; "
-              f"predict {s['predict_s']:.1f} s, clean-up {s['clean_s']:.1f} s", flush=True)
+        print(summary_line(summaries[-1]), flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(rounded({"sources": summaries, "clips": {
             name: [clip_record(r) for r in rows] for name, rows in rows_all.items()}})))
