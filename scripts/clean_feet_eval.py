@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from stride import skeleton as sk
+from stride.evaluation import metrics as M
 from stride.feet.cleanup import clean_feet
 from stride.features import DEFAULT_FPS, load_clip
 from stride.feet.footlock import lock_relative
@@ -45,9 +46,9 @@ KNEES = [sk.JOINT_INDEX["left_knee"], sk.JOINT_INDEX["right_knee"]]
 LEGS = ("left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle")
 
 
-def jerk(motion, joints: list[int]) -> np.ndarray:
-    """``(n,)`` m/s³: |third difference| of each of the global canonical ``joints`` per frame, at the file's rate."""
-    clip = load_clip(motion, fps=None)
+def jerk(clip, joints: list[int]) -> np.ndarray:
+    """``(n,)`` m/s³: |third difference| of each of the global canonical ``joints`` of ``clip`` (at the
+    file's own rate: ``load_clip(motion, fps=None)``) per frame."""
     x = clip.joints[:, joints] / 100.0
     return np.linalg.norm(np.diff(x, n=3, axis=0), axis=-1).ravel() * clip.fps ** 3
 
@@ -87,11 +88,12 @@ def evaluate(path: Path, model: str) -> tuple[dict, dict]:
     t1 = time.perf_counter()
     cleaned = clean_feet(out)
     t2 = time.perf_counter()
-    legs = {motion.joint_names[load_clip(motion, fps=None).mapping.joints[j]] for j in LEGS}
+    legs = {motion.joint_names[clip.mapping.joints[j]] for j in LEGS}
     extra = sorted(changed_joints(out, cleaned) - legs)
-    jerks = {part: (jerk(out, idx), jerk(cleaned, idx)) for part, idx in (("feet", FEET), ("knees", KNEES))}
+    native = [load_clip(m, fps=None) for m in (out, cleaned)]  # each output once, for the feet and the knees
+    jerks = {part: tuple(jerk(c, idx) for c in native) for part, idx in (("feet", FEET), ("knees", KNEES))}
     finite = bool(np.isfinite(cleaned.channel_values).all())
-    support, path_cm = support_of(clip), float(np.linalg.norm(np.diff(clip.com[:, [0, 2]], axis=0), axis=1).sum())
+    support, path_cm = support_of(clip), float(M.path_length(clip.com)[-1])
     slip = {k: support_slip(m, support, path_cm) for k, m in (("file_root", motion), ("stride", out), ("clean", cleaned))}
     row = {"file": path.name, "slip_pct": slip, "path_cm": path_cm,
            "file_root": score(motion, clip.com), "stride": score(out, clip.com),
