@@ -385,9 +385,7 @@ def test_predict_cli_clean_feet_and_flight(tmp_path):
     src = sample_path("bandai_run")
     assert main(["predict", str(src), "-o", str(tmp_path), "--clean-feet", "--flight", "--formats", "bvh"]) == 0
     m, out = read_bvh(src), read_bvh(tmp_path / "bandai_run.bvh")
-    changed = {m.joint_names[j] for j in range(m.n_joints)
-               for c in range(sum(map(len, m.channels[:j])), sum(map(len, m.channels[:j + 1])))
-               if not np.array_equal(m.channel_values[:, c], out.channel_values[:, c])}
+    changed = _changed_joints(m, out)
     assert "Hips" in changed and changed <= {"Hips", "UpperLeg_L", "LowerLeg_L", "Foot_L",
                                              "UpperLeg_R", "LowerLeg_R", "Foot_R"}
     assert np.all(np.isfinite(out.channel_values))
