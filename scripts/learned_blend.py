@@ -202,5 +202,6 @@ def main() -> None:
         if a.in_sample and source in fitted:
             print(f"  blend (in sample) {figures(run, [blended(c, everything) for c in clips])}", flush=True)
 
+
 if __name__ == "__main__":
     main()

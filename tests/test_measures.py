@@ -90,6 +90,7 @@ def test_the_learned_blend_starts_at_the_fusion_and_fits_clips_it_knows(samples)
     pytest.importorskip("torch")
     import torch
     from learned_blend import blend_weights, blended, candidates, fit, start_model
+    from stride.evaluation.metrics import path_length
     from stride.prediction.core import predict
 
     w = blend_weights(start_model(20, 0), torch.zeros(3, 20))
@@ -98,7 +99,7 @@ def test_the_learned_blend_starts_at_the_fusion_and_fits_clips_it_knows(samples)
     for name in ("bandai_walk", "bandai_run"):
         traj = predict(samples[name], method="unet")
         clip = traj.clip
-        rows.append({"traj": traj, "path_cm": float(np.linalg.norm(np.diff(clip.com[:, [0, 2]], axis=0), axis=1).sum())})
+        rows.append({"traj": traj, "path_cm": float(path_length(clip.com)[-1])})
     clips = candidates({"clips": rows})
     model = fit([clips], hidden=0, chunk=0.5)
 
