@@ -84,7 +84,7 @@ def test_torch_commands_say_which_extra(args, tmp_path):
 def test_bench_without_torch_measures_onnx_and_names_the_extra():
     r = stride_without_torch("bench", "--repeats", "1")
     assert r.returncode == 0, r.stderr
-    assert "streaming (1 core):" in r.stdout and "offline (" in r.stdout
+    assert "streaming (1 core):" in r.stdout and "offline (" in r.stdout and "relay (1 core):" in r.stdout
     assert "eager PyTorch baseline skipped" in r.stdout and "stride[train]" in r.stdout
 
 

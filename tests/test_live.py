@@ -262,12 +262,12 @@ def test_missing_optional_bones():
 
 @pytest.mark.parametrize("delay", [64, 8])
 def test_end_to_end_matches_offline(runner, delay):
-    """Replay the walk with its root stripped through the relay: every frame comes out, with the
-    root of offline streaming prediction (= `stride predict` at D = T) to 1e-3 cm."""
+    """Replay the walk with its root stripped through the relay (`--no-plant-feet`): every frame comes
+    out, with the root of offline streaming prediction (= `stride predict` at D = T) to 1e-3 cm."""
     rep = live.VMCReplayer(WALK, strip_root=True)
     joints, lumbar = rep.canonical_frames()
     packets = [rep.bundle(i) for i in range(rep.n_frames)]
-    relay, out = simulated_relay(runner, delay)
+    relay, out = simulated_relay(runner, delay, plant_feet=False)
     feed(relay, packets)
     relay.flush()
     assert len(out.frames) == rep.n_frames == relay.stats["frames_out"]
@@ -283,6 +283,85 @@ def test_end_to_end_matches_offline(runner, delay):
         traj = predict(dataclasses.replace(rep.clip, joints=joints, lumbar=lumbar), model=runner, method="unet",
                        step=relay.predictor.stride)
         np.testing.assert_allclose(traj.pelvis - joints[:, sk.PELVIS], want, atol=1e-6)
+
+
+def _leg_free(data: bytes) -> list:
+    """A forwarded datagram's messages other than the six leg bones', as (address, params)."""
+    legs = {f"{s}{b}" for s in ("Left", "Right") for b in ("UpperLeg", "LowerLeg", "Foot")}
+    return [(m.address, m.params) for m in OscBundle(data)
+            if not (m.address == live.BONE_ADDRESS and m.params[0] in legs)]
+
+
+def test_relay_plants_the_feet(runner):
+    """The default relay turns the leg bones so that each ankle lands where the live planter puts it.
+    Against `--no-plant-feet` on the same stream: the root and every other message are identical, the
+    datagrams keep their size, the bones keep their lengths and the feet their world rotation; the
+    ankles reach the planter's targets (to the soft-IK zone); the planted feet slide less."""
+    from stride.evaluation.metrics import planted_sliding
+    from stride.feet.streaming import SOFT_CM
+
+    rep = live.VMCReplayer(WALK, strip_root=True)
+    packets = [rep.bundle(i) for i in range(rep.n_frames)]
+    sent, corrections = {}, []
+    for plant in (False, True):
+        out = []
+        relay = live.RelayCore(runner, 16, status_every=None, sink=out.append, plant_feet=plant)
+        if plant:  # record the planter's corrections of every forwarded frame
+            step = relay.planter.step
+            relay.planter.step = lambda j, t: corrections.append(step(j, t)) or corrections[-1]
+        feed(relay, packets, t0=0.0)
+        relay.flush()
+        assert relay.stats["errors"] == 0 and len(out) == rep.n_frames
+        sent[plant] = out
+    assert [len(d) for d in sent[True]] == [len(d) for d in sent[False]]
+    assert all(_leg_free(a) == _leg_free(b) for a, b in zip(sent[False], sent[True]))
+    fk = {}
+    for plant, out in sent.items():
+        frames = [live.parse_packet(d) for d in out]
+        fk[plant] = [live.forward_kinematics(v.rows, v.vals, v.root_pos, v.root_quat, rotations=True) for v in frames]
+    joints = {p: np.stack([f[0] for f in fk[p]]) for p in fk}
+    changed = np.flatnonzero(np.abs(joints[True] - joints[False]).max(axis=(1, 2)) > 1e-3)
+    assert len(changed) > rep.n_frames // 4
+    for side in ("left", "right"):
+        hip, knee, ankle = (sk.JOINT_INDEX[f"{side}_{j}"] for j in ("hip", "knee", "ankle"))
+        for a, b in ((hip, knee), (knee, ankle)):
+            np.testing.assert_allclose(np.linalg.norm(joints[True][:, a] - joints[True][:, b], axis=1),
+                                       np.linalg.norm(joints[False][:, a] - joints[False][:, b], axis=1), atol=1e-4)
+        foot = f"{side.title()}Foot"
+        np.testing.assert_allclose(np.stack([f[3][foot] for f in fk[True]]),
+                                   np.stack([f[3][foot] for f in fk[False]]), atol=1e-5)
+    # each ankle lands on its target (float32 on the wire) where the leg reaches it; beyond, the leg is
+    # straight (this untrained network's heights are off: the planter pulls some feet down to the floor)
+    ankles, hips, knees = ([sk.JOINT_INDEX[f"{s}_{j}"] for s in ("left", "right")] for j in ("ankle", "hip", "knee"))
+    target = joints[False][:, ankles] + np.stack(corrections)
+    miss = np.linalg.norm(joints[True][:, ankles] - target, axis=-1)
+    j = joints[True]
+    leg = np.linalg.norm(j[:, hips] - j[:, knees], axis=-1) + np.linalg.norm(j[:, knees] - j[:, ankles], axis=-1)
+    reach = np.linalg.norm(target - j[:, hips], axis=-1)
+    inside = reach < leg - SOFT_CM  # outside the soft-IK zone
+    assert inside.sum() > 400 and miss[inside].max() < 1e-3  # of 1,194 leg-frames
+    extension = np.linalg.norm(j[:, ankles] - j[:, hips], axis=-1)  # out of reach: nearly straight
+    assert (reach > leg).sum() > 50 and np.all(extension[reach > leg] > leg[reach > leg] - 0.37 * SOFT_CM - 0.01)
+    feet = list(sk.FEET)
+    before, after = planted_sliding(joints[False][:, feet]), planted_sliding(joints[True][:, feet])
+    assert after < 0.8 * before, (before, after)
+    from stride.cli import build_parser
+
+    assert build_parser().parse_args(["relay"]).plant_feet is True
+    assert build_parser().parse_args(["relay", "--no-plant-feet"]).plant_feet is False
+
+
+@pytest.mark.parametrize("zero", [["LeftLowerLeg"], ["LeftFoot"], ["LeftLowerLeg", "LeftFoot"]])
+def test_moved_legs_with_a_zero_length_bone_stay_finite(zero):
+    """A sender whose left thigh or shin has zero length: the planted legs' rotations are finite unit
+    quaternions, and a leg without a correction is left out."""
+    v = live.parse_packet(live.VMCReplayer(WALK).bundle(5))
+    vals = v.vals.copy()
+    vals[[v.rows[b] for b in zero], :3] = 0.0
+    joints, _, _, rot = live.forward_kinematics(v.rows, vals, v.root_pos, v.root_quat, rotations=True)
+    q = live.humanoid.moved_leg_rotations(joints, rot, np.array([[1.0, -2.0, 1.0], [0.0, 0.0, 0.0]]))
+    assert sorted(q) == ["LeftFoot", "LeftLowerLeg", "LeftUpperLeg"]
+    assert all(np.isfinite(x).all() and abs(np.linalg.norm(x) - 1.0) < 1e-9 for x in q.values())
 
 
 def test_relay_speed_scale_scales_the_forwarded_root(runner):

@@ -5,6 +5,9 @@ Measures, in one run and on the same clip:
 * streaming: one :class:`~stride.prediction.streaming.StreamingPredictor` on one core at the default delay
   and window stride, one push per frame: per-push latency p50 / p99 / max, frames/s, and how
   many 100 Hz streams one core sustains;
+* the relay: :class:`~stride.live.RelayCore` on the bundled walk sent as a pose-only VMC stream
+  (parsing, forward kinematics, the default method live, forwarding), with the feet planted (the
+  default) and without: frames/s on one core;
 * offline: :func:`~stride.prediction.core.predict_clip` on all cores (batched windows);
 * the paper-style baseline: plain PyTorch eager inference with batch 1, one window per frame;
 * FLOPs per window (analytic, 2 × conv MACs) and the fraction of one core's measured peak
@@ -65,6 +68,7 @@ def bench(model: str = "unet", step: int | None = None, repeats: int = 3) -> dic
     res["streaming"] = _bench_streaming(clip, one, repeats, method="unet")  # the network part
     if one.n_contacts:  # the default method, live
         res["streaming_default_method"] = _bench_streaming(clip, one, repeats)
+    res["relay"] = _bench_relay(one, repeats)
     res["offline"] = _bench_offline(clip, Runner(model, threads=cores), step, repeats)
     res["offline"]["threads"] = cores
     try:
@@ -102,6 +106,27 @@ def _bench_streaming(clip, runner, repeats: int, method: str | None = None) -> d
     return {"method": sp.method, "delay": sp.delay, "stride": sp.stride, "frames_per_s": fps, "streams_100hz_per_core": fps / 100.0,
             "latency_p50_ms": float(np.percentile(lat_ms, 50)), "latency_p99_ms": float(np.percentile(lat_ms, 99)),
             "latency_max_ms": float(lat_ms.max())}
+
+
+def _bench_relay(runner, repeats: int) -> dict:
+    """:class:`~stride.live.RelayCore` (sockets left out, a simulated clock) on the bundled walk sent at
+    100 Hz with its root stripped, with the feet planted and without, alternately (a noisy machine
+    then slows both alike): the best of ``repeats`` passes each, frames/s and 100 Hz streams per core."""
+    from stride.live import RelayCore, VMCReplayer
+
+    rep = VMCReplayer(sample_path("bandai_walk"), strip_root=True)
+    packets = [rep.bundle(i) for i in range(rep.n_frames)]
+    best = {"feet_planted": np.inf, "root_only": np.inf}
+    for _ in range(repeats):
+        for key in best:
+            relay = RelayCore(runner, status_every=None, sink=lambda data: None, plant_feet=key == "feet_planted")
+            t = time.perf_counter()
+            for i, data in enumerate(packets):
+                relay.handle_packet(data, i / 100.0)
+            relay.flush()
+            best[key] = min(best[key], time.perf_counter() - t)
+    return {key: {"frames_per_s": len(packets) / s, "streams_100hz_per_core": len(packets) / s / 100.0}
+            for key, s in best.items()}
 
 
 def _bench_offline(clip, runner, step: int, repeats: int) -> dict:
@@ -171,6 +196,10 @@ def register_cli(sub) -> None:
             print(f"streaming, {f['method']} (1 core): {f['frames_per_s']:7.0f} frames/s = {f['streams_100hz_per_core']:.0f} "
                   f"streams at 100 Hz; per push p50 {f['latency_p50_ms']:.3f} ms, p99 {f['latency_p99_ms']:.3f} ms, "
                   f"max {f['latency_max_ms']:.3f} ms")
+        a, b = r["relay"]["feet_planted"], r["relay"]["root_only"]
+        print(f"relay (1 core):       {a['frames_per_s']:9.0f} frames/s = {a['streams_100hz_per_core']:.0f} streams at "
+              f"100 Hz with the feet planted (the default), {b['frames_per_s']:.0f} = {b['streams_100hz_per_core']:.0f} "
+              "with --no-plant-feet; parsing, forward kinematics and forwarding included")
         print(f"offline ({o['threads']} cores):  {o['frames_per_s']:9.0f} frames/s  (step {r['step']}{share})")
         if "eager_skipped" in r:
             print(f"eager PyTorch baseline skipped: {r['eager_skipped']}")

@@ -17,6 +17,8 @@ Conventions (those of the BVH format and of :mod:`stride.io`; they are scipy's
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = ["identity", "euler_to_matrix", "euler_to_quat", "matrix_to_euler", "quat_to_euler",
@@ -136,6 +138,8 @@ def matrix_to_quat(mat) -> np.ndarray:
     rotations (not checked, not re-orthogonalised).
     """
     m = np.asarray(mat, dtype=np.float64)
+    if m.shape == (3, 3):  # one matrix (the relay's legs, per frame): the same on floats, ~20x faster
+        return _matrix_to_quat_one(m.tolist())
     m00, m01, m02 = m[..., 0, 0], m[..., 0, 1], m[..., 0, 2]
     m10, m11, m12 = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
     m20, m21, m22 = m[..., 2, 0], m[..., 2, 1], m[..., 2, 2]
@@ -148,6 +152,20 @@ def matrix_to_quat(mat) -> np.ndarray:
     choice = np.argmax(np.stack([m00, m11, m22, tr], axis=-1), axis=-1)
     q = np.take_along_axis(cases, choice[..., None, None], axis=-2)[..., 0, :]
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def _matrix_to_quat_one(m: list) -> np.ndarray:
+    """:func:`matrix_to_quat` of one matrix given as nested lists."""
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = m
+    tr = m00 + m11 + m22
+    cases = ((1 - tr + 2 * m00, m10 + m01, m20 + m02, m21 - m12),
+             (m10 + m01, 1 - tr + 2 * m11, m21 + m12, m02 - m20),
+             (m20 + m02, m21 + m12, 1 - tr + 2 * m22, m10 - m01),
+             (m21 - m12, m02 - m20, m10 - m01, 1 + tr))
+    diag = (m00, m11, m22, tr)
+    q = cases[max(range(4), key=diag.__getitem__)]  # first of equal maxima, as np.argmax
+    n = math.sqrt(sum(v * v for v in q))
+    return np.array([v / n for v in q])
 
 
 def quat_multiply(p, q) -> np.ndarray:

@@ -2,6 +2,7 @@
 and ``stride replay`` (:class:`~stride.live.replay.VMCReplayer`)."""
 from __future__ import annotations
 
+import argparse
 import logging
 import sys
 from pathlib import Path
@@ -42,6 +43,9 @@ def _add_relay(sub) -> None:
     p.add_argument("--leg", type=float, help="leg length in cm (default: measured on the first frame)")
     p.add_argument("--speed-scale", type=float, default=1.0,
                    help="multiply every horizontal root step by this: the factor `stride calibrate` fits for a rig")
+    p.add_argument("--plant-feet", action=argparse.BooleanOptionalAction, default=True,
+                   help="hold each supporting foot still by turning the leg bones (default); "
+                        "--no-plant-feet changes only the root")
     p.add_argument("--allow-remote", action="store_true", help="allow a non-loopback --listen address")
     p.add_argument("-v", "--verbose", action="store_true", help="log every event")
     p.set_defaults(func=run_relay)
@@ -54,10 +58,12 @@ def run_relay(args) -> int:
     relay = VMCRelay(args.listen, args.forward, args.model, args.delay, max_gap=args.max_gap,
                      reorder=args.reorder, idle_flush=args.idle_flush, leg=args.leg,
                      status_every=args.status_every or None, allow_remote=args.allow_remote,
-                     stride=args.stride, method=args.method, speed_scale=args.speed_scale)
+                     stride=args.stride, method=args.method, speed_scale=args.speed_scale,
+                     plant_feet=args.plant_feet)
     h, port = relay.listen_address
     print(f"stride relay: listening on {h}:{port}, forwarding to {args.forward}, delay {relay.delay} frames "
-          f"({relay.delay / relay.fps * 1e3:.0f} ms held back); Ctrl-C to stop", file=sys.stderr)
+          f"({relay.delay / relay.fps * 1e3:.0f} ms held back), feet {'planted' if args.plant_feet else 'as sent'}; "
+          "Ctrl-C to stop", file=sys.stderr)
     import signal
 
     try:  # `kill` / a service manager: stop cleanly, forwarding what is held

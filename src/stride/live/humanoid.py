@@ -15,17 +15,19 @@ bone's parent is its nearest *present* humanoid ancestor.  Quaternions → matri
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from stride import skeleton as sk
-from stride.geometry import quat_to_matrix
+from stride.feet.streaming import SOFT_CM, leg_deltas_one
+from stride.geometry import matrix_to_quat, quat_to_matrix
 from stride.skeleton import LUMBAR_FRACTION, points_on_curve
 
 __all__ = ["BODY_BONES", "CANONICAL_BONE", "HUMANOID_BONES", "HUMANOID_PARENTS", "MIN_LEG_CM", "REQUIRED_BONES",
            "SPINE_SLOTS", "TOE_DOWN", "TOE_FORWARD", "IncompleteFrame", "canonical_to_unity",
-           "canonical_to_unity_quat", "forward_kinematics", "nearest_present", "quat_matrices", "unity_to_canonical",
+           "canonical_to_unity_quat", "forward_kinematics", "moved_leg_rotations", "nearest_present", "quat_matrices", "unity_to_canonical",
            "unity_to_canonical_quat", "vmc_to_canonical"]
 
 MIN_LEG_CM = 0.1
@@ -182,19 +184,20 @@ def vmc_to_canonical(bones: dict, root_pos=(0.0, 0.0, 0.0), root_quat=(0.0, 0.0,
     return forward_kinematics({b: i for i, b in enumerate(names)}, vals, root_pos, root_quat)
 
 
-def forward_kinematics(rows: dict[str, int], vals: np.ndarray, root_pos, root_quat
+def forward_kinematics(rows: dict[str, int], vals: np.ndarray, root_pos, root_quat, *, rotations: bool = False
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`vmc_to_canonical` on an array: ``vals`` ``(m, 7)`` (px py pz qx qy qz qw per bone,
     Unity: m, left-handed, local to the parent), ``rows``: bone name → row of ``vals``.
 
-    Returns ``(joints (20, 3), lumbar (3,), root (3,))``, canonical cm; raises as
-    :func:`vmc_to_canonical`.
+    Returns ``(joints (20, 3), lumbar (3,), root (3,))``, canonical cm; with ``rotations`` a fourth
+    element, bone name → its ``(3, 3)`` world rotation in the canonical frame, for the bones used;
+    raises as :func:`vmc_to_canonical`.
     """
     present = frozenset(b for b in rows if b in _BODY_SET)
     if not present.issuperset(REQUIRED_BONES):
         raise IncompleteFrame(f"missing bones {[b for b in REQUIRED_BONES if b not in present]}")
     plan = _fk_plan(present)
-    wp = _world_positions(plan, vals[[rows[b] for b in plan.order]], root_pos, root_quat)
+    wp, wr = _world_transforms(plan, vals[[rows[b] for b in plan.order]], root_pos, root_quat)
     j = np.empty((20, 3))
     j[plan.joint_rows] = wp[plan.joint_bones]
     j[sk.PELVIS] = 0.5 * (j[sk.LEFT_HIP] + j[sk.RIGHT_HIP])
@@ -209,12 +212,16 @@ def forward_kinematics(rows: dict[str, int], vals: np.ndarray, root_pos, root_qu
     curve = np.concatenate([j[sk.PELVIS][None], wp[list(plan.spine)], j[sk.HEAD][None]])
     pts = points_on_curve(curve[None], _CURVE_FRACTIONS)[0]
     j[1:5] = pts[:4]
-    return j, pts[4], np.asarray(root_pos, dtype=np.float64) * (_MIRROR * 100.0)
+    root = np.asarray(root_pos, dtype=np.float64) * (_MIRROR * 100.0)
+    if rotations:
+        return j, pts[4], root, dict(zip(plan.order, wr))
+    return j, pts[4], root
 
 
-def _world_positions(plan: _Plan, v: np.ndarray, root_pos, root_quat) -> np.ndarray:
-    """``(n, 3)`` canonical world positions (cm) of the plan's bones from their Unity local
-    transforms ``v`` ``(n, 7)`` (in ``plan.order``) under the root transform."""
+def _world_transforms(plan: _Plan, v: np.ndarray, root_pos, root_quat) -> tuple[np.ndarray, np.ndarray]:
+    """``(n, 3)`` canonical world positions (cm) and ``(n, 3, 3)`` world rotations (canonical frame)
+    of the plan's bones from their Unity local transforms ``v`` ``(n, 7)`` (in ``plan.order``) under
+    the root transform."""
     n = len(plan.order)
     pos = v[:, :3] * (_MIRROR * 100.0)
     q = np.concatenate([v[:, 3:], np.asarray(root_quat, dtype=np.float64)[None]]) * _QMIRROR
@@ -232,4 +239,51 @@ def _world_positions(plan: _Plan, v: np.ndarray, root_pos, root_quat) -> np.ndar
         else:
             wp[idx] = wp[par] + (wr[par] @ pos[idx][:, :, None])[:, :, 0]
             wr[idx] = wr[par] @ rot[idx]
-    return wp
+    return wp, wr
+
+
+# ----------------------------------------------------------------------------------------
+# Legs moved by IK (the relay's --plant-feet).
+
+_LEGS = (("Left", sk.LEFT_HIP, sk.LEFT_KNEE, sk.LEFT_ANKLE), ("Right", sk.RIGHT_HIP, sk.RIGHT_KNEE, sk.RIGHT_ANKLE))
+
+
+def moved_leg_rotations(joints: np.ndarray, world_rot: dict[str, np.ndarray], corrections: np.ndarray,
+                        soft_cm: float = SOFT_CM) -> dict[str, np.ndarray]:
+    """New Unity local rotations of the leg bones that move each ankle by its correction.
+
+    Args:
+        joints: ``(20, 3)`` canonical joints of the frame (cm), as :func:`forward_kinematics` gives them.
+        world_rot: bone name → ``(3, 3)`` world rotation (canonical frame), :func:`forward_kinematics`
+            with ``rotations=True``.
+        corrections: ``(2, 3)`` cm, canonical: how far to move the left and right ankle; a zero row
+            leaves that leg alone.
+        soft_cm: the soft-IK zone below full extension (:func:`stride.feet.cleanup.two_bone_ik`).
+    Returns:
+        ``{bone: quaternion (x, y, z, w)}`` (floats), Unity convention, local to the bone's parent, for
+        ``{Side}UpperLeg``, ``{Side}LowerLeg`` and ``{Side}Foot`` of each leg moved: two-bone IK in
+        the leg's bending plane (:func:`stride.feet.streaming.leg_deltas_one`; for a straight leg the plane
+        holding the body's forward direction), the foot keeps its world rotation.  A leg whose IK
+        has no answer (a bone of zero length) is left out.
+    """
+    j = joints.tolist()  # plain floats for the one-frame IK
+    lat = [a - b for a, b in zip(j[sk.LEFT_HIP], j[sk.RIGHT_HIP])]
+    forward = (-lat[2], 0.0, lat[0])
+    hips = world_rot["Hips"]  # every UpperLeg's parent in Unity's humanoid (Hips is required)
+    out: dict[str, np.ndarray] = {}
+    for side, (name, hip, knee, ankle) in enumerate(_LEGS):
+        c = corrections[side].tolist()
+        if not any(c):
+            continue
+        target = [p + d for p, d in zip(j[ankle], c)]
+        d_hip, d_knee = leg_deltas_one(j[hip], j[knee], j[ankle], target, forward, soft_cm)
+        thigh, shin, foot = (name + b for b in ("UpperLeg", "LowerLeg", "Foot"))
+        new_thigh = d_hip @ world_rot[thigh]
+        new_shin = d_knee @ d_hip @ world_rot[shin]
+        quats = {thigh: hips.T @ new_thigh, shin: new_thigh.T @ new_shin, foot: new_shin.T @ world_rot[foot]}
+        for bone, m in quats.items():
+            q = matrix_to_quat(m)
+            quats[bone] = (q[0], -q[1], -q[2], q[3])  # canonical -> Unity (unity_to_canonical_quat)
+        if all(math.isfinite(x) for q in quats.values() for x in q):  # a zero-length bone: left as sent
+            out.update(quats)
+    return out

@@ -39,9 +39,11 @@ from pythonosc.osc_bundle import OscBundle
 from pythonosc.osc_message import OscMessage
 
 from stride import skeleton as sk
-from stride.live.humanoid import MIN_LEG_CM, IncompleteFrame, canonical_to_unity, forward_kinematics
+from stride.feet.streaming import StreamingFootPlanter
+from stride.live.humanoid import (MIN_LEG_CM, IncompleteFrame, canonical_to_unity, forward_kinematics,
+                                  moved_leg_rotations)
 from stride.live.vmc import (DEFAULT_FORWARD, DEFAULT_LISTEN, TIME_ADDRESS, DroppedPacket, MalformedPacket,
-                             is_loopback, parse_address, parse_packet, with_root_position)
+                             is_loopback, parse_address, parse_packet, with_bone_rotations, with_root_position)
 from stride.nn.files import DEFAULT_MODEL
 from stride.prediction.streaming import DEFAULT_DELAY, StreamingPredictor
 from stride.skeleton.body import leg_length
@@ -58,6 +60,7 @@ RESTART_AFTER_S = 1.0
 """A frame whose time is this much before the newest one means the sender restarted."""
 SNAP = 0.05
 """An input frame within this fraction of a model frame of a model frame's time *is* that frame."""
+_LEG_BONES = tuple(f"{s}{b}" for s in ("Left", "Right") for b in ("UpperLeg", "LowerLeg", "Foot"))
 
 
 @dataclass
@@ -70,6 +73,8 @@ class _Frame:
     joints: np.ndarray
     lumbar: np.ndarray
     pelvis_off: np.ndarray  # canonical pelvis minus root position (cm)
+    world_rot: dict | None = None  # bone -> (3, 3) world rotation, canonical (only with plant_feet)
+    bone_msgs: dict | None = None  # bone -> its Bone/Pos message (only with plant_feet)
     session: "_Session | None" = None
     x: float = 0.0  # position on the session's model-frame grid
     need: int = 0   # model frame whose estimate must exist before forwarding
@@ -117,6 +122,9 @@ class RelayCore:
         stride: frames between network windows (default and cap: see
             :class:`~stride.prediction.streaming.StreamingPredictor`).
         speed_scale: the factor on every horizontal root step (``stride calibrate``; 1: as predicted).
+        plant_feet: hold each supporting foot still by rewriting the leg bones' rotations
+            (:class:`~stride.feet.streaming.StreamingFootPlanter`, two-bone IK,
+            :func:`~stride.live.humanoid.moved_leg_rotations`); False: only the root is changed.
 
     Times (``recv``, ``now``) are seconds on the caller's clock (:func:`time.perf_counter` when
     not given); with explicit times the relay runs on an injected clock (tests).  Counters are in
@@ -126,7 +134,7 @@ class RelayCore:
     def __init__(self, model=DEFAULT_MODEL, delay: int = DEFAULT_DELAY, *, max_gap: int = DEFAULT_MAX_GAP,
                  reorder: int = 0, idle_flush: float = DEFAULT_IDLE_FLUSH, leg: float | None = None,
                  status_every: float | None = 1.0, status_stream=None, sink=None, stride: int | None = None,
-                 method: str | None = None, speed_scale: float = 1.0):
+                 method: str | None = None, speed_scale: float = 1.0, plant_feet: bool = True):
         if reorder < 0 or max_gap < 1 or idle_flush <= 0:
             raise ValueError("reorder must be >= 0, max_gap >= 1 and idle_flush > 0")
         from stride.prediction.core import Runner
@@ -146,6 +154,7 @@ class RelayCore:
         self.status_stream = status_stream
         self._target_cm = runner.target == "cm"
         self.sink = sink
+        self.planter = StreamingFootPlanter() if plant_feet else None
         self._init_counters()
         self._init_stream()
 
@@ -289,7 +298,8 @@ class RelayCore:
         if self._stream_time and v.time is None:
             raise DroppedPacket("incomplete", f"frame without {TIME_ADDRESS} in a stream that has it")
         try:
-            joints, lumbar, root = forward_kinematics(v.rows, v.vals, v.root_pos, v.root_quat)
+            joints, lumbar, root, *rot = forward_kinematics(v.rows, v.vals, v.root_pos, v.root_quat,
+                                                            rotations=self.planter is not None)
             if not leg_length(joints[None]) >= MIN_LEG_CM:
                 raise IncompleteFrame(f"legs shorter than {MIN_LEG_CM} cm (no body size)")
         except IncompleteFrame as e:
@@ -300,8 +310,11 @@ class RelayCore:
             raise DroppedPacket("incomplete", str(e)) from None
         except ValueError as e:
             raise MalformedPacket(str(e)) from None
-        return _Frame(time=v.time if v.time is not None else recv, recv=recv, data=data, bundle=v.bundle,
-                      root_msg=v.root_msg, joints=joints, lumbar=lumbar, pelvis_off=joints[sk.PELVIS] - root)
+        f = _Frame(time=v.time if v.time is not None else recv, recv=recv, data=data, bundle=v.bundle,
+                   root_msg=v.root_msg, joints=joints, lumbar=lumbar, pelvis_off=joints[sk.PELVIS] - root)
+        if rot:
+            f.world_rot, f.bone_msgs = rot[0], {b: v.messages[v.rows[b]] for b in _LEG_BONES}  # legs are required
+        return f
 
     def _unknown_bone(self, name: str) -> None:
         if name not in self._unknown_names and len(self._unknown_names) < 1000:
@@ -401,6 +414,8 @@ class RelayCore:
         p.start = None if self._carry is None else self._carry.copy()
         p.fixed_leg = self.user_leg if self._carry_leg is None else self._carry_leg
         p.reset()
+        if self.planter is not None:
+            self.planter.reset()
         self._session = _Session(t0)
         self.stats["sessions"] += 1
         return self._session
@@ -465,7 +480,12 @@ class RelayCore:
 
     def _forward(self, f: _Frame, pelvis: np.ndarray, trigger: float | None) -> None:
         root = canonical_to_unity(pelvis - f.pelvis_off)
-        self._send(with_root_position(f.data, f.bundle, f.root_msg, root.tolist()))
+        data = with_root_position(f.data, f.bundle, f.root_msg, root.tolist())
+        if self.planter is not None:
+            corrections = self.planter.step(f.joints + (pelvis - f.joints[sk.PELVIS]), f.time)
+            if corrections.any():
+                data = with_bone_rotations(data, f.bone_msgs, moved_leg_rotations(f.joints, f.world_rot, corrections))
+        self._send(data)
         now = time.perf_counter()
         self.stats["frames_out"] += 1
         self.hold.append(now - f.recv)
@@ -488,8 +508,8 @@ class VMCRelay(RelayCore):
         listen: ``"host:port"`` or ``(host, port)`` to receive on (port 0: any free port, see
             :attr:`listen_address`); must be a loopback address unless ``allow_remote``.
         forward: where to send the result (the receiving app, default port 39539).
-        model, delay, max_gap, reorder, idle_flush, leg, status_every, status_stream, stride:
-            as :class:`RelayCore`.
+        model, delay, max_gap, reorder, idle_flush, leg, status_every, status_stream, stride, method,
+        speed_scale, plant_feet: as :class:`RelayCore`.
         allow_remote: allow a non-loopback ``listen`` address.
         recv_buffer: the receive socket's buffer size (bytes).
         sink: where forwarded datagrams go, a callable taking ``bytes``; default: sent over UDP
@@ -501,7 +521,7 @@ class VMCRelay(RelayCore):
                  *, max_gap: int = DEFAULT_MAX_GAP, reorder: int = 0, idle_flush: float = DEFAULT_IDLE_FLUSH,
                  leg: float | None = None, status_every: float | None = 1.0, status_stream=None,
                  allow_remote: bool = False, recv_buffer: int = 4 << 20, sink=None, stride: int | None = None,
-                 method: str | None = None, speed_scale: float = 1.0):
+                 method: str | None = None, speed_scale: float = 1.0, plant_feet: bool = True):
         host, port = parse_address(listen)
         if not allow_remote and not is_loopback(host):
             raise ValueError(f"--listen {host}:{port} is not a loopback address; stride relay only listens "
@@ -510,7 +530,7 @@ class VMCRelay(RelayCore):
         self.forward_address = parse_address(forward)
         super().__init__(model, delay, max_gap=max_gap, reorder=reorder, idle_flush=idle_flush, leg=leg,
                          status_every=status_every, status_stream=status_stream, sink=sink, stride=stride,
-                         method=method, speed_scale=speed_scale)
+                         method=method, speed_scale=speed_scale, plant_feet=plant_feet)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, recv_buffer)

@@ -21,6 +21,7 @@ from __future__ import annotations
 import ipaddress
 import math
 import socket
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -37,7 +38,7 @@ from stride.live.humanoid import HUMANOID_PARENTS
 
 __all__ = ["BONE_ADDRESS", "DEFAULT_FORWARD", "DEFAULT_LISTEN", "MAX_BUNDLE_DEPTH", "MAX_POSITION_M", "MAX_TIME_S",
            "OK_ADDRESS", "ROOT_ADDRESS", "TIME_ADDRESS", "VMC_PORT", "DroppedPacket", "MalformedPacket", "VMCFrame",
-           "build_message", "is_loopback", "parse_address", "parse_packet", "with_root_position"]
+           "build_message", "is_loopback", "parse_address", "parse_packet", "with_bone_rotations", "with_root_position"]
 
 VMC_PORT = 39539
 """The VMC protocol's default port (where a Marionette — the receiving app — listens)."""
@@ -123,6 +124,27 @@ def with_root_position(data: bytes, bundle: OscBundle, root_msg: OscMessage | No
     return _rebuild(bundle, root_msg, new)
 
 
+def with_bone_rotations(data: bytes, messages: dict[str, OscMessage], rotations: dict) -> bytes:
+    """The frame ``data`` with the rotations of some ``Bone/Pos`` messages replaced.
+
+    ``messages``: bone name → its message in ``data``; ``rotations``: bone name → the new quaternion
+    (4 floats x y z w, Unity, local).  Each message keeps its name, position and argument types (the
+    rotation is its last four arguments, so its last bytes); every other byte is kept.  A frame whose
+    rotations were not sent as floats or doubles is returned unchanged."""
+    swaps = []
+    for bone, q in rotations.items():
+        old = messages[bone].dgram
+        tags = _tags_of(old)
+        if len(tags) != 8 or any(t not in "fd" for t in tags[4:]):
+            return data
+        fmt = ">" + tags[4:]
+        swaps.append((old, old[:len(old) - struct.calcsize(fmt)] + struct.pack(fmt, *map(float, q))))
+    for old, new in swaps:
+        i = data.find(old)
+        data = data[:i] + new + data[i + len(old):]
+    return data
+
+
 def _rebuild(bundle: OscBundle, old, new, insert_first=None) -> bytes:
     """The bundle's bytes with message ``old`` replaced by ``new`` (and/or ``insert_first``
     prepended); the original time tag bytes are kept."""
@@ -169,6 +191,7 @@ class VMCFrame:
     time: float | None               # the first /VMC/Ext/T time (s), if any
     rows: dict[str, int]             # humanoid bone name -> row of ``vals``
     vals: np.ndarray                 # (m, 7) px py pz qx qy qz qw per humanoid bone (Unity, local)
+    messages: list[OscMessage]       # the Bone/Pos message of each row of ``vals``
 
 
 def parse_packet(data: bytes, on_unknown: Callable[[str], None] | None = None) -> VMCFrame | None:
@@ -186,12 +209,13 @@ def parse_packet(data: bytes, on_unknown: Callable[[str], None] | None = None) -
     bundle, msgs = _parse_osc(data)
     if bundle is None or not any(m.address == BONE_ADDRESS for m in msgs):
         return None
-    bone_params, root_msg, root_p, root_q, t = [], None, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), None
+    bone_params, bone_msgs, root_msg, root_p, root_q, t = [], [], None, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), None
     for m in msgs:
         a = m.address
         if a == BONE_ADDRESS:
             if _bone_params(m, on_unknown):
                 bone_params.append(m.params)
+                bone_msgs.append(m)
         elif a == ROOT_ADDRESS and root_msg is None:
             root_msg, root_p, root_q = m, *_root_params(m)
         elif a == TIME_ADDRESS and t is None:
@@ -206,7 +230,7 @@ def parse_packet(data: bytes, on_unknown: Callable[[str], None] | None = None) -
     if np.abs(vals[:, :3]).max(initial=0.0) > MAX_POSITION_M or max(map(abs, root_p)) > MAX_POSITION_M:
         raise MalformedPacket(f"bone or root position beyond {MAX_POSITION_M:g} m")
     return VMCFrame(bundle=bundle, root_msg=root_msg, root_pos=root_p, root_quat=root_q, time=t,
-                    rows={p[0]: i for i, p in enumerate(bone_params)}, vals=vals)
+                    rows={p[0]: i for i, p in enumerate(bone_params)}, vals=vals, messages=bone_msgs)
 
 
 def _parse_osc(data: bytes) -> tuple[OscBundle | None, list[OscMessage]]:
@@ -277,6 +301,12 @@ def _is_number(v) -> bool:
 
 _ARG_SIZE = {"i": 4, "f": 4, "r": 4, "m": 4, "h": 8, "d": 8, "t": 8, "T": 0, "F": 0, "N": 0}
 """Bytes per argument of the fixed-size types python-osc parses (each gives one parameter)."""
+
+
+def _tags_of(dgram: bytes) -> str:
+    """The type tags of an OSC message's bytes (after the leading ``,``), read directly."""
+    start = (dgram.index(b"\0") + 4) & ~3  # the address string is padded to 4 bytes
+    return dgram[start + 1:dgram.index(b"\0", start)].decode("ascii", "replace")
 
 
 def _type_tags(msg: OscMessage) -> str:
