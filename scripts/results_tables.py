@@ -347,6 +347,8 @@ def render(save: bool = True) -> dict[str, str]:
         out["suit_feet"] = suit_feet(load("suit_feet.json"))
     if load("clean_feet.json"):
         out["clean_feet"] = clean_feet(load("clean_feet.json"))
+    if load("live_feet.json"):
+        out["live_feet"] = live_feet(load("live_feet.json"))
     if load("reference_slip.json") and (RESULTS / "loso").is_dir():
         out["reference_slip"] = reference_slip(RESULTS / "loso", load("reference_slip.json"))
     if load("loso_switch.json"):
@@ -709,6 +711,18 @@ def clean_feet(d: dict) -> str:
                   "planted sliding, file's root", "planted sliding: root only → planted",
                   "end drift % (≥ 1 m)", "foot jerk mean, m/s³", "foot jerk p99, m/s³", "knee jerk mean, m/s³",
                   "knee jerk p99, m/s³", "clean-up time / prediction"], rows)
+
+
+def live_feet(d: dict) -> str:
+    """The relay with and without its live foot planting, per source (``scripts/live_feet_eval.py``)."""
+    def pair(s, key, nd):
+        return f"{f(s[key + '_root_only'], nd)} → {f(s[key + '_planted'], nd)}"
+    rows = [[f"{s['source']} ({s['clips']})", f(s["slip_suit"], 1), pair(s, "slip", 1), f(s["sliding_suit"], 3),
+             pair(s, "sliding", 3), pair(s, "drift", 2), pair(s, "feet_jerk_mean", 0), pair(s, "feet_jerk_p99", 0),
+             pair(s, "knees_jerk_mean", 0), pair(s, "knees_jerk_p99", 0)] for s in d["sources"]]
+    return table(["source (clips)", "support slip, file's root", "support slip: relay root only → planted",
+                  "planted sliding, file's root", "planted sliding: root only → planted", "end drift % (≥ 1 m)",
+                  "foot jerk mean, m/s³", "foot jerk p99, m/s³", "knee jerk mean, m/s³", "knee jerk p99, m/s³"], rows)
 
 
 def main() -> int:
