@@ -717,14 +717,11 @@ def points_on_curve(curve: np.ndarray, fractions: tuple[float, ...]) -> np.ndarr
     """
     seg = np.linalg.norm(np.diff(curve, axis=1), axis=-1)  # (F, K-1)
     cum = np.concatenate([np.zeros_like(seg[:, :1]), np.cumsum(seg, axis=1)], axis=1)  # (F, K)
-    out = []
-    rows = np.arange(len(curve))
-    for f in fractions:
-        target = f * cum[:, -1]
-        k = np.clip((cum[:, 1:-1] < target[:, None]).sum(axis=1), 0, seg.shape[1] - 1)
-        alpha = (target - cum[rows, k]) / np.maximum(seg[rows, k], 1e-12)
-        out.append(curve[rows, k] + alpha[:, None] * (curve[rows, k + 1] - curve[rows, k]))
-    return np.stack(out, axis=1)
+    target = np.asarray(fractions, dtype=np.float64)[None, :] * cum[:, -1:]  # (F, n)
+    k = np.clip((cum[:, None, 1:-1] < target[..., None]).sum(axis=-1), 0, seg.shape[1] - 1)  # segment per point
+    rows = np.arange(len(curve))[:, None]
+    alpha = (target - cum[rows, k]) / np.maximum(seg[rows, k], 1e-12)
+    return curve[rows, k] + alpha[..., None] * (curve[rows, k + 1] - curve[rows, k])
 
 
 def canonical_joints(motion: "Motion", mapping: RigMapping,
