@@ -156,18 +156,25 @@ def rounded(x, digits: int = 4):
     return x
 
 
+def source_groups(ap: argparse.ArgumentParser, items: list[str]) -> dict[str, list[str]]:
+    """``NAME=FILE_OR_FOLDER`` arguments as ``{name: [inputs]}`` (a name may repeat); a malformed one
+    is the parser's error."""
+    groups: dict[str, list[str]] = {}
+    for item in items:
+        name, sep, inputs = item.partition("=")
+        if not sep:
+            ap.error(f"{item!r}: expected NAME=FILE_OR_FOLDER")
+        groups.setdefault(name, []).append(inputs)
+    return groups
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("sources", nargs="+", help="NAME=FILE_OR_FOLDER (a name may repeat)")
     ap.add_argument("--model", default=DEFAULT_MODEL)
     ap.add_argument("--json")
     args = ap.parse_args(argv)
-    groups: dict[str, list[str]] = {}
-    for item in args.sources:
-        name, sep, inputs = item.partition("=")
-        if not sep:
-            ap.error(f"{item!r}: expected NAME=FILE_OR_FOLDER")
-        groups.setdefault(name, []).append(inputs)
+    groups = source_groups(ap, args.sources)
     summaries, rows_all = [], {}
     for name, inputs in groups.items():
         rows, jerks = [], []

@@ -38,6 +38,7 @@ from stride.io import read_motion
 from stride.live.vmc import parse_packet
 from stride.nn.files import DEFAULT_MODEL
 from stride.prediction.core import Runner, expand_inputs
+from clean_feet_eval import rounded, source_groups
 
 FEET = list(sk.FEET)
 KNEES = [sk.JOINT_INDEX["left_knee"], sk.JOINT_INDEX["right_knee"]]
@@ -156,12 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate", type=float, help="frames per second sent (default: each file's own rate)")
     ap.add_argument("--json")
     args = ap.parse_args(argv)
-    groups: dict[str, list[str]] = {}
-    for item in args.sources:
-        name, sep, inputs = item.partition("=")
-        if not sep:
-            ap.error(f"{item!r}: expected NAME=FILE_OR_FOLDER")
-        groups.setdefault(name, []).append(inputs)
+    groups = source_groups(ap, args.sources)
     runner = Runner(args.model, threads=1)
     summaries, clips = [], {}
     for name, inputs in groups.items():
@@ -174,8 +170,6 @@ def main(argv: list[str] | None = None) -> int:
         clips[name] = [{k: r[k] for k in ("file", "path_cm", "suit", "root_only", "planted")} for r in rows]
         print(summary_line(summaries[-1]), flush=True)
     if args.json:
-        from clean_feet_eval import rounded
-
         Path(args.json).write_text(json.dumps(rounded({"sources": summaries, "clips": clips})))
     return 0
 
