@@ -364,6 +364,34 @@ def test_moved_legs_with_a_zero_length_bone_stay_finite(zero):
     assert all(np.isfinite(x).all() and abs(np.linalg.norm(x) - 1.0) < 1e-9 for x in q.values())
 
 
+@pytest.mark.parametrize("tags", ["sfffffff", "sfffdddd", "sffffiff"])
+def test_with_bone_rotations_keeps_size_and_every_other_byte(tags):
+    """The rotation of one Bone/Pos message is replaced in place: floats stay floats, doubles doubles, the
+    message and the datagram keep their size and every other byte; a rotation sent with an integer
+    argument cannot be rewritten in place, and the frame is returned unchanged."""
+    args = ["LeftFoot", 0.1, -0.4, 0.02, 0.0, 0.0, 0.0, 1.0]
+    b = OscBundleBuilder(IMMEDIATELY)
+    b.add_content(live.build_message(live.ROOT_ADDRESS, ["root", 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]))
+    b.add_content(live.build_message(live.BONE_ADDRESS, args, tags))
+    b.add_content(live.build_message(live.BONE_ADDRESS, ["Hips", 0.0, 0.9, 0.0, 0.0, 0.0, 0.0, 1.0]))
+    data = b.build().dgram
+    frame = live.parse_packet(data)
+    msgs = {name: frame.messages[i] for name, i in frame.rows.items()}
+    q = (0.1, -0.2, 0.3, 0.927)
+    out = live.vmc.with_bone_rotations(data, msgs, {"LeftFoot": q})
+    if "i" in tags:
+        assert out == data
+        return
+    assert len(out) == len(data)
+    new = live.parse_packet(out)
+    np.testing.assert_allclose(new.vals[new.rows["LeftFoot"]], [*args[1:4], *q], rtol=1e-7, atol=1e-7)
+    old_msg, new_msg = msgs["LeftFoot"].dgram, new.messages[new.rows["LeftFoot"]].dgram
+    i = data.find(old_msg)
+    assert out[:i] == data[:i] and out[i + len(old_msg):] == data[i + len(old_msg):]
+    rot = -16 if tags.endswith("ffff") else -32
+    assert new_msg[:rot] == old_msg[:rot] and new_msg[rot:] != old_msg[rot:]
+
+
 def test_relay_speed_scale_scales_the_forwarded_root(runner):
     """`stride relay --speed-scale 1.1`: every horizontal step of the forwarded pelvis is 1.1 times the
     unscaled relay's; heights are the same."""
