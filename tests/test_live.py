@@ -351,6 +351,26 @@ def test_relay_plants_the_feet(runner):
     assert build_parser().parse_args(["relay", "--no-plant-feet"]).plant_feet is False
 
 
+def test_a_failure_in_the_feet_still_forwards_the_frame(runner):
+    """A bug in the foot planting is counted and logged as an internal error, and every frame still goes
+    out with its root replaced (and its legs as sent)."""
+    rep = live.VMCReplayer(WALK, strip_root=True)
+    packets = [rep.bundle(i) for i in range(100)]
+    out = {}
+    for broken in (False, True):
+        relay, out[broken] = simulated_relay(runner, 16, plant_feet=broken)
+        if broken:
+            def fail(joints, t):
+                raise RuntimeError("a planting bug")
+            relay.planter.step = fail
+        feed(relay, packets)
+        relay.flush()
+        assert len(out[broken].frames) == 100
+    assert relay.stats["errors"] == 100
+    assert [f["root"] for f in out[True].frames] == [f["root"] for f in out[False].frames]
+    assert [f["bones"] for f in out[True].frames] == [f["bones"] for f in out[False].frames]
+
+
 @pytest.mark.parametrize("zero", [["LeftLowerLeg"], ["LeftFoot"], ["LeftLowerLeg", "LeftFoot"]])
 def test_moved_legs_with_a_zero_length_bone_stay_finite(zero):
     """A sender whose left thigh or shin has zero length: the planted legs' rotations are finite unit

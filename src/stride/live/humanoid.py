@@ -27,8 +27,8 @@ from stride.skeleton import LUMBAR_FRACTION, points_on_curve
 
 __all__ = ["BODY_BONES", "CANONICAL_BONE", "HUMANOID_BONES", "HUMANOID_PARENTS", "MIN_LEG_CM", "REQUIRED_BONES",
            "SPINE_SLOTS", "TOE_DOWN", "TOE_FORWARD", "IncompleteFrame", "canonical_to_unity",
-           "canonical_to_unity_quat", "forward_kinematics", "moved_leg_rotations", "nearest_present", "quat_matrices", "unity_to_canonical",
-           "unity_to_canonical_quat", "vmc_to_canonical"]
+           "canonical_to_unity_quat", "forward_kinematics", "moved_leg_rotations", "nearest_present", "quat_matrices",
+           "unity_to_canonical", "unity_to_canonical_quat", "vmc_to_canonical"]
 
 MIN_LEG_CM = 0.1
 """A frame whose legs are shorter (e.g. every bone at 0) is incomplete: it has no body size."""
@@ -185,7 +185,7 @@ def vmc_to_canonical(bones: dict, root_pos=(0.0, 0.0, 0.0), root_quat=(0.0, 0.0,
 
 
 def forward_kinematics(rows: dict[str, int], vals: np.ndarray, root_pos, root_quat, *, rotations: bool = False
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                       ) -> tuple:
     """:func:`vmc_to_canonical` on an array: ``vals`` ``(m, 7)`` (px py pz qx qy qz qw per bone,
     Unity: m, left-handed, local to the parent), ``rows``: bone name → row of ``vals``.
 
@@ -258,7 +258,8 @@ def moved_leg_rotations(joints: np.ndarray, world_rot: dict[str, np.ndarray], co
             with ``rotations=True``.
         corrections: ``(2, 3)`` cm, canonical: how far to move the left and right ankle; a zero row
             leaves that leg alone.
-        soft_cm: the soft-IK zone below full extension (:func:`stride.feet.cleanup.two_bone_ik`).
+        soft_cm: the soft-IK zone below full extension, cm (:func:`stride.feet.cleanup.two_bone_ik`;
+            default :data:`stride.feet.streaming.SOFT_CM`, 4 cm).
     Returns:
         ``{bone: quaternion (x, y, z, w)}`` (floats), Unity convention, local to the bone's parent, for
         ``{Side}UpperLeg``, ``{Side}LowerLeg`` and ``{Side}Foot`` of each leg moved: two-bone IK in

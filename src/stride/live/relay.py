@@ -6,9 +6,12 @@ the received local transforms → the 20 canonical joints
 (:func:`stride.live.humanoid.forward_kinematics`) → resampled to the model's 100 Hz by the
 sender's timestamps → :class:`~stride.prediction.streaming.StreamingPredictor` → every received
 frame is forwarded with its ``/VMC/Ext/Root/Pos`` position replaced so that the avatar's pelvis
-lands on stride's estimate (:func:`stride.live.vmc.with_root_position`); everything else (bones,
-blend shapes, the root's rotation and scale/offset arguments, unknown messages) is passed through
-byte for byte.
+lands on stride's estimate (:func:`stride.live.vmc.with_root_position`) and, with ``plant_feet``
+(the default), the rotations of the legs whose foot supports turned so that the foot stays where it
+touched down (:class:`~stride.feet.streaming.StreamingFootPlanter`,
+:func:`stride.live.humanoid.moved_leg_rotations`, :func:`stride.live.vmc.with_bone_rotations`);
+everything else (the other bones, blend shapes, the root's rotation and scale/offset arguments,
+unknown messages) is passed through byte for byte.
 
 Delay: with delay D (model frames), frame t's bundle is **held back until stride's estimate of
 frame t exists** (D frames later, plus the first window's T−1 frames at the start of a stream or
@@ -482,9 +485,7 @@ class RelayCore:
         root = canonical_to_unity(pelvis - f.pelvis_off)
         data = with_root_position(f.data, f.bundle, f.root_msg, root.tolist())
         if self.planter is not None:
-            corrections = self.planter.step(f.joints + (pelvis - f.joints[sk.PELVIS]), f.time)
-            if corrections.any():
-                data = with_bone_rotations(data, f.bone_msgs, moved_leg_rotations(f.joints, f.world_rot, corrections))
+            data = self._planted(f, pelvis, data)
         self._send(data)
         now = time.perf_counter()
         self.stats["frames_out"] += 1
@@ -495,6 +496,18 @@ class RelayCore:
             if self._batch == 0:
                 self.latency_steady.append(now - trigger)
             self._batch += 1
+
+    def _planted(self, f: _Frame, pelvis: np.ndarray, data: bytes) -> bytes:
+        """``data`` (frame ``f`` with its new root) with the supporting legs turned; on an internal
+        error, ``data`` as it is (counted and logged: the frame still goes out)."""
+        try:
+            corrections = self.planter.step(f.joints + (pelvis - f.joints[sk.PELVIS]), f.time)
+            if not corrections.any():
+                return data
+            return with_bone_rotations(data, f.bone_msgs, moved_leg_rotations(f.joints, f.world_rot, corrections))
+        except Exception as e:  # a bug in the feet must not cost the frame
+            self._event("errors", f"internal error while planting the feet: {type(e).__name__}: {e}", exc=True)
+            return data
 
     def _send(self, data: bytes) -> None:
         """Emit one datagram (:class:`VMCRelay` overrides this to send over UDP without a sink)."""
