@@ -29,8 +29,8 @@ Per foot, as :func:`stride.feet.contacts.foot_contacts` but causal:
    to it: a lock held against a root that keeps moving would otherwise stretch the leg without end.
 
 Unlike offline, a contact's correction is not centred over the contact (its future is unknown
-live), so a locked foot stays where it touched down.  The cost per frame is a few small numpy
-operations; the IK, :func:`leg_deltas_one`, is on plain floats.
+live), so a locked foot stays where it touched down.  Per frame the planter and the IK
+(:func:`leg_deltas_one`) work on plain floats: numpy's per-call overhead dominates on (3,) vectors.
 """
 from __future__ import annotations
 
@@ -79,7 +79,8 @@ class StreamingFootPlanter:
         height_cm, speed_cm_s: the contact test of step 1 (cm above the resting height, cm/s).
         blend_s: the ramp of the height correction and the fade-out of a released foot's, s.
         rest_s: seconds of stream the resting heights are taken over.
-        leg_cm: leg length for ``max_reach``, cm (default: measured on the first frame).
+        leg_cm: leg length for ``max_reach``, cm (default: measured on the first frame after each
+            :meth:`reset`).
         max_reach: longest horizontal correction, leg lengths.
         hold_s: how long a down foot may be too fast before it counts as lifted, s.
         vertical: also correct the height (step 3); False: horizontal only.
@@ -93,7 +94,7 @@ class StreamingFootPlanter:
         if not (height_cm > 0 and speed_cm_s > 0 and blend_s > 0 and rest_s > 0 and max_reach > 0 and hold_s >= 0):
             raise ValueError("height_cm, speed_cm_s, blend_s, rest_s and max_reach must be positive, hold_s >= 0")
         self.height_cm, self.speed_cm_s, self.blend_s = float(height_cm), float(speed_cm_s), float(blend_s)
-        self.rest_s, self.leg_cm, self.max_reach = float(rest_s), leg_cm, float(max_reach)
+        self.rest_s, self.max_reach, self._user_leg = float(rest_s), float(max_reach), leg_cm
         self.hold_s, self.vertical = float(hold_s), bool(vertical)
         self._ring_t = np.full(self._RING, -np.inf)
         self._ring_y = np.zeros((self._RING, 4))
@@ -103,7 +104,9 @@ class StreamingFootPlanter:
         self.reset()
 
     def reset(self) -> None:
-        """Forget the feet's state (a new stream, or the root jumped); resting heights are kept."""
+        """Forget the feet's state and a measured leg length (a new stream, maybe another performer, or
+        the root jumped); resting heights are kept until the stream's time goes back."""
+        self.leg_cm = self._user_leg
         self._prev: list | None = None   # [4][3] uncorrected foot joints of the last frame
         self._prev_t = 0.0
         self._feet = (_Foot(), _Foot())
@@ -193,7 +196,7 @@ def _hermite(s: float) -> float:
 
 # ----------------------------------------------------------------------------------------
 # Two-bone IK for one frame, on plain floats: :func:`stride.feet.cleanup.leg_deltas` for a single
-# leg and frame, with the same conventions and results, about fifty times faster (numpy's
+# leg and frame, with the same conventions and results, about thirty times faster (numpy's
 # per-call overhead dominates on (3,) vectors).
 
 _EPS = 1e-9
@@ -235,6 +238,29 @@ def _basis(v, n) -> np.ndarray:
     return np.array([e1, e2, _cross(e1, e2)]).T  # columns
 
 
+def _bend_normal(th, ha, pole):
+    """Unit normal of the leg's bending plane (thigh ``th``, hip-to-ankle ``ha``), as
+    :func:`stride.feet.cleanup.bend_normals` for one frame: for a straight leg, the plane holding ``pole``."""
+    n = _cross(ha, th)
+    if math.sqrt(_dot(n, n)) > 1e-6 * max(math.sqrt(_dot(ha, ha)) * math.sqrt(_dot(th, th)), _EPS):
+        return _unit(n)
+    u0 = _unit(ha, fallback=th)
+    n = _cross(u0, pole)
+    return _unit(n) if math.sqrt(_dot(n, n)) > _EPS else _perpendicular(u0)
+
+
+def _soft_distance(d: float, a: float, b: float, l_ha: float, soft: float) -> float:
+    """The hip-target distance the leg goes for: :func:`stride.feet.cleanup.two_bone_ik`'s soft zone,
+    then clipped to what thigh ``a`` and shin ``b`` reach; ``l_ha`` is the input's hip-ankle distance."""
+    if soft > 0:
+        L = a + b
+        e = max(L - soft, min(l_ha, L))
+        z = L - e
+        if d > e and z > _EPS:
+            d = e + z * (1.0 - math.exp(-(d - e) / z))
+    return min(max(d, abs(a - b)), a + b)
+
+
 def leg_deltas_one(hip, knee, ankle, target, pole, soft: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """World rotation deltas ``(D_hip (3, 3), D_knee (3, 3))`` of the thigh and the shin that put the
     ankle on ``target``: :func:`stride.feet.cleanup.leg_deltas` for one frame (points ``(3,)``, arrays
@@ -243,31 +269,17 @@ def leg_deltas_one(hip, knee, ankle, target, pole, soft: float = 0.0) -> tuple[n
     if isinstance(hip, np.ndarray):
         hip, knee, ankle, target, pole = (np.asarray(p, dtype=float).tolist() for p in (hip, knee, ankle, target, pole))
     th, sh, ha = _sub(knee, hip), _sub(ankle, knee), _sub(ankle, hip)
-    a, b, l_ha = math.sqrt(_dot(th, th)), math.sqrt(_dot(sh, sh)), math.sqrt(_dot(ha, ha))
-    n = _cross(ha, th)
-    if math.sqrt(_dot(n, n)) > 1e-6 * max(l_ha * a, _EPS):
-        n = _unit(n)
-    else:  # straight: the plane holding the pole
-        u0 = _unit(ha, fallback=th)
-        n = _cross(u0, pole)
-        n = _unit(n) if math.sqrt(_dot(n, n)) > _EPS else _perpendicular(u0)
+    a, b = math.sqrt(_dot(th, th)), math.sqrt(_dot(sh, sh))
+    n = _bend_normal(th, ha, pole)
     d_vec = _sub(target, hip)
     u = _unit(d_vec, fallback=_unit(ha, fallback=th))
-    d = math.sqrt(_dot(d_vec, d_vec))
-    if soft > 0:
-        L = a + b
-        e = max(L - soft, min(l_ha, L))
-        z = L - e
-        if d > e and z > _EPS:
-            d = e + z * (1.0 - math.exp(-(d - e) / z))
-    d = min(max(d, abs(a - b)), a + b)
-    w = _cross(n, u)
+    d = _soft_distance(math.sqrt(_dot(d_vec, d_vec)), a, b, math.sqrt(_dot(ha, ha)), soft)
+    w = _cross(n, u)  # in the plane, toward the knee
     w = _unit(w) if math.sqrt(_dot(w, w)) > _EPS else _perpendicular(u)
     cos_h = min(max((a * a + d * d - b * b) / max(2.0 * a * d, _EPS), -1.0), 1.0)
     sin_h = math.sqrt(1.0 - cos_h * cos_h)
     new_knee = tuple(hip[i] + a * (cos_h * u[i] + sin_h * w[i]) for i in range(3))
-    reach = tuple(hip[i] + d * u[i] for i in range(3))
-    to_reach = _sub(reach, new_knee)
+    to_reach = tuple(hip[i] + d * u[i] - new_knee[i] for i in range(3))
     shin_dir = _unit(to_reach) if math.sqrt(_dot(to_reach, to_reach)) > _EPS else u
     new_ankle = tuple(new_knee[i] + b * shin_dir[i] for i in range(3))
     u_new = _unit(_sub(new_ankle, hip), fallback=_unit(d_vec, fallback=ha))
