@@ -31,7 +31,7 @@ Lee et al. (2002).  Input: a motion whose global translation was replaced by a p
      floor (on CMU-rig files, whose toe joint is at floor level, it lifts feet by 4-5 cm).
    * ``(ankle, toe)`` in cm above ``floor``.
 3. *Blending.*  The correction (target minus input ankle) fades in over ``blend_frames``
-   frames (100 Hz; default 10 = 0.1 s) before each contact and out after it with the cubic
+   frames (100 Hz; default 20 = 0.2 s) before each contact and out after it with the cubic
    Hermite (smoothstep) weight 3s^2 - 2s^3.
 4. *IK.*  Analytic two-joint IK (:func:`two_bone_ik`) moves the ankle onto the corrected
    position with the knee in the leg's own bending plane (the plane of hip, knee and
@@ -45,11 +45,17 @@ Lee et al. (2002).  Input: a motion whose global translation was replaced by a p
 Targets out of reach (the leg would have to be longer) leave the leg straight, pointing at
 the target; nothing becomes NaN.  Near full extension the knee would snap straight (the
 exact solution's knee angle has an infinite slope there, and heel strikes come with an
-almost straight leg), so clean-up uses a 0.5 cm soft-IK zone (``soft_cm``): targets within
-0.5 cm of full extension are approached smoothly and missed by at most 0.2 cm.
+almost straight leg), so clean-up uses a 4 cm soft-IK zone (``soft_cm``): targets within
+4 cm of full extension (and beyond the input's own hip-ankle distance) are approached smoothly
+and missed by at most 1.5 cm.  The blend and the zone were 0.1 s and 0.5 cm until session 27;
+0.2 s and 4 cm (those of the live relay, :mod:`stride.feet.streaming`) leave the feet's jerk
+within 1 % and sliding within 1.2 %, lower the knees' 99th-percentile jerk by 0-5 % on six
+sources and lower the support slip on all of them (docs/results.md, "Planting the feet by
+default").
 
-Measured (benchmarks/eval_flight.py, all 310 clips of the Bandai test split, per-clip
-means, at the files' 30 fps; an early u-net checkpoint, 3 epochs, as the prediction): foot sliding (:func:`stride.evaluation.metrics.foot_sliding`,
+Measured with the blend and zone of before session 27 (benchmarks/eval_flight.py, all 310
+clips of the Bandai test split, per-clip means, at the files' 30 fps; an early u-net
+checkpoint, 3 epochs, as the prediction): foot sliding (:func:`stride.evaluation.metrics.foot_sliding`,
 cm per 1/100 s where the reference joint is slower than 1 cm per 1/100 s) 0.123 raw,
 0.076 cleaned, 0.077 for the mocap reference itself; on the frames where the reference
 joint is in contact by the height + speed test, 0.087 raw, 0.023 cleaned (reference
@@ -110,8 +116,8 @@ from stride import skeleton as sk
 from stride.feet.contacts import foot_rest_heights, foot_contacts, frames_at
 from stride.skeleton import FEET
 
-BLEND_FRAMES = 10  # Hermite blend in/out of a contact, frames at 100 Hz
-SOFT_CM = 0.5  # soft-IK zone below full leg extension, cm (see two_bone_ik)
+BLEND_FRAMES = 20  # Hermite blend in/out of a contact, frames at 100 Hz
+SOFT_CM = 4.0  # soft-IK zone below full leg extension, cm (see two_bone_ik)
 GRAVITY_CM_S2 = 981.0
 MIN_FLIGHT = 3  # frames at 100 Hz
 MAX_FLIGHT_S = 1.5

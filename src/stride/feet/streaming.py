@@ -24,7 +24,7 @@ Per foot, as :func:`stride.feet.contacts.foot_contacts` but causal:
    the contact's start: a foot that the network's height leaves floating or sunk is put on the
    floor (offline, one median per whole contact).
 4. *Release.*  When the foot lifts, its correction fades to zero over ``blend_s``
-   (:data:`BLEND_S`, 0.2 s) with the Hermite weight of the offline clean-up.
+   (:data:`BLEND_S`, 0.2 s, the offline clean-up's) with its Hermite weight.
 5. *Reach.*  A horizontal correction longer than ``max_reach`` leg lengths (a fifth) is shortened
    to it: a lock held against a root that keeps moving would otherwise stretch the leg without end.
 
@@ -38,6 +38,7 @@ import math
 
 import numpy as np
 
+from stride.feet.cleanup import BLEND_FRAMES, SOFT_CM
 from stride.feet.contacts import HEIGHT_THRESHOLD_CM, REST_PERCENTILE, SPEED_THRESHOLD_CM_S
 from stride.skeleton import FEET
 
@@ -45,13 +46,11 @@ __all__ = ["BLEND_S", "MAX_REACH", "SOFT_CM", "StreamingFootPlanter", "leg_delta
 
 MAX_REACH = 0.2
 """Longest correction, in leg lengths (hip to knee to ankle)."""
-BLEND_S = 0.2
-"""Fade-out of a released foot's correction, s (twice the offline clean-up's 0.1 s: on 60 Bandai and 36
-LAFAN1 clips streamed at 30 fps the knees' 99th-percentile jerk rose 30 and 15 % with 0.1 s and a
-0.5 cm soft-IK zone, 9 and 4 % with this and :data:`SOFT_CM`; docs/results.md "Feet in the live relay")."""
-SOFT_CM = 4.0
-"""Soft-IK zone below full leg extension for the live legs, cm (:func:`stride.feet.cleanup.two_bone_ik`;
-offline 0.5): a stance leg pulled toward full extension straightens smoothly instead of snapping."""
+BLEND_S = BLEND_FRAMES / 100.0
+"""Fade-out of a released foot's correction, s: the offline clean-up's blend (0.2 s since session 27;
+with its earlier 0.1 s and 0.5 cm soft-IK zone the knees' 99th-percentile jerk rose 30 % on 60 Bandai
+clips and 15 % on 36 LAFAN1 clips streamed at 30 fps, with 0.2 s and 4 cm 9 and 4 %; docs/results.md
+"Feet in the live relay").  The soft-IK zone is :data:`stride.feet.cleanup.SOFT_CM` (4 cm) too."""
 _FEET = list(FEET)  # left ankle, left toe, right ankle, right toe
 
 
