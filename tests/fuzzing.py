@@ -17,7 +17,8 @@ Properties checked (:func:`check_bvh`, :class:`VMCHarness`):
   mutated byte by byte, JSON files field by field (wrong types, indices, huge counts).
 * VMC: ``handle_packet`` / ``poll`` never raise and never reach the relay's safety net (the
   ``errors`` counter stays 0; ``send_errors`` too); a packet is relayed, passed through or counted
-  (malformed, nan, incomplete, duplicates, late, ...); every forwarded root position is finite.
+  (malformed, nan, incomplete, duplicates, late, ...); every forwarded root position is finite, and
+  a frame whose legs the relay turned (its feet planted) parses again, every value finite.
 
 A per-input time limit (:func:`time_limit`, SIGALRM) turns a hang into a :class:`FuzzTimeout`
 (a ``BaseException``, so that the relay's ``except Exception`` safety net cannot swallow it).
@@ -787,7 +788,19 @@ class VMCHarness:
                 self.problem = FuzzFailure(f"packet reached the relay's safety net ({kind}): {what}", detail)
             event(kind, detail, exc)
 
+        planted = r._planted
+
+        def checked_planted(f, pelvis, data):
+            out = planted(f, pelvis, data)
+            if out is not data and self.problem is None:  # legs turned: what goes out must parse, finite
+                try:
+                    live.parse_packet(out)
+                except (live.MalformedPacket, live.DroppedPacket) as e:
+                    self.problem = FuzzFailure("relay forwards planted legs that do not parse", f"{e} at t={f.time}")
+            return out
+
         r._forward = checked_forward
+        r._planted = checked_planted
         r._event = recorded_event
         self.relay = r
         self.problem = None
