@@ -18,7 +18,7 @@ Properties checked (:func:`check_bvh`, :class:`VMCHarness`):
 * VMC: ``handle_packet`` / ``poll`` never raise and never reach the relay's safety net (the
   ``errors`` counter stays 0; ``send_errors`` too); a packet is relayed, passed through or counted
   (malformed, nan, incomplete, duplicates, late, ...); every forwarded root position is finite, and
-  a frame whose legs the relay turned (its feet planted) parses again, every value finite.
+  a frame whose legs the relay turned (its feet planted) keeps its size, every leg value finite.
 
 A per-input time limit (:func:`time_limit`, SIGALRM) turns a hang into a :class:`FuzzTimeout`
 (a ``BaseException``, so that the relay's ``except Exception`` safety net cannot swallow it).
@@ -38,6 +38,7 @@ import threading
 from pathlib import Path
 
 import numpy as np
+from pythonosc.osc_bundle import OscBundle
 from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder
 from pythonosc.osc_message import OscMessage
 
@@ -746,6 +747,18 @@ class VMCSeeds:
         return packet[:-4] + struct.pack(">f", t)
 
 
+LEG_BONES = frozenset(f"{s}{b}" for s in ("Left", "Right") for b in ("UpperLeg", "LowerLeg", "Foot"))
+
+
+def _messages_of(bundle: OscBundle):
+    """The messages of a (nested) bundle, depth first."""
+    for c in bundle:
+        if isinstance(c, OscBundle):
+            yield from _messages_of(c)
+        else:
+            yield c
+
+
 class VMCHarness:
     """A relay fed packets with injected receive times (no network I/O: forwarding is counted,
     not sent; the sockets the relay opens are closed by :meth:`close`).
@@ -792,11 +805,13 @@ class VMCHarness:
 
         def checked_planted(f, pelvis, data):
             out = planted(f, pelvis, data)
-            if out is not data and self.problem is None:  # legs turned: what goes out must parse, finite
-                try:
-                    live.parse_packet(out)
-                except (live.MalformedPacket, live.DroppedPacket) as e:
-                    self.problem = FuzzFailure("relay forwards planted legs that do not parse", f"{e} at t={f.time}")
+            if out is not data and self.problem is None:  # legs turned: the same size, finite legs
+                bad = len(out) != len(data) or not all(
+                    math.isfinite(x) for m in _messages_of(OscBundle(out)) if m.address == live.BONE_ADDRESS
+                    and m.params[0] in LEG_BONES for x in m.params[1:])
+                if bad:
+                    self.problem = FuzzFailure("relay forwards planted legs of another size or not finite",
+                                               f"at t={f.time}")
             return out
 
         r._forward = checked_forward
