@@ -342,6 +342,8 @@ def test_relay_plants_the_feet(runner):
     assert inside.sum() > 400 and miss[inside].max() < 1e-3  # of 1,194 leg-frames
     extension = np.linalg.norm(j[:, ankles] - j[:, hips], axis=-1)  # out of reach: nearly straight
     assert (reach > leg).sum() > 50 and np.all(extension[reach > leg] > leg[reach > leg] - 0.37 * SOFT_CM - 0.01)
+    turned = sum(a != b for a, b in zip(sent[False], sent[True]))
+    assert relay.stats["legs_turned"] == turned and f"legs turned on {100 * turned / len(out):.0f} %" in relay.status_line()
     feet = list(sk.FEET)
     before, after = planted_sliding(joints[False][:, feet]), planted_sliding(joints[True][:, feet])
     assert after < 0.8 * before, (before, after)

@@ -165,7 +165,7 @@ class RelayCore:
         self.stats: dict[str, int] = dict.fromkeys((
             "packets", "frames_in", "frames_out", "passthrough", "held", "malformed", "nan", "incomplete",
             "unknown_bones", "duplicates", "late", "reordered", "missing", "gaps", "restarts", "idle_flushes",
-            "sessions", "model_frames", "errors", "send_errors"), 0)
+            "sessions", "model_frames", "errors", "send_errors", "legs_turned"), 0)
         self.latency = array("d")   # s, per forwarded frame: receive of the triggering packet -> sent
         self.latency_steady = array("d")  # the same, first frame released by each packet only (no
         #                                   batches such as the first window of a stream releasing T-D frames)
@@ -262,7 +262,14 @@ class RelayCore:
                 f"({(s['frames_out'] - fout) / dt:.0f}/s) held {s['held']} | dropped {dropped} (malformed "
                 f"{s['malformed']} nan {s['nan']} incomplete {s['incomplete']} dup {s['duplicates']} late "
                 f"{s['late']}) missing upstream {s['missing']} gaps {s['gaps']} restarts {s['restarts']} | latency "
-                f"{lat} + hold {self.delay / self.fps * 1e3:.0f} ms")
+                f"{lat} + hold {self.delay / self.fps * 1e3:.0f} ms{self._feet_status()}")
+
+    def _feet_status(self) -> str:
+        """`` | legs turned on N % of frames out`` (feet planted; nothing with ``plant_feet=False``)."""
+        if self.planter is None:
+            return ""
+        share = 100.0 * self.stats["legs_turned"] / max(self.stats["frames_out"], 1)
+        return f" | legs turned on {share:.0f} % of frames out"
 
     def _print_status(self, now: float) -> None:
         line = self.status_line(now)
@@ -504,7 +511,9 @@ class RelayCore:
             corrections = self.planter.step(f.joints + (pelvis - f.joints[sk.PELVIS]), f.time)
             if not corrections.any():
                 return data
-            return with_bone_rotations(data, f.bone_msgs, moved_leg_rotations(f.joints, f.world_rot, corrections))
+            out = with_bone_rotations(data, f.bone_msgs, moved_leg_rotations(f.joints, f.world_rot, corrections))
+            self.stats["legs_turned"] += out is not data
+            return out
         except Exception as e:  # a bug in the feet must not cost the frame
             self._event("errors", f"internal error while planting the feet: {type(e).__name__}: {e}", exc=True)
             return data
