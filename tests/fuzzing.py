@@ -45,6 +45,7 @@ from pythonosc.osc_message import OscMessage
 from stride import live
 from stride.io import BVHError, read_bvh, sample_names, sample_path
 from stride.live import build_message
+from stride.live.vmc import bundle_messages
 
 # ----------------------------------------------------------------------------------------
 # Shared machinery.
@@ -750,15 +751,6 @@ class VMCSeeds:
 LEG_BONES = frozenset(f"{s}{b}" for s in ("Left", "Right") for b in ("UpperLeg", "LowerLeg", "Foot"))
 
 
-def _messages_of(bundle: OscBundle):
-    """The messages of a (nested) bundle, depth first."""
-    for c in bundle:
-        if isinstance(c, OscBundle):
-            yield from _messages_of(c)
-        else:
-            yield c
-
-
 class VMCHarness:
     """A relay fed packets with injected receive times (no network I/O: forwarding is counted,
     not sent; the sockets the relay opens are closed by :meth:`close`).
@@ -807,7 +799,7 @@ class VMCHarness:
             out = planted(f, pelvis, data)
             if out is not data and self.problem is None:  # legs turned: the same size, finite legs
                 bad = len(out) != len(data) or not all(
-                    math.isfinite(x) for m in _messages_of(OscBundle(out)) if m.address == live.BONE_ADDRESS
+                    math.isfinite(x) for m in bundle_messages(OscBundle(out)) if m.address == live.BONE_ADDRESS
                     and m.params[0] in LEG_BONES for x in m.params[1:])
                 if bad:
                     self.problem = FuzzFailure("relay forwards planted legs of another size or not finite",

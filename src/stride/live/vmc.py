@@ -38,7 +38,8 @@ from stride.live.humanoid import HUMANOID_PARENTS
 
 __all__ = ["BONE_ADDRESS", "DEFAULT_FORWARD", "DEFAULT_LISTEN", "MAX_BUNDLE_DEPTH", "MAX_POSITION_M", "MAX_TIME_S",
            "OK_ADDRESS", "ROOT_ADDRESS", "TIME_ADDRESS", "VMC_PORT", "DroppedPacket", "MalformedPacket", "VMCFrame",
-           "build_message", "is_loopback", "parse_address", "parse_packet", "with_bone_rotations", "with_root_position"]
+           "build_message", "bundle_messages", "is_loopback", "parse_address", "parse_packet", "with_bone_rotations",
+           "with_root_position"]
 
 VMC_PORT = 39539
 """The VMC protocol's default port (where a Marionette — the receiving app — listens)."""
@@ -244,7 +245,7 @@ def _parse_osc(data: bytes) -> tuple[OscBundle | None, list[OscMessage]]:
             if not _bundle_consistent(bundle):
                 raise MalformedPacket("bundle with unparseable elements")
             last = _last_message(bundle)
-            msgs = list(_messages(bundle))
+            msgs = list(bundle_messages(bundle))
         elif OscMessage.dgram_is_message(data):
             bundle = None
             last = OscMessage(data)
@@ -349,10 +350,11 @@ def _flat(params):
             yield p
 
 
-def _messages(bundle: OscBundle):
+def bundle_messages(bundle: OscBundle):
+    """The messages of a (nested) bundle, depth first."""
     for c in bundle:
         if isinstance(c, OscBundle):
-            yield from _messages(c)
+            yield from bundle_messages(c)
         else:
             yield c
 
