@@ -135,7 +135,7 @@ def with_bone_rotations(data: bytes, messages: dict[str, OscMessage], rotations:
     swaps = []
     for bone, q in rotations.items():
         old = messages[bone].dgram
-        tags = _tags_of(old)
+        tags = _type_tags(messages[bone])
         if len(tags) != 8 or any(t not in "fd" for t in tags[4:]):
             return data
         fmt = ">" + tags[4:]
@@ -304,15 +304,12 @@ _ARG_SIZE = {"i": 4, "f": 4, "r": 4, "m": 4, "h": 8, "d": 8, "t": 8, "T": 0, "F"
 """Bytes per argument of the fixed-size types python-osc parses (each gives one parameter)."""
 
 
-def _tags_of(dgram: bytes) -> str:
-    """The type tags of an OSC message's bytes (after the leading ``,``), read directly."""
-    start = (dgram.index(b"\0") + 4) & ~3  # the address string is padded to 4 bytes
-    return dgram[start + 1:dgram.index(b"\0", start)].decode("ascii", "replace")
-
-
 def _type_tags(msg: OscMessage) -> str:
-    _, i = osc_types.get_string(msg.dgram, 0)
-    return osc_types.get_string(msg.dgram, i)[0][1:] if i < msg.size else ""
+    """The type tags of a parsed message (after the leading ``,``; ``""`` without a tag string), read
+    from its bytes directly (the relay's hot path: six leg bones per frame)."""
+    d = msg.dgram
+    start = (d.index(b"\0") + 4) & ~3  # the address string, null-terminated, padded to 4 bytes
+    return d[start + 1:d.index(b"\0", start)].decode("utf-8") if start < len(d) else ""
 
 
 def _message_complete(msg: OscMessage) -> bool:
