@@ -25,8 +25,8 @@ from stride.feet.streaming import SOFT_CM, leg_deltas_one
 from stride.geometry import matrix_to_quat, quat_to_matrix
 from stride.skeleton import LUMBAR_FRACTION, points_on_curve
 
-__all__ = ["BODY_BONES", "CANONICAL_BONE", "HUMANOID_BONES", "HUMANOID_PARENTS", "MIN_LEG_CM", "REQUIRED_BONES",
-           "SPINE_SLOTS", "TOE_DOWN", "TOE_FORWARD", "IncompleteFrame", "canonical_to_unity",
+__all__ = ["BODY_BONES", "CANONICAL_BONE", "HUMANOID_BONES", "HUMANOID_PARENTS", "LEG_BONES", "MIN_LEG_CM",
+           "REQUIRED_BONES", "SPINE_SLOTS", "TOE_DOWN", "TOE_FORWARD", "IncompleteFrame", "canonical_to_unity",
            "canonical_to_unity_quat", "forward_kinematics", "moved_leg_rotations", "nearest_present", "quat_matrices",
            "unity_to_canonical", "unity_to_canonical_quat", "vmc_to_canonical"]
 
@@ -246,6 +246,8 @@ def _world_transforms(plan: _Plan, v: np.ndarray, root_pos, root_quat) -> tuple[
 # Legs moved by IK (the relay's --plant-feet).
 
 _LEGS = (("Left", sk.LEFT_HIP, sk.LEFT_KNEE, sk.LEFT_ANKLE), ("Right", sk.RIGHT_HIP, sk.RIGHT_KNEE, sk.RIGHT_ANKLE))
+LEG_BONES = tuple(f"{side}{b}" for side, *_ in _LEGS for b in ("UpperLeg", "LowerLeg", "Foot"))
+"""The bones :func:`moved_leg_rotations` may turn: each side's UpperLeg, LowerLeg and Foot."""
 
 
 def moved_leg_rotations(joints: np.ndarray, world_rot: dict[str, np.ndarray], corrections: np.ndarray,

@@ -43,8 +43,8 @@ from pythonosc.osc_message import OscMessage
 
 from stride import skeleton as sk
 from stride.feet.streaming import StreamingFootPlanter
-from stride.live.humanoid import (MIN_LEG_CM, IncompleteFrame, canonical_to_unity, forward_kinematics,
-                                  moved_leg_rotations)
+from stride.live.humanoid import (LEG_BONES, MIN_LEG_CM, IncompleteFrame, canonical_to_unity,
+                                  forward_kinematics, moved_leg_rotations)
 from stride.live.vmc import (DEFAULT_FORWARD, DEFAULT_LISTEN, TIME_ADDRESS, DroppedPacket, MalformedPacket,
                              is_loopback, parse_address, parse_packet, with_bone_rotations, with_root_position)
 from stride.nn.files import DEFAULT_MODEL
@@ -63,7 +63,6 @@ RESTART_AFTER_S = 1.0
 """A frame whose time is this much before the newest one means the sender restarted."""
 SNAP = 0.05
 """An input frame within this fraction of a model frame of a model frame's time *is* that frame."""
-_LEG_BONES = tuple(f"{s}{b}" for s in ("Left", "Right") for b in ("UpperLeg", "LowerLeg", "Foot"))
 
 
 @dataclass
@@ -323,7 +322,7 @@ class RelayCore:
         f = _Frame(time=v.time if v.time is not None else recv, recv=recv, data=data, bundle=v.bundle,
                    root_msg=v.root_msg, joints=joints, lumbar=lumbar, pelvis_off=joints[sk.PELVIS] - root)
         if rot:
-            f.world_rot, f.bone_msgs = rot[0], {b: v.messages[v.rows[b]] for b in _LEG_BONES}  # legs are required
+            f.world_rot, f.bone_msgs = rot[0], {b: v.messages[v.rows[b]] for b in LEG_BONES}  # legs are required
         return f
 
     def _unknown_bone(self, name: str) -> None:
