@@ -46,26 +46,32 @@ KNEES = [sk.JOINT_INDEX["left_knee"], sk.JOINT_INDEX["right_knee"]]
 LEGS = ("left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle")
 
 
-def jerk(clip, joints: list[int]) -> np.ndarray:
-    """``(n,)`` m/s³: |third difference| of each of the global canonical ``joints`` of ``clip`` (at the
-    file's own rate: ``load_clip(motion, fps=None)``) per frame."""
-    x = clip.joints[:, joints] / 100.0
-    return np.linalg.norm(np.diff(x, n=3, axis=0), axis=-1).ravel() * clip.fps ** 3
+def jerk(joints: np.ndarray, idx: list[int], fps: float) -> np.ndarray:
+    """``(n,)`` m/s³: |third difference| of each of the global canonical joints ``idx`` of ``joints``
+    ``(F, 20, 3)`` cm at ``fps`` (a file's own rate: ``load_clip(motion, fps=None)``) per frame."""
+    x = joints[:, idx] / 100.0
+    return np.linalg.norm(np.diff(x, n=3, axis=0), axis=-1).ravel() * fps ** 3
 
 
 def support_of(clip) -> np.ndarray:
-    """``(F,)`` the supporting canonical joint of each frame of a 100 Hz clip, -1 in flight, from its pose alone."""
+    """``(F,)`` the supporting canonical joint of each frame of a clip (at its rate), -1 in flight, from its
+    pose alone."""
     return lock_relative(clip.joints - clip.joints[:, :1], clip.fps, leg=clip.leg)[0]
 
 
-def support_slip(motion, support: np.ndarray, path_cm: float) -> float:
-    """% of ``path_cm`` (the input's CM path): horizontal travel of the supporting joint (``support``,
-    :func:`support_of` of the input) in ``motion``'s world at 100 Hz, summed over the frames it supports in."""
-    clip = load_clip(motion, fps=DEFAULT_FPS)
+def joint_slip(joints: np.ndarray, support: np.ndarray, path_cm: float) -> float:
+    """% of ``path_cm``: horizontal travel of the supporting joint of each frame (``support``, -1 in
+    flight) in the world of ``joints`` ``(F, 20, 3)`` cm, summed over the frames it supports in."""
     t = np.flatnonzero(support[1:] >= 0) + 1
     j = support[t]
-    step = clip.joints[t, j][:, [0, 2]] - clip.joints[t - 1, j][:, [0, 2]]
+    step = joints[t, j][:, [0, 2]] - joints[t - 1, j][:, [0, 2]]
     return float(100.0 * np.linalg.norm(step, axis=1).sum() / max(path_cm, 1e-6))
+
+
+def support_slip(motion, support: np.ndarray, path_cm: float) -> float:
+    """% of ``path_cm`` (the input's CM path): :func:`joint_slip` of ``motion`` at 100 Hz, the supporting
+    joints (``support``) those of :func:`support_of` of the input."""
+    return joint_slip(load_clip(motion, fps=DEFAULT_FPS).joints, support, path_cm)
 
 
 def changed_joints(a, b) -> set[str]:
@@ -91,7 +97,8 @@ def evaluate(path: Path, model: str) -> tuple[dict, dict]:
     legs = {motion.joint_names[clip.mapping.joints[j]] for j in LEGS}
     extra = sorted(changed_joints(out, cleaned) - legs)
     native = [load_clip(m, fps=None) for m in (out, cleaned)]  # each output once, for the feet and the knees
-    jerks = {part: tuple(jerk(c, idx) for c in native) for part, idx in (("feet", FEET), ("knees", KNEES))}
+    jerks = {part: tuple(jerk(c.joints, idx, c.fps) for c in native)
+             for part, idx in (("feet", FEET), ("knees", KNEES))}
     finite = bool(np.isfinite(cleaned.channel_values).all())
     support, path_cm = support_of(clip), float(M.path_length(clip.com)[-1])
     slip = {k: support_slip(m, support, path_cm) for k, m in (("file_root", motion), ("stride", out), ("clean", cleaned))}

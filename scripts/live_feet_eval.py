@@ -23,6 +23,7 @@ relay's own forward kinematics.  Per output, at the stream's rate:
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -33,15 +34,11 @@ from stride import live
 from stride import skeleton as sk
 from stride.evaluation import metrics as M
 from stride.features import load_clip
-from stride.feet.footlock import lock_relative
 from stride.io import read_motion
 from stride.live.vmc import parse_packet
 from stride.nn.files import DEFAULT_MODEL
 from stride.prediction.core import Runner, expand_inputs
-from clean_feet_eval import rounded, source_groups
-
-FEET = list(sk.FEET)
-KNEES = [sk.JOINT_INDEX["left_knee"], sk.JOINT_INDEX["right_knee"]]
+from clean_feet_eval import FEET, KNEES, jerk, joint_slip, rounded, source_groups, support_of
 
 
 def relay_stream(rep: live.VMCReplayer, runner: Runner, plant: bool) -> tuple[list[bytes], float]:
@@ -77,20 +74,6 @@ def bones_changed(a: list[bytes], b: list[bytes]) -> set[str]:
     return names
 
 
-def jerk(joints: np.ndarray, idx: list[int], fps: float) -> np.ndarray:
-    """``(n,)`` m/s³: |third difference| of the joints ``idx`` of ``joints`` (F, 20, 3) cm at ``fps``."""
-    return np.linalg.norm(np.diff(joints[:, idx] / 100.0, n=3, axis=0), axis=-1).ravel() * fps ** 3
-
-
-def support_slip(joints: np.ndarray, support: np.ndarray, path_cm: float) -> float:
-    """% of ``path_cm``: horizontal travel of the supporting joint of each frame (``support``, -1 in
-    flight) in the world of ``joints`` (F, 20, 3), summed over the frames it supports in."""
-    t = np.flatnonzero(support[1:] >= 0) + 1
-    j = support[t]
-    step = joints[t, j][:, [0, 2]] - joints[t - 1, j][:, [0, 2]]
-    return float(100.0 * np.linalg.norm(step, axis=1).sum() / max(path_cm, 1e-6))
-
-
 def evaluate(path: Path, runner: Runner, rate: float | None) -> tuple[dict, dict]:
     """One clip's row and its jerk samples (``{"feet" | "knees": (root only, planted)}``)."""
     motion = read_motion(path)
@@ -103,14 +86,14 @@ def evaluate(path: Path, runner: Runner, rate: float | None) -> tuple[dict, dict
     joints = {k: joints_of(v) for k, v in outs.items()}
     n = min(len(ref.joints), *(len(j) for j in joints.values()))
     joints = {"suit": ref.joints[:n], **{k: j[:n] for k, j in joints.items()}}
-    support = lock_relative(ref.joints[:n] - ref.joints[:n, :1], rate, leg=ref.leg)[0]
+    support = support_of(dataclasses.replace(ref, joints=ref.joints[:n]))
     path_cm = float(M.path_length(ref.com[:n])[-1])
     row = {"file": path.name, "path_cm": path_cm, "frames": n, "seconds": secs,
            "bones_changed": sorted(bones_changed(outs["root_only"], outs["planted"])),
            "finite": bool(all(np.isfinite(j).all() for j in joints.values()))}
     for key, j in joints.items():
         row[key] = {"planted_sliding": M.planted_sliding(j[:, FEET], rate),
-                    "slip_pct": support_slip(j, support, path_cm),
+                    "slip_pct": joint_slip(j, support, path_cm),
                     "end_drift_pct": M.end_drift(j[:, sk.PELVIS], ref.joints[:n, sk.PELVIS])[1]}
     jerks = {part: tuple(jerk(joints[k], idx, rate) for k in ("root_only", "planted"))
              for part, idx in (("feet", FEET), ("knees", KNEES))}
