@@ -350,6 +350,32 @@ def test_live_fusion_follows_the_offline_fusion(samples):
     assert end[(16, "fusion")] < 0.75 * end[(16, "unet")]  # measured 10.7 vs 22.2 cm
 
 
+
+def test_live_fusion_is_smooth(samples, monkeypatch):
+    """Live, each frame has one or two windows (offline 64), whose raw heights spike from frame to
+    frame; the emitted steps and heights are smoothed over their neighbours (EMIT_SIGMA). On the
+    bundled walk and run the live height's mean |second difference| is under 2.5 times the offline
+    fusion's (measured 1.8 times on both; 7.6 and 4.5 times unsmoothed), and the smoothing moves the
+    end by under 2 cm; with σ near 0 a frame takes its own fused value, as before the smoothing."""
+    from stride.prediction import streaming
+    from stride.prediction.core import predict_method
+
+    def roughness(com):
+        return np.abs(np.diff(com[64:, 1], 2)).mean()
+
+    runner = Runner("unet-sources", threads=1)
+    default = streaming.EMIT_SIGMA
+    for name in ("bandai_walk", "bandai_run"):
+        clip = load_clip(samples[name])
+        offline = predict_method(clip, "fusion", runner, step=1).com
+        coms = {}
+        for sigma in (default, 1e-9):
+            monkeypatch.setattr(streaming, "EMIT_SIGMA", sigma)
+            est = streamed(StreamingPredictor(runner, delay=16, start=clip.com[0]), clip)
+            coms[sigma] = np.array([e.com for e in est])
+        smooth, raw = coms.values()
+        assert roughness(smooth) < 2.5 * roughness(offline) < roughness(raw)
+        assert np.linalg.norm(smooth[-1] - raw[-1]) < 2.0
 class _BackwardsRunner(Runner):
     """The shipped u-net with its forward velocity negated: a network far from the feet."""
 
