@@ -353,10 +353,10 @@ def test_live_fusion_follows_the_offline_fusion(samples):
 
 def test_live_fusion_is_smooth(samples, monkeypatch):
     """Live, each frame has one or two windows (offline 64), whose raw heights spike from frame to
-    frame; the emitted steps and heights are smoothed over their neighbours (EMIT_SIGMA). On the
-    bundled walk and run the live height's mean |second difference| is under 2.5 times the offline
-    fusion's (measured 1.8 times on both; 7.6 and 4.5 times unsmoothed), and the smoothing moves the
-    end by under 2 cm; with σ near 0 a frame takes its own fused value, as before the smoothing."""
+    frame; the emitted heights are smoothed over their neighbours (EMIT_SIGMA). On the bundled walk
+    and run the live height's mean |second difference| is under 2.5 times the offline fusion's
+    (measured 1.8 times on both; 7.6 and 4.5 times with σ near 0, a frame's own fused height), and the
+    horizontal path is the same to the bit: the steps are left as fused."""
     from stride.prediction import streaming
     from stride.prediction.core import predict_method
 
@@ -375,7 +375,8 @@ def test_live_fusion_is_smooth(samples, monkeypatch):
             coms[sigma] = np.array([e.com for e in est])
         smooth, raw = coms.values()
         assert roughness(smooth) < 2.5 * roughness(offline) < roughness(raw)
-        assert np.linalg.norm(smooth[-1] - raw[-1]) < 2.0
+        assert np.array_equal(smooth[:, [0, 2]], raw[:, [0, 2]])
+        assert np.abs(smooth[:, 1] - raw[:, 1]).max() < 5.0  # cm: the spikes, not the height
 class _BackwardsRunner(Runner):
     """The shipped u-net with its forward velocity negated: a network far from the feet."""
 

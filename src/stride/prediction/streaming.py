@@ -43,12 +43,12 @@ Bandai test clips at D = 16 the cumulative error at 5 m is 9.87 cm with a window
 with k = 8 and 9.55 with k = 16 (docs/results.md, scripts/latency_curves.py): the ensemble of
 every frame's windows buys nothing live, the network's cost drops 16-fold."""
 EMIT_SIGMA = 2.0
-"""σ in frames at 100 Hz of the Gaussian (half-width 2σ) that smooths the live fusion's emitted steps and
-heights over the frames around: the emitted past as fused and the newest run's pending frames, the
-look-ahead the stream has anyway, so it adds no delay.  Each frame has only one or two windows live
-(the offline ensemble 64), whose raw output has one-frame spikes; σ = 2 takes the live height's
-roughness down by 60-70 % on every source at +0.02 points of end drift (docs/results.md, "The default
-method live")."""
+"""σ in frames at 100 Hz of the Gaussian (half-width 2σ) that smooths the live fusion's emitted heights
+over the frames around: the emitted past as fused and the newest run's pending frames, the look-ahead
+the stream has anyway, so it adds no delay.  Each frame has only one or two windows live (the offline
+ensemble 64), whose raw heights spike; σ = 2 takes the live height's roughness down by 60-70 % on every
+source (docs/results.md, "The default method live").  The horizontal steps are left as fused: smoothed,
+they blur the lock's steps and the feet slide more."""
 
 
 STREAM_DECIDED = ("disagreement", "feet_speed", "pose_lock")
@@ -97,8 +97,8 @@ class StreamingPredictor:
             network alone).  The live fusion is the offline fusion
             (:func:`stride.prediction.fusion.fuse`) run, each time a window runs, on the last
             ``history`` frames up to the newest; a frame takes the fused step and height of the
-            last run before it is emitted, i.e. with D − k + 1 … D frames of look-ahead, smoothed
-            over its neighbours (:data:`EMIT_SIGMA`).  Its per-clip
+            last run before it is emitted, i.e. with D − k + 1 … D frames of look-ahead, the height
+            smoothed over its neighbours (:data:`EMIT_SIGMA`).  Its per-clip
             switch (:data:`stride.prediction.fusion.SWITCH`) decides on the disagreement of the
             whole stream so far, not of the window alone, and its feet handover
             (:data:`stride.prediction.fusion.FEET_HANDOVER`) on the stream's log k so far.
@@ -342,18 +342,17 @@ class StreamingPredictor:
 
     def _fused_pelvis(self, f: int, k: int, net_pelvis: np.ndarray) -> np.ndarray:
         """The fused pelvis of frame ``f`` (ring slot ``k``), integrated from the previous one."""
-        step_x, height, step_z = self._smoothed(f)
         if self._pelvis_xz is None or f == 0:
             self._pelvis_xz = net_pelvis[[0, 2]].copy()
         else:
-            self._pelvis_xz = self._pelvis_xz + self.speed_scale * np.array([step_x, step_z])
-        return np.array([self._pelvis_xz[0], height, self._pelvis_xz[1]])
+            self._pelvis_xz = self._pelvis_xz + self.speed_scale * self._fused[k, [0, 2]]
+        return np.array([self._pelvis_xz[0], self._smoothed_height(f), self._pelvis_xz[1]])
 
-    def _smoothed(self, f: int) -> np.ndarray:
-        """``(3,)`` frame ``f``'s fused (x step, height, z step): the Gaussian of :data:`EMIT_SIGMA` over
-        frames ``f − 2σ … f + 2σ`` that have been fused (the emitted ones as they were emitted, the
-        pending ones as the newest run has them), weights renormalised where the stream has fewer."""
+    def _smoothed_height(self, f: int) -> float:
+        """Frame ``f``'s fused height (cm): the Gaussian of :data:`EMIT_SIGMA` over frames ``f − 2σ … f + 2σ``
+        that have been fused (the emitted ones as they were emitted, the pending ones as the newest run
+        has them), its weights renormalised where the stream has fewer."""
         m = int(round(2 * EMIT_SIGMA))
         near = np.arange(max(0, f - m), min(self._last_window, f + m) + 1)
         w = np.exp(-0.5 * ((near - f) / EMIT_SIGMA) ** 2)
-        return w @ self._fused[near % self._ring] / w.sum()
+        return float(w @ self._fused[near % self._ring, 1] / w.sum())
