@@ -176,6 +176,8 @@ class StreamingPredictor:
         self._offset = np.zeros((L, 3))  # CM minus pelvis (from the pose), per frame
         self._jump = np.zeros(L, dtype=bool)  # the pose jumps into the frame (a bind pose, a cut): no root step
         self._sums = WindowSums(L, self.runner.n_contacts)  # the ensemble; frozen once a frame is emitted
+        m = int(round(2 * EMIT_SIGMA))
+        self._height_w = np.exp(-0.5 * (np.arange(-m, m + 1) / EMIT_SIGMA) ** 2)  # the height's Gaussian
         self._fused = np.zeros((L, 3))  # live fusion: pelvis (x step, height, z step), the newest run's while pending, then as emitted
         self._pos = None  # integrated horizontal position of the last emitted frame
         self._pelvis_xz = None  # the same for the fused pelvis
@@ -352,7 +354,7 @@ class StreamingPredictor:
         """Frame ``f``'s fused height (cm): the Gaussian of :data:`EMIT_SIGMA` over frames ``f − 2σ … f + 2σ``
         that have been fused (the emitted ones as they were emitted, the pending ones as the newest run
         has them), its weights renormalised where the stream has fewer."""
-        m = int(round(2 * EMIT_SIGMA))
-        near = np.arange(max(0, f - m), min(self._last_window, f + m) + 1)
-        w = np.exp(-0.5 * ((near - f) / EMIT_SIGMA) ** 2)
-        return float(w @ self._fused[near % self._ring, 1] / w.sum())
+        m = len(self._height_w) // 2
+        lo, hi = max(0, f - m), min(self._last_window, f + m)
+        w = self._height_w[lo - f + m:hi - f + m + 1]
+        return float(w @ self._fused[np.arange(lo, hi + 1) % self._ring, 1] / w.sum())
