@@ -350,7 +350,6 @@ def test_live_fusion_follows_the_offline_fusion(samples):
     assert end[(16, "fusion")] < 0.75 * end[(16, "unet")]  # measured 10.7 vs 22.2 cm
 
 
-
 def test_live_fusion_is_smooth(samples, monkeypatch):
     """Live, each frame has one or two windows (offline 64), whose raw heights spike from frame to
     frame; the emitted heights are smoothed over their neighbours (EMIT_SIGMA). On the bundled walk
@@ -377,6 +376,8 @@ def test_live_fusion_is_smooth(samples, monkeypatch):
         assert roughness(smooth) < 2.5 * roughness(offline) < roughness(raw)
         assert np.array_equal(smooth[:, [0, 2]], raw[:, [0, 2]])
         assert np.abs(smooth[:, 1] - raw[:, 1]).max() < 5.0  # cm: the spikes, not the height
+
+
 class _BackwardsRunner(Runner):
     """The shipped u-net with its forward velocity negated: a network far from the feet."""
 

@@ -178,7 +178,8 @@ class StreamingPredictor:
         self._sums = WindowSums(L, self.runner.n_contacts)  # the ensemble; frozen once a frame is emitted
         m = int(round(2 * EMIT_SIGMA))
         self._height_w = np.exp(-0.5 * (np.arange(-m, m + 1) / EMIT_SIGMA) ** 2)  # the height's Gaussian
-        self._fused = np.zeros((L, 3))  # live fusion: pelvis (x step, height, z step), the newest run's while pending, then as emitted
+        # live fusion: pelvis (x step, height, z step) per frame, the newest run's while pending, then as emitted
+        self._fused = np.zeros((L, 3))
         self._pos = None  # integrated horizontal position of the last emitted frame
         self._pelvis_xz = None  # the same for the fused pelvis
         self._pelvis0 = None  # the network's first emitted pelvis (X, Z), about which speed_scale scales
