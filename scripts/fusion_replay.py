@@ -106,11 +106,13 @@ def score(run: dict, settings: dict) -> dict:
     return summary(metric_rows(run, "fused", lambda traj: fuse(traj, **settings)))
 
 
-def live_com(runner, clip, delay: int, settings: dict, method: str | None = None) -> np.ndarray:
+def live_com(runner, clip, delay: int, settings: dict, method: str | None = None, **predictor) -> np.ndarray:
     """``(F, 3)`` CM of ``clip`` streamed frame by frame at ``delay`` through
-    :class:`stride.prediction.streaming.StreamingPredictor` (``method``: its default when ``None``) with
-    the live fusion's ``settings`` (``fusion_settings``), from the reference's first CM."""
-    sp = StreamingPredictor(runner, delay=delay, method=method, start=clip.com[0], fusion_settings=settings)
+    :class:`stride.prediction.streaming.StreamingPredictor` (``method``: its default when ``None``;
+    ``predictor``: its other arguments, e.g. ``height_sigma``) with the live fusion's ``settings``
+    (``fusion_settings``), from the reference's first CM."""
+    sp = StreamingPredictor(runner, delay=delay, method=method, start=clip.com[0], fusion_settings=settings,
+                            **predictor)
     est = sp.push_all(clip.joints, clip.lumbar)
     return np.array([e.com for e in est])
 

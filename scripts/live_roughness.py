@@ -5,8 +5,8 @@ height is smoothed over 2 frames").
 
 For the first ``--clips`` clips of each stored run (``scripts/fusion_replay.py build``), streams the
 clip through the live fusion (:func:`fusion_replay.live_com`, the run's own network) with the emitted
-height smoothed (:data:`stride.prediction.streaming.EMIT_SIGMA`) and with σ near 0 (each frame its
-own fused height, as before the smoothing), and prints per run:
+height smoothed (``height_sigma``, default :data:`stride.prediction.streaming.EMIT_SIGMA`) and with
+``height_sigma=0`` (each frame its own fused height, as before the smoothing), and prints per run:
 
 * the roughness of the CM height: the mean |second difference| per frame, cm/frame², after the first
   window, for both and for the offline fusion of the same network run;
@@ -38,21 +38,16 @@ def roughness(com: np.ndarray, skip: int) -> float:
 def run_figures(run: dict, clips: int, delay: int) -> dict:
     """The figures of one stored run (see the module doc)."""
     runner = Runner(run["model"], threads=1)
-    default = streaming.EMIT_SIGMA
     out = {"raw": [], "smooth": [], "offline": [], "mae_raw": [], "mae_smooth": [], "same_xz": True}
-    try:
-        for r in run["clips"][:clips]:
-            clip = r["traj"].clip
-            coms = {}
-            for key, sigma in (("smooth", default), ("raw", 1e-9)):
-                streaming.EMIT_SIGMA = sigma
-                coms[key] = live_com(runner, clip, delay, {})
-                out[key].append(roughness(coms[key], runner.window))
-                out[f"mae_{key}"].append(float(np.abs(coms[key][:, 1] - clip.com[:, 1]).mean()))
-            out["offline"].append(roughness(fuse(r["traj"]).com, runner.window))
-            out["same_xz"] &= bool(np.array_equal(coms["smooth"][:, [0, 2]], coms["raw"][:, [0, 2]]))
-    finally:
-        streaming.EMIT_SIGMA = default
+    for r in run["clips"][:clips]:
+        clip = r["traj"].clip
+        coms = {key: live_com(runner, clip, delay, {}, height_sigma=sigma)
+                for key, sigma in (("smooth", streaming.EMIT_SIGMA), ("raw", 0.0))}
+        for key, com in coms.items():
+            out[key].append(roughness(com, runner.window))
+            out[f"mae_{key}"].append(float(np.abs(com[:, 1] - clip.com[:, 1]).mean()))
+        out["offline"].append(roughness(fuse(r["traj"]).com, runner.window))
+        out["same_xz"] &= bool(np.array_equal(coms["smooth"][:, [0, 2]], coms["raw"][:, [0, 2]]))
     return {k: (float(np.mean(v)) if isinstance(v, list) else v) for k, v in out.items()}
 
 
@@ -62,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--clips", type=int, default=40, help="the first N clips of each run (default 40)")
     ap.add_argument("--delay", type=int, default=streaming.DEFAULT_DELAY)
     args = ap.parse_args(argv)
-    print(f"| run | live height roughness, cm/frame²: σ≈0 → σ = {streaming.EMIT_SIGMA:g} (offline) "
+    print(f"| run | live height roughness, cm/frame²: σ = 0 → σ = {streaming.EMIT_SIGMA:g} (offline) "
           "| height MAE, cm | horizontal path the same |\n|---|---|---|---|")
     for path in args.runs:
         run = pickle.loads(path.read_bytes())

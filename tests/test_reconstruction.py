@@ -350,29 +350,25 @@ def test_live_fusion_follows_the_offline_fusion(samples):
     assert end[(16, "fusion")] < 0.75 * end[(16, "unet")]  # measured 10.7 vs 22.2 cm
 
 
-def test_live_fusion_is_smooth(samples, monkeypatch):
+def test_live_fusion_is_smooth(samples):
     """Live, each frame has one or two windows (offline 64), whose raw heights spike from frame to
     frame; the emitted heights are smoothed over their neighbours (EMIT_SIGMA). On the bundled walk
     and run the live height's mean |second difference| is under 2.5 times the offline fusion's
-    (measured 1.8 times on both; 7.6 and 4.5 times with σ near 0, a frame's own fused height), and the
-    horizontal path is the same to the bit: the steps are left as fused."""
-    from stride.prediction import streaming
+    (measured 1.8 times on both; 7.6 and 4.5 times with height_sigma=0, each frame its own fused
+    height), and the horizontal path is the same to the bit: the steps are left as fused."""
     from stride.prediction.core import predict_method
 
     def roughness(com):
         return np.abs(np.diff(com[64:, 1], 2)).mean()
 
+    def live(clip, **kw):
+        return np.array([e.com for e in streamed(StreamingPredictor(runner, delay=16, start=clip.com[0], **kw), clip)])
+
     runner = Runner("unet-sources", threads=1)
-    default = streaming.EMIT_SIGMA
     for name in ("bandai_walk", "bandai_run"):
         clip = load_clip(samples[name])
         offline = predict_method(clip, "fusion", runner, step=1).com
-        coms = {}
-        for sigma in (default, 1e-9):
-            monkeypatch.setattr(streaming, "EMIT_SIGMA", sigma)
-            est = streamed(StreamingPredictor(runner, delay=16, start=clip.com[0]), clip)
-            coms[sigma] = np.array([e.com for e in est])
-        smooth, raw = coms.values()
+        smooth, raw = live(clip), live(clip, height_sigma=0.0)
         assert roughness(smooth) < 2.5 * roughness(offline) < roughness(raw)
         assert np.array_equal(smooth[:, [0, 2]], raw[:, [0, 2]])
         assert np.abs(smooth[:, 1] - raw[:, 1]).max() < 5.0  # cm: the spikes, not the height

@@ -109,12 +109,14 @@ class StreamingPredictor:
         speed_scale: every horizontal step of the estimate is multiplied by this, the factor
             ``stride calibrate`` fits for a rig or suit (:mod:`stride.prediction.calibration`; 1: as
             predicted), as ``predict(..., speed_scale=...)`` does offline.
+        height_sigma: σ in frames of the live fusion's height smoothing (default :data:`EMIT_SIGMA`;
+            0: each frame its own fused height).
     """
 
     def __init__(self, model=DEFAULT_MODEL, delay: int = DEFAULT_DELAY, leg: float | None = None,
                  start: np.ndarray | None = None, floor: float = 0.0, stride: int | None = None,
                  method: str | None = None, history: int = FUSION_HISTORY, fusion_settings: dict | None = None,
-                 speed_scale: float = 1.0):
+                 speed_scale: float = 1.0, height_sigma: float = EMIT_SIGMA):
         self.runner = model if isinstance(model, Runner) else Runner(model, threads=1)
         self.T = self.runner.window
         if not 0 <= delay <= self.T:
@@ -141,6 +143,10 @@ class StreamingPredictor:
         from stride.prediction.calibration import check_speed_scale
 
         self.speed_scale = check_speed_scale(speed_scale)
+        if not height_sigma >= 0:
+            raise ValueError(f"height_sigma must be >= 0 frames, got {height_sigma}")
+        m = int(round(2 * height_sigma))  # the height's Gaussian, half-width 2σ (one weight at σ = 0)
+        self._height_w = np.exp(-0.5 * (np.arange(-m, m + 1) / max(height_sigma, 1e-9)) ** 2)
         self.reset()
 
     @property
@@ -176,8 +182,6 @@ class StreamingPredictor:
         self._offset = np.zeros((L, 3))  # CM minus pelvis (from the pose), per frame
         self._jump = np.zeros(L, dtype=bool)  # the pose jumps into the frame (a bind pose, a cut): no root step
         self._sums = WindowSums(L, self.runner.n_contacts)  # the ensemble; frozen once a frame is emitted
-        m = int(round(2 * EMIT_SIGMA))
-        self._height_w = np.exp(-0.5 * (np.arange(-m, m + 1) / EMIT_SIGMA) ** 2)  # the height's Gaussian
         # live fusion: pelvis (x step, height, z step) per frame, the newest run's while pending, then as emitted
         self._fused = np.zeros((L, 3))
         self._pos = None  # integrated horizontal position of the last emitted frame
@@ -352,7 +356,7 @@ class StreamingPredictor:
         return np.array([self._pelvis_xz[0], self._smoothed_height(f), self._pelvis_xz[1]])
 
     def _smoothed_height(self, f: int) -> float:
-        """Frame ``f``'s fused height (cm): the Gaussian of :data:`EMIT_SIGMA` over frames ``f − 2σ … f + 2σ``
+        """Frame ``f``'s fused height (cm): the Gaussian of ``height_sigma`` over frames ``f − 2σ … f + 2σ``
         that have been fused (the emitted ones as they were emitted, the pending ones as the newest run
         has them), its weights renormalised where the stream has fewer."""
         m = len(self._height_w) // 2
