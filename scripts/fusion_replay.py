@@ -5,6 +5,7 @@ without running the networks again (``scripts/loso_eval.py`` runs them and 96 se
     python scripts/fusion_replay.py run RUN.pkl... [--set KEY=VALUE ...]
     python scripts/fusion_replay.py live RUN.pkl... [--delay D ...] [--set KEY=VALUE ...] [--takes [NAME,...]]
     python scripts/fusion_replay.py refresh RUN.pkl... --metrics METRICS.json...
+    python scripts/fusion_replay.py bars RUN.pkl... [--kinds]
 
 ``build`` predicts every clip once (window step 1, as ``loso_eval``: the same clips, the same
 network output) and pickles the clips, the network trajectories and the baselines' metrics (a
@@ -24,6 +25,14 @@ after the offline default's: how the live fusion does on sources its network nev
 ``--takes``, for clips that are consecutive pieces of longer takes (names ending ``_NNN``, as
 ``scripts/cut_pieces.py`` writes them), each take is one stream, its pieces pushed back to back and
 scored piece by piece: a relay left running through a take (``--takes A,B``: only those takes).
+
+``bars`` prints, per source (runs of the same source pooled: a large source built in parts), the
+default's mean end drift over the clips ≥ 1 m with its 95 % bootstrap interval (as
+``loso_table.intervals``), the network alone, ``foot-locking`` and lowest-joint locking beside it,
+and issue 13's per-clip bars: the clips beyond lowest-joint + 1 point, beyond the better of the
+network and ``foot-locking`` + 1 point, and the short clips more than 5 cm off; with ``--kinds``,
+the same over the clips ≥ 1 m of each kind of motion where the names say it
+(``loso_table.kind_of``).
 
 ``refresh`` brings ``scripts/loso_eval.py``'s per-clip metrics up to date with today's code after a
 change to the fusion or a lock, without running the networks again: a clip whose default fusion or
@@ -271,6 +280,57 @@ def refresh(path: Path, runs: dict[str, dict]) -> None:
     path.write_text(json.dumps(d, default=float))  # as loso_eval.py writes it
 
 
+BAR_METHODS = ("default", "unet", "foot-locking", "lowest-joint")
+
+
+def bar_rows(run: dict) -> list[dict]:
+    """``loso_table``'s rows of one stored run with the methods of :data:`BAR_METHODS`: the default
+    fusion, the stored network alone, ``foot-locking`` and the stored lowest-joint locking."""
+    rows = []
+    for r in run["clips"]:
+        traj, clip = r["traj"], r["traj"].clip
+        rows.append({"file": r["file"], "path_cm": r["path_cm"], "methods": {
+            "default": kept_metrics(fuse(traj), clip), "unet": kept_metrics(traj, clip),
+            "foot-locking": kept_metrics(predict_method(clip, "foot-locking", step=1), clip),
+            "lowest-joint": r["lowest-joint"]}})
+    return rows
+
+
+def bars_line(label: str, rows: list[dict], rng: np.random.Generator) -> str:
+    """One line of :func:`bars`: the means, the default's interval and the per-clip bars of ``rows``."""
+    long = [r for r in rows if r["path_cm"] >= L.LONG_CM]
+    short = [r for r in rows if r["path_cm"] < L.LONG_CM]
+    text = f"{label}: {len(long)} clips >= 1 m, {len(short)} shorter"
+    if long:
+        own = np.array([L.pct(r, "default") for r in long])
+        lo, hi = np.percentile(own[rng.integers(0, len(own), (L.BOOTSTRAP_DRAWS, len(own)))].mean(axis=1), [2.5, 97.5])
+        parts = " · ".join(f"{m} {L.mean_pct(long, m):.2f}" for m in BAR_METHODS[1:])
+        parts_bar = sum(L.pct(r, "default") > min(L.pct(r, "unet"), L.pct(r, "foot-locking")) + L.PCT_MARGIN
+                        for r in long)
+        text += (f"; default {own.mean():.2f} % [{lo:.2f}, {hi:.2f}] · {parts}; beyond lj+1 "
+                 f"{len(L.beyond_lowest_joint(long, 'default'))}, beyond its parts + 1 {parts_bar}")
+    if short:
+        text += f"; short > 5 cm {sum(L.cm(r, 'default') > L.SHORT_CM for r in short)}"
+    return text
+
+
+def bars(runs: list[dict], kinds: bool) -> None:
+    """Print :func:`bars_line` per source (runs of one source pooled) and, with ``kinds``, per kind
+    (its clips ≥ 1 m)."""
+    pooled: dict[str, list[dict]] = {}
+    for run in runs:
+        pooled.setdefault(run["source"], []).extend(bar_rows(run))
+    rng = np.random.default_rng(0)
+    for source, rows in pooled.items():
+        print(bars_line(source, rows, rng))
+        by_kind: dict[str, list[dict]] = {}
+        for r in rows if kinds else []:
+            if (kind := L.kind_of(source, r["file"])) is not None and r["path_cm"] >= L.LONG_CM:
+                by_kind.setdefault(kind, []).append(r)
+        for kind, kr in sorted(by_kind.items(), key=lambda kv: -len(kv[1])):
+            print("  " + bars_line(kind, kr, rng))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -290,6 +350,9 @@ def main(argv: list[str] | None = None) -> int:
     v.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a fuse() setting")
     v.add_argument("--takes", nargs="?", const="", default=None, metavar="NAME,...",
                    help="each take (pieces NAME_NNN) one stream; only the takes named, if any")
+    c = sub.add_parser("bars", help="the default, its parts and lowest-joint locking per source, with issue 13's bars")
+    c.add_argument("runs", nargs="+", type=Path)
+    c.add_argument("--kinds", action="store_true", help="also per kind of motion, where the names say it")
     f = sub.add_parser("refresh", help="bring loso_eval.py's metrics up to date from the stored runs")
     f.add_argument("runs", nargs="+", type=Path)
     f.add_argument("--metrics", nargs="+", type=Path, required=True)
@@ -298,6 +361,9 @@ def main(argv: list[str] | None = None) -> int:
         runs = {(run := pickle.loads(p.read_bytes()))["source"]: run for p in args.runs}
         for path in args.metrics:
             refresh(path, runs)
+        return 0
+    if args.command == "bars":
+        bars([pickle.loads(p.read_bytes()) for p in args.runs], args.kinds)
         return 0
     if args.command == "build":
         build(args.source, args.model, args.inputs, args.out, args.manifest, args.split)
