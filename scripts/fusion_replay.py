@@ -296,13 +296,15 @@ def bar_rows(run: dict) -> list[dict]:
     return rows
 
 
-def bars_line(label: str, rows: list[dict], rng: np.random.Generator) -> str:
-    """One line of :func:`bars`: the means, the default's interval and the per-clip bars of ``rows``."""
+def bars_line(label: str, rows: list[dict]) -> str:
+    """One line of :func:`bars`: the means, the default's interval (its own draws, seed 0) and the
+    per-clip bars of ``rows``."""
     long = [r for r in rows if r["path_cm"] >= L.LONG_CM]
     short = [r for r in rows if r["path_cm"] < L.LONG_CM]
     text = f"{label}: {len(long)} clips >= 1 m, {len(short)} shorter"
     if long:
         own = np.array([L.pct(r, "default") for r in long])
+        rng = np.random.default_rng(0)
         lo, hi = np.percentile(own[rng.integers(0, len(own), (L.BOOTSTRAP_DRAWS, len(own)))].mean(axis=1), [2.5, 97.5])
         parts = " · ".join(f"{m} {L.mean_pct(long, m):.2f}" for m in BAR_METHODS[1:])
         parts_bar = sum(L.pct(r, "default") > min(L.pct(r, "unet"), L.pct(r, "foot-locking")) + L.PCT_MARGIN
@@ -320,15 +322,16 @@ def bars(runs: list[dict], kinds: bool) -> None:
     pooled: dict[str, list[dict]] = {}
     for run in runs:
         pooled.setdefault(run["source"], []).extend(bar_rows(run))
-    rng = np.random.default_rng(0)
     for source, rows in pooled.items():
-        print(bars_line(source, rows, rng))
+        print(bars_line(source, rows))
+        if not kinds:
+            continue
         by_kind: dict[str, list[dict]] = {}
-        for r in rows if kinds else []:
+        for r in rows:
             if (kind := L.kind_of(source, r["file"])) is not None and r["path_cm"] >= L.LONG_CM:
                 by_kind.setdefault(kind, []).append(r)
         for kind, kr in sorted(by_kind.items(), key=lambda kv: -len(kv[1])):
-            print("  " + bars_line(kind, kr, rng))
+            print("  " + bars_line(kind, kr))
 
 
 def main(argv: list[str] | None = None) -> int:
