@@ -45,6 +45,7 @@ from pythonosc.osc_message import OscMessage
 from stride import live
 from stride.io import BVHError, read_bvh, sample_names, sample_path
 from stride.live import build_message
+from stride.live.humanoid import LEG_BONES
 from stride.live.vmc import bundle_messages
 
 # ----------------------------------------------------------------------------------------
@@ -746,9 +747,6 @@ class VMCSeeds:
     def with_time(packet: bytes, t: float) -> bytes:
         """A timed seed with its /VMC/Ext/T value (the packet's last 4 bytes) set to ``t``."""
         return packet[:-4] + struct.pack(">f", t)
-
-
-LEG_BONES = frozenset(f"{s}{b}" for s in ("Left", "Right") for b in ("UpperLeg", "LowerLeg", "Foot"))
 
 
 class VMCHarness:
