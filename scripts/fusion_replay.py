@@ -307,10 +307,9 @@ def bars_line(label: str, rows: list[dict]) -> str:
         rng = np.random.default_rng(0)
         lo, hi = np.percentile(own[rng.integers(0, len(own), (L.BOOTSTRAP_DRAWS, len(own)))].mean(axis=1), [2.5, 97.5])
         parts = " · ".join(f"{m} {L.mean_pct(long, m):.2f}" for m in BAR_METHODS[1:])
-        parts_bar = sum(L.pct(r, "default") > min(L.pct(r, "unet"), L.pct(r, "foot-locking")) + L.PCT_MARGIN
-                        for r in long)
         text += (f"; default {own.mean():.2f} % [{lo:.2f}, {hi:.2f}] · {parts}; beyond lj+1 "
-                 f"{len(L.beyond_lowest_joint(long, 'default'))}, beyond its parts + 1 {parts_bar}")
+                 f"{len(L.beyond_lowest_joint(long, 'default'))}, beyond its parts + 1 "
+                 f"{len(L.beyond_parts(long, 'default'))}")
     if short:
         text += f"; short > 5 cm {sum(L.cm(r, 'default') > L.SHORT_CM for r in short)}"
     return text

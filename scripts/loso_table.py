@@ -84,6 +84,12 @@ def beyond_lowest_joint(rows: list[dict], method: str = DEFAULT) -> list[dict]:
     return [r for r in rows if pct(r, method) > pct(r, "lowest-joint") + PCT_MARGIN]
 
 
+def beyond_parts(rows: list[dict], method: str = DEFAULT) -> list[dict]:
+    """The clips where ``method`` ends more than :data:`PCT_MARGIN` points beyond the better of its parts,
+    the network alone (``unet``) and ``foot-locking``."""
+    return [r for r in rows if pct(r, method) > min(pct(r, "unet"), pct(r, "foot-locking")) + PCT_MARGIN]
+
+
 def sources(d: Path):
     """``(source, model, long clips, short clips)`` of every source folder present in ``d``."""
     for s in SOURCES:
@@ -136,7 +142,7 @@ def bars(d: Path, method: str = DEFAULT, listing: bool = False) -> tuple[list[st
            "< 1 m: > 5 cm | < 1 m: beyond lowest-joint + 0.5 cm |", "|---|---|---|---|---|"]
     missed, total = [], np.zeros(6, int)
     for s, _, long, short in sources(d):
-        parts = [r for r in long if pct(r, method) > min(pct(r, "unet"), pct(r, "foot-locking")) + PCT_MARGIN]
+        parts = beyond_parts(long, method)
         lj = beyond_lowest_joint(long, method)
         far = [r for r in short if cm(r, method) > SHORT_CM]
         beyond = [r for r in short if cm(r, method) > cm(r, "lowest-joint") + LJ_MARGIN_CM]
